@@ -1,0 +1,25 @@
+# Sourced by the other scripts: create (or reuse) the project's virtual environment in .venv
+# and install kincal into it with the dependency groups named in KINCAL_GROUPS.
+# Debian's python3 is preferred, with --system-site-packages, so that Debian's ROS 1 (rospy,
+# installed by apt into /usr/lib/python3/dist-packages) is importable from the venv when present.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+if [ ! -x "$venv/bin/python" ]; then
+    if [ -x /usr/bin/python3 ] && /usr/bin/python3 -c 'import venv, ensurepip' 2>/dev/null; then
+        /usr/bin/python3 -m venv --system-site-packages "$venv"
+    else
+        python3 -m venv "$venv"
+    fi
+fi
+stamp="$venv/.kincal-installed"
+want="$(cat "$root/pyproject.toml" | sha256sum | cut -c1-16) ${KINCAL_GROUPS:-}"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    "$venv/bin/python" -m pip install --quiet --upgrade "pip>=25.1"
+    args=(-e "$root[bag,urdf,dask]")
+    for g in ${KINCAL_GROUPS:-}; do args+=(--group "$root/pyproject.toml:$g"); done
+    "$venv/bin/python" -m pip install --quiet "${args[@]}"
+    echo "$want" > "$stamp"
+fi
+export PATH="$venv/bin:$PATH"
+export MPLBACKEND=Agg

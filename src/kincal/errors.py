@@ -1,0 +1,60 @@
+"""Exceptions raised by kincal.
+
+Every kincal exception derives from :class:`KincalError`. Errors caused by bad input
+(a file, a YAML key, a CSV cell, an argument) are :class:`InputError`, which also subclasses
+``ValueError`` and carries where the problem is: file, line, column or key path.
+"""
+
+from __future__ import annotations
+
+__all__ = ["IdentifiabilityError", "InputError", "KincalError"]
+
+
+class KincalError(Exception):
+    """Base class of every exception kincal raises."""
+
+
+class InputError(KincalError, ValueError):
+    """Bad input, with the place it was found.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, expected and received.
+    file, line, column, key : optional
+        Where: the file name, the 1-based line, the column name, the key path
+        (``links[2].d``). Those given are prefixed to the message.
+    problems : list of str, optional
+        Every problem found, when there are several (a CSV with many bad cells).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        column: str | None = None,
+        key: str | None = None,
+        problems: list[str] | None = None,
+    ) -> None:
+        self.file = file
+        self.line = line
+        self.column = column
+        self.key = key
+        self.problems = list(problems) if problems else [message]
+        where = []
+        if file is not None:
+            where.append(str(file))
+        if line is not None:
+            where.append(f"line {line}")
+        if column is not None:
+            where.append(f"column {column!r}")
+        if key is not None:
+            where.append(key)
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class IdentifiabilityError(KincalError):
+    """The identification problem is structurally rank deficient."""

@@ -1,0 +1,78 @@
+"""The identification Jacobian (paper eq. 11-13) and the joint Jacobian, analytic.
+
+Rows are ``(dp, dphi)`` in the base frame: the change of the tool position [m] and the spatial
+rotation vector of the tool orientation [rad] per unit change of a parameter (eq. 11-12).
+The columns are paper eq. 13 with one correction: eq. 13c-13d use the final axis ``x_i``,
+exact only for ``beta_i = 0``; the exact axis of ``a_i`` and ``alpha_i`` is ``x'_i``, the x
+axis before ``Ry(beta_i)``, ``x'_i = cos(beta_i) x_i + sin(beta_i) z_i``. See
+``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kincal import _kernels
+from kincal.kinematics import _joint_columns, _prepare
+from kincal.model import Robot
+
+__all__ = ["identification_jacobian", "joint_jacobian", "parameter_columns"]
+
+Array = NDArray[np.float64]
+
+
+def parameter_columns(robot: Robot, parameters: str | Sequence[str] = "identified") -> NDArray[np.int64]:
+    """Indices into the full parameter vector: ``"identified"``, ``"all"`` or a list of names."""
+    if isinstance(parameters, str):
+        if parameters == "identified":
+            return np.nonzero(robot.identify_mask)[0].astype(np.int64)
+        if parameters == "all":
+            return np.arange(robot.n_parameters, dtype=np.int64)
+        raise ValueError(
+            f"parameters: expected 'identified', 'all' or a list of names, got {parameters!r}"
+        )
+    return np.array([robot.index(p) for p in parameters], dtype=np.int64)
+
+
+def identification_jacobian(
+    robot: Robot, q: ArrayLike, parameters: str | Sequence[str] = "identified"
+) -> Array:
+    """Analytic Jacobian of the tool pose w.r.t. named model parameters (eq. 12-13).
+
+    Parameters
+    ----------
+    robot : Robot
+    q : array_like, shape (N, n)
+        Joint values [rad, m].
+    parameters : "identified", "all" or sequence of str
+        Which columns, in this order (default: the robot's identify mask).
+
+    Returns
+    -------
+    J : ndarray, shape (N, 6, P)
+        ``J[k, :3, j]`` [m per unit] and ``J[k, 3:, j]`` [rad per unit] of parameter ``j``.
+    """
+    qa = robot.check_joints(q)
+    cols = parameter_columns(robot, parameters)
+    pr = _prepare(robot)
+    out = np.empty((qa.shape[0], 6, cols.size))
+    _kernels.jacobian_kernel(
+        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
+        pr.tool_rpy, cols, out,
+    )  # fmt: skip
+    return out
+
+
+def joint_jacobian(robot: Robot, q: ArrayLike) -> Array:
+    """Geometric joint Jacobian (N, 6, n) of the tool point, rows ``(v, omega)`` in the base frame."""
+    qa = robot.check_joints(q)
+    pr = _prepare(robot)
+    out = np.empty((qa.shape[0], 6, robot.n_joints))
+    _kernels.jacobian_kernel(
+        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
+        pr.tool_rpy, _joint_columns(robot), out,
+    )  # fmt: skip
+    return out

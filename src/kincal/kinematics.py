@@ -1,0 +1,334 @@
+"""Batched forward kinematics, link frames and inverse kinematics (paper eq. 5-8).
+
+``forward_kinematics(robot, q)`` maps joint values ``(N, n)`` to tool poses ``(N, 4, 4)``,
+``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through one compiled
+kernel whatever ``N`` is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kincal import _kernels
+from kincal.model import Robot
+from kincal.spatial import pose_error, rot_x, rot_y
+
+__all__ = [
+    "IKResult",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "link_frames",
+    "same_branch",
+]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    theta: Array
+    d: Array
+    a: Array
+    beta: Array
+    Kr: Array
+    rev: NDArray[np.bool_]
+    Tb: Array
+    Tt: Array
+    base_rpy: Array
+    tool_rpy: Array
+
+
+def _prepare(robot: Robot) -> _Prepared:
+    L = robot.links
+    Kr = np.ascontiguousarray(rot_x(L[:, 3]) @ rot_y(L[:, 4]))
+    return _Prepared(
+        theta=np.ascontiguousarray(L[:, 0]),
+        d=np.ascontiguousarray(L[:, 1]),
+        a=np.ascontiguousarray(L[:, 2]),
+        beta=np.ascontiguousarray(L[:, 4]),
+        Kr=Kr,
+        rev=robot.revolute,
+        Tb=np.ascontiguousarray(robot.T_base_0),
+        Tt=np.ascontiguousarray(robot.T_n_tool),
+        base_rpy=np.ascontiguousarray(robot.base[3:]),
+        tool_rpy=np.ascontiguousarray(robot.tool[3:]),
+    )
+
+
+def forward_kinematics(robot: Robot, q: ArrayLike) -> Array:
+    """Tool poses ``T_base_tool`` of joint values (paper eq. 6-8).
+
+    Parameters
+    ----------
+    robot : Robot
+    q : array_like, shape (N, n) or (n,)
+        Joint values [rad for revolute, m for prismatic joints].
+
+    Returns
+    -------
+    T : ndarray, shape (N, 4, 4)
+        Tool frame in the base frame [m].
+    """
+    qa = robot.check_joints(q)
+    pr = _prepare(robot)
+    out = np.empty((qa.shape[0], 4, 4))
+    _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
+    return out
+
+
+def link_frames(robot: Robot, q: ArrayLike) -> Array:
+    """All link frames ``T_base_i`` for i = 0..n, shape (N, n + 1, 4, 4) [m].
+
+    Frame 0 is ``T_base_0``; frame i is ``T_base_0 A_1 ... A_i``. The tool frame is
+    ``link_frames(...)[:, -1] @ robot.T_n_tool``.
+    """
+    qa = robot.check_joints(q)
+    pr = _prepare(robot)
+    out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
+    _kernels.frames_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, out)
+    return out
+
+
+def _joint_columns(robot: Robot) -> NDArray[np.int64]:
+    return np.array(
+        [5 * i + (0 if rev else 1) for i, rev in enumerate(robot.revolute)], dtype=np.int64
+    )
+
+
+def _fk_and_joint_jacobian(robot: Robot, pr: _Prepared, q: Array) -> tuple[Array, Array]:
+    T = np.empty((q.shape[0], 4, 4))
+    _kernels.fk_kernel(q, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, T)
+    J = np.empty((q.shape[0], 6, robot.n_joints))
+    _kernels.jacobian_kernel(
+        q, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
+        pr.tool_rpy, _joint_columns(robot), J,
+    )  # fmt: skip
+    return T, J
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Result of :func:`inverse_kinematics`.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, n)
+        Joint values; where ``success`` is False, the best configuration found (do not use it).
+    success : ndarray of bool, shape (N,)
+        True where the pose was reached within tolerance and joint limits.
+    position_error : ndarray, shape (N,)
+        Remaining position error [m].
+    rotation_error : ndarray, shape (N,)
+        Remaining rotation error [rad].
+    iterations : ndarray of int, shape (N,)
+    restarts : ndarray of int, shape (N,)
+        Random restarts used (0 where the seed converged).
+    """
+
+    q: Array
+    success: NDArray[np.bool_]
+    position_error: Array
+    rotation_error: Array
+    iterations: NDArray[np.int64]
+    restarts: NDArray[np.int64]
+
+    @property
+    def all_success(self) -> bool:
+        """True when every pose was reached."""
+        return bool(np.all(self.success))
+
+
+def _solve_batch(
+    robot: Robot,
+    pr: _Prepared,
+    T_target: Array,
+    q0: Array,
+    *,
+    tol_pos: float,
+    tol_rot: float,
+    max_iter: int,
+    length_scale: float,
+) -> tuple[Array, Array, Array, NDArray[np.int64]]:
+    """Damped Gauss-Newton (Levenberg-Marquardt) in joint space with projection on the limits."""
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    q = np.clip(q0, lo, hi)
+    N, n = q.shape
+    w = np.array([1.0, 1.0, 1.0, length_scale, length_scale, length_scale])
+    lam = np.full(N, 1e-3)
+    T, J = _fk_and_joint_jacobian(robot, pr, q)
+    e = pose_error(T_target, T)
+    cost = np.sum((e * w) ** 2, axis=1)
+    iters = np.zeros(N, dtype=np.int64)
+    active = np.ones(N, dtype=bool)
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        done = (np.linalg.norm(e[:, :3], axis=1) < tol_pos) & (
+            np.linalg.norm(e[:, 3:], axis=1) < tol_rot
+        )
+        active &= ~done
+        idx = np.nonzero(active)[0]
+        if idx.size == 0:
+            break
+        Jw = J[idx] * w[None, :, None]
+        ew = e[idx] * w
+        JtJ = np.swapaxes(Jw, 1, 2) @ Jw
+        g = np.einsum("kij,ki->kj", Jw, ew)
+        diag = np.einsum("kii->ki", JtJ)
+        A = JtJ + lam[idx, None, None] * (eye * (1.0 + diag[:, :, None]))
+        dq = np.linalg.solve(A, g[..., None])[..., 0]
+        q_new = np.clip(q[idx] + dq, lo, hi)
+        T_new, J_new = _fk_and_joint_jacobian(robot, pr, q_new)
+        e_new = pose_error(T_target[idx], T_new)
+        cost_new = np.sum((e_new * w) ** 2, axis=1)
+        better = cost_new < cost[idx]
+        acc = idx[better]
+        q[acc] = q_new[better]
+        T[acc] = T_new[better]
+        J[acc] = J_new[better]
+        e[acc] = e_new[better]
+        cost[acc] = cost_new[better]
+        lam[acc] = np.maximum(lam[acc] * 0.2, 1e-12)
+        rej = idx[~better]
+        lam[rej] = lam[rej] * 10.0
+        iters[idx] += 1
+        # stuck: damping exploded without progress
+        active[rej[lam[rej] > 1e8]] = False
+    return q, np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1), iters
+
+
+def inverse_kinematics(
+    robot: Robot,
+    T_target: ArrayLike,
+    q_seed: ArrayLike,
+    *,
+    tol_pos: float = 1e-11,
+    tol_rot: float = 1e-11,
+    max_iter: int = 100,
+    restarts: int = 32,
+    sequential: bool = False,
+    rng: np.random.Generator | int | None = 0,
+) -> IKResult:
+    """Joint values reaching target tool poses within the joint limits.
+
+    Each target is solved by damped Newton steps from its seed, projected on the joint limits,
+    so the solution is the one on the seed's branch. Targets the seed does not reach are
+    retried from ``restarts`` random configurations inside the limits, keeping the converged
+    solution nearest the seed. A target that is still not reached has ``success=False`` and
+    its remaining error; it is never returned as a solution.
+
+    Parameters
+    ----------
+    robot : Robot
+    T_target : array_like, shape (N, 4, 4) or (4, 4)
+        Target tool poses in the base frame [m].
+    q_seed : array_like, shape (N, n) or (n,)
+        Seed configurations [rad, m]; one seed is used for every target.
+    tol_pos, tol_rot : float
+        Convergence tolerances [m], [rad].
+    max_iter : int
+        Newton iterations per start.
+    restarts : int
+        Random restarts for targets the seed does not reach.
+    sequential : bool
+        Solve targets one after another, seeding each with the previous solution, so a
+        sequence of nearby poses (a fixture's slots) stays on one branch.
+    rng : numpy Generator, int or None
+        Randomness of the restarts.
+    """
+    T_arr = np.asarray(T_target, dtype=np.float64)
+    if T_arr.ndim == 2:
+        T_arr = T_arr[None]
+    if T_arr.ndim != 3 or T_arr.shape[1:] != (4, 4):
+        raise ValueError(f"T_target: expected shape (N, 4, 4), got {T_arr.shape}")
+    if not np.all(np.isfinite(T_arr)):
+        raise ValueError("T_target: every value must be finite")
+    N = T_arr.shape[0]
+    seeds = robot.check_joints(q_seed, "q_seed")
+    if seeds.shape[0] == 1:
+        seeds = np.repeat(seeds, N, axis=0)
+    if seeds.shape[0] != N:
+        raise ValueError(f"q_seed: expected 1 or {N} rows, got {seeds.shape[0]}")
+    gen = np.random.default_rng(rng)
+    kw = dict(tol_pos=tol_pos, tol_rot=tol_rot, max_iter=max_iter, length_scale=1.0)
+    pr = _prepare(robot)
+    if sequential:
+        parts = []
+        prev = seeds[0]
+        for k in range(N):
+            res = _ik_with_restarts(robot, pr, T_arr[k : k + 1], prev[None], gen, restarts, kw)
+            parts.append(res)
+            if res.success[0]:
+                prev = res.q[0]
+        return IKResult(*(np.concatenate([getattr(r, f) for r in parts]) for f in _IK_FIELDS))
+    return _ik_with_restarts(robot, pr, T_arr, seeds, gen, restarts, kw)
+
+
+_IK_FIELDS = ("q", "success", "position_error", "rotation_error", "iterations", "restarts")
+
+
+def _ik_with_restarts(
+    robot: Robot,
+    pr: _Prepared,
+    T_arr: Array,
+    seeds: Array,
+    gen: np.random.Generator,
+    restarts: int,
+    kw: dict[str, float],
+) -> IKResult:
+    tol_pos, tol_rot = kw["tol_pos"], kw["tol_rot"]
+    q, ep, er, it = _solve_batch(
+        robot, pr, T_arr, seeds.copy(), tol_pos=tol_pos, tol_rot=tol_rot,
+        max_iter=int(kw["max_iter"]), length_scale=kw["length_scale"],
+    )  # fmt: skip
+    ok = (ep < tol_pos * 10) & (er < tol_rot * 10)
+    n_restart = np.zeros(T_arr.shape[0], dtype=np.int64)
+    failed = np.nonzero(~ok)[0]
+    if failed.size and restarts > 0:
+        lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+        span_lo = np.maximum(lo, -np.pi * robot.revolute - 10.0 * ~robot.revolute)
+        span_hi = np.minimum(hi, np.pi * robot.revolute + 10.0 * ~robot.revolute)
+        R = restarts
+        starts = gen.uniform(span_lo, span_hi, size=(failed.size, R, robot.n_joints))
+        qs, eps, ers, its = _solve_batch(
+            robot, pr, np.repeat(T_arr[failed], R, axis=0), starts.reshape(-1, robot.n_joints),
+            tol_pos=tol_pos, tol_rot=tol_rot, max_iter=int(kw["max_iter"]),
+            length_scale=kw["length_scale"],
+        )  # fmt: skip
+        qs = qs.reshape(failed.size, R, -1)
+        conv = ((eps < tol_pos * 10) & (ers < tol_rot * 10)).reshape(failed.size, R)
+        dist = np.linalg.norm(qs - seeds[failed][:, None, :], axis=2)
+        dist = np.where(conv, dist, np.inf)
+        best = np.argmin(dist, axis=1)
+        for j, k in enumerate(failed):
+            b = best[j]
+            n_restart[k] = R
+            if conv[j, b]:
+                q[k] = qs[j, b]
+                ep[k] = eps.reshape(failed.size, R)[j, b]
+                er[k] = ers.reshape(failed.size, R)[j, b]
+                it[k] += its.reshape(failed.size, R)[j].sum()
+                ok[k] = True
+    ok &= robot.within_limits(q, tol=1e-9)
+    return IKResult(q=q, success=ok, position_error=ep, rotation_error=er, iterations=it,
+                    restarts=n_restart)  # fmt: skip
+
+
+def same_branch(robot: Robot, q_a: ArrayLike, q_b: ArrayLike, *, steps: int = 64) -> bool:
+    """True when the straight joint-space path from ``q_a`` to ``q_b`` crosses no singularity.
+
+    Two inverse-kinematics solutions are on the same branch when they are connected without
+    passing through a singular configuration; along the sampled path the determinant of the
+    (square) joint Jacobian keeps its sign. Only for arms with 6 joints.
+    """
+    qa = robot.check_joints(q_a, "q_a")[0]
+    qb = robot.check_joints(q_b, "q_b")[0]
+    if robot.n_joints != 6:
+        raise ValueError(f"same_branch: needs a 6-joint arm, got {robot.n_joints} joints")
+    t = np.linspace(0.0, 1.0, steps + 1)[:, None]
+    path = qa[None] + t * (qb - qa)[None]
+    _, J = _fk_and_joint_jacobian(robot, _prepare(robot), np.ascontiguousarray(path))
+    det = np.linalg.det(J)
+    return bool(np.all(det > 0) or np.all(det < 0))

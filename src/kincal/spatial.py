@@ -1,0 +1,234 @@
+"""Rotations and rigid transforms, batch-first.
+
+Conventions (see ``docs/conventions.md``):
+
+* ``rpy_zyx = (roll, pitch, yaw)`` means ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``, the paper's
+  RPY/zyx (Table 2).
+* quaternions are scalar-first, ``quat_wxyz``.
+* the pose error of paper eq. 15-16 is ``(p_meas - p_model, log(R_meas @ R_model.T))``, a spatial
+  (base-frame) rotation vector; the paper's first-order skew form is ``method="skew"``.
+
+All functions take arrays with any leading batch shape and return float64 arrays.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "exp_so3",
+    "invert_transform",
+    "log_so3",
+    "matrix_from_quat_wxyz",
+    "matrix_from_rpy_zyx",
+    "pose_error",
+    "quat_wxyz_from_matrix",
+    "right_jacobian_inv_so3",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rpy_zyx_from_matrix",
+    "skew",
+    "transform_from_rotation_translation",
+    "transform_from_xyz_rpy",
+    "vee",
+    "xyz_rpy_from_transform",
+]
+
+Array = NDArray[np.float64]
+
+
+def _as_vectors(x: ArrayLike, name: str, size: int = 3) -> Array:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        raise ValueError(f"{name}: expected shape (..., {size}), got {arr.shape}")
+    return arr
+
+
+def _as_matrices(x: ArrayLike, name: str, size: int) -> Array:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim < 2 or arr.shape[-2:] != (size, size):
+        raise ValueError(f"{name}: expected shape (..., {size}, {size}), got {arr.shape}")
+    return arr
+
+
+def skew(v: ArrayLike) -> Array:
+    """Skew-symmetric matrices ``S(v)`` with ``S(v) @ w == cross(v, w)``; shape (..., 3, 3)."""
+    v = _as_vectors(v, "v")
+    S = np.zeros((*v.shape[:-1], 3, 3))
+    S[..., 0, 1] = -v[..., 2]
+    S[..., 0, 2] = v[..., 1]
+    S[..., 1, 0] = v[..., 2]
+    S[..., 1, 2] = -v[..., 0]
+    S[..., 2, 0] = -v[..., 1]
+    S[..., 2, 1] = v[..., 0]
+    return S
+
+
+def vee(S: ArrayLike) -> Array:
+    """Vector of the skew-symmetric part of ``S``: ``vee(skew(v)) == v``; shape (..., 3)."""
+    S = _as_matrices(S, "S", 3)
+    return 0.5 * np.stack(
+        [S[..., 2, 1] - S[..., 1, 2], S[..., 0, 2] - S[..., 2, 0], S[..., 1, 0] - S[..., 0, 1]],
+        axis=-1,
+    )
+
+
+def _elementary(angle: ArrayLike, axis: int) -> Array:
+    a = np.asarray(angle, dtype=np.float64)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((*a.shape, 3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
+
+
+def rot_x(angle: ArrayLike) -> Array:
+    """Rotation matrices about x by ``angle`` [rad]; shape (..., 3, 3)."""
+    return _elementary(angle, 0)
+
+
+def rot_y(angle: ArrayLike) -> Array:
+    """Rotation matrices about y by ``angle`` [rad]; shape (..., 3, 3)."""
+    return _elementary(angle, 1)
+
+
+def rot_z(angle: ArrayLike) -> Array:
+    """Rotation matrices about z by ``angle`` [rad]; shape (..., 3, 3)."""
+    return _elementary(angle, 2)
+
+
+def exp_so3(phi: ArrayLike) -> Array:
+    """Rotation matrices ``exp(S(phi))`` of rotation vectors ``phi`` [rad]; shape (..., 3, 3)."""
+    phi = _as_vectors(phi, "phi")
+    flat = phi.reshape(-1, 3)
+    return Rotation.from_rotvec(flat).as_matrix().reshape(*phi.shape[:-1], 3, 3)
+
+
+def log_so3(R: ArrayLike) -> Array:
+    """Rotation vectors [rad] of rotation matrices, exact for angles up to pi; shape (..., 3)."""
+    R = _as_matrices(R, "R", 3)
+    flat = R.reshape(-1, 3, 3)
+    return Rotation.from_matrix(flat).as_rotvec().reshape(*R.shape[:-2], 3)
+
+
+def right_jacobian_inv_so3(phi: ArrayLike) -> Array:
+    """Inverse of the right Jacobian of SO(3) at ``phi``; shape (..., 3, 3).
+
+    ``log(exp(phi) @ exp(d)) = phi + Jr^-1(phi) @ d`` to first order in ``d``.
+    """
+    phi = _as_vectors(phi, "phi")
+    theta = np.linalg.norm(phi, axis=-1)
+    S = skew(phi)
+    small = theta < 1e-6
+    th = np.where(small, 1.0, theta)
+    coef = np.where(
+        small,
+        1.0 / 12.0 + theta**2 / 720.0,
+        (1.0 / th**2) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(np.where(small, 1.0, th))),
+    )
+    eye = np.broadcast_to(np.eye(3), S.shape)
+    return eye + 0.5 * S + coef[..., None, None] * (S @ S)
+
+
+def matrix_from_rpy_zyx(rpy: ArrayLike) -> Array:
+    """Rotation matrices ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``(roll, pitch, yaw)`` [rad]."""
+    rpy = _as_vectors(rpy, "rpy")
+    return rot_z(rpy[..., 2]) @ rot_y(rpy[..., 1]) @ rot_x(rpy[..., 0])
+
+
+def rpy_zyx_from_matrix(R: ArrayLike) -> Array:
+    """``(roll, pitch, yaw)`` [rad] with ``R = Rz(yaw) Ry(pitch) Rx(roll)``, pitch in [-pi/2, pi/2].
+
+    At pitch = +-pi/2 (gimbal lock) roll is set to 0 and yaw carries the rotation.
+    """
+    R = _as_matrices(R, "R", 3)
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    cp = np.sqrt(R[..., 2, 1] ** 2 + R[..., 2, 2] ** 2)
+    locked = cp < 1e-12
+    roll = np.where(locked, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
+    yaw = np.where(
+        locked,
+        np.arctan2(-R[..., 0, 1], R[..., 1, 1]),
+        np.arctan2(R[..., 1, 0], R[..., 0, 0]),
+    )
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> Array:
+    """Rotation matrices from unit quaternions ``(w, x, y, z)``; they are normalised first."""
+    q = _as_vectors(quat_wxyz, "quat_wxyz", 4)
+    flat = q.reshape(-1, 4)
+    xyzw = flat[:, [1, 2, 3, 0]]
+    return Rotation.from_quat(xyzw).as_matrix().reshape(*q.shape[:-1], 3, 3)
+
+
+def quat_wxyz_from_matrix(R: ArrayLike) -> Array:
+    """Unit quaternions ``(w, x, y, z)`` with ``w >= 0`` of rotation matrices."""
+    R = _as_matrices(R, "R", 3)
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    wxyz = xyzw[:, [3, 0, 1, 2]]
+    wxyz *= np.where(wxyz[:, :1] < 0.0, -1.0, 1.0)
+    return wxyz.reshape(*R.shape[:-2], 4)
+
+
+def transform_from_rotation_translation(R: ArrayLike, p: ArrayLike) -> Array:
+    """Homogeneous transforms (..., 4, 4) from rotations (..., 3, 3) and translations (..., 3)."""
+    R = _as_matrices(R, "R", 3)
+    p = _as_vectors(p, "p")
+    shape = np.broadcast_shapes(R.shape[:-2], p.shape[:-1])
+    T = np.zeros((*shape, 4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = p
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def transform_from_xyz_rpy(xyz: ArrayLike, rpy: ArrayLike) -> Array:
+    """Transforms ``Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)``; xyz [m], rpy [rad]."""
+    return transform_from_rotation_translation(matrix_from_rpy_zyx(rpy), xyz)
+
+
+def xyz_rpy_from_transform(T: ArrayLike) -> tuple[Array, Array]:
+    """Translation [m] and ``rpy_zyx`` [rad] of transforms (..., 4, 4)."""
+    T = _as_matrices(T, "T", 4)
+    return T[..., :3, 3].copy(), rpy_zyx_from_matrix(T[..., :3, :3])
+
+
+def invert_transform(T: ArrayLike) -> Array:
+    """Inverse of rigid transforms (..., 4, 4), using the transpose of the rotation."""
+    T = _as_matrices(T, "T", 4)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    return transform_from_rotation_translation(Rt, -(Rt @ T[..., :3, 3:4])[..., 0])
+
+
+def pose_error(
+    T_meas: ArrayLike, T_model: ArrayLike, *, method: Literal["log", "skew"] = "log"
+) -> Array:
+    """Pose error of paper eq. 15-16, ``(dp, dphi)``, shape (..., 6) [m, rad].
+
+    ``dp = p_meas - p_model`` (eq. 15). With ``method="log"`` (default)
+    ``dphi = log(R_meas @ R_model.T)``, the exact rotation vector taking the model's orientation
+    to the measured one in the base frame. With ``method="skew"`` ``dphi`` is read off the
+    skew-symmetric part of ``(R_meas - R_model) @ R_model.T`` (eq. 16), which agrees with the
+    log map to second order in the error.
+    """
+    T_meas = _as_matrices(T_meas, "T_meas", 4)
+    T_model = _as_matrices(T_model, "T_model", 4)
+    dp = T_meas[..., :3, 3] - T_model[..., :3, 3]
+    R_err = T_meas[..., :3, :3] @ np.swapaxes(T_model[..., :3, :3], -1, -2)
+    if method == "log":
+        dphi = log_so3(R_err)
+    elif method == "skew":
+        dphi = vee(R_err - np.eye(3))
+    else:
+        raise ValueError(f"method: expected 'log' or 'skew', got {method!r}")
+    return np.concatenate([dp, dphi], axis=-1)
