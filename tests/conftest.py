@@ -1,0 +1,84 @@
+"""Shared test helpers: random robots and a plain reference implementation of eq. 6-8."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kincal.model import Robot
+from kincal.robots import aria
+from kincal.spatial import rot_x, rot_y, rot_z, transform_from_xyz_rpy
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+REAL_DATA = SHARED / "data" / "real"
+
+
+def reference_fk(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Tool pose of one configuration by explicit 4x4 products of paper eq. 8 (slow, plain)."""
+
+    def trans(x: float, y: float, z: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = [x, y, z]
+        return T
+
+    def rot(R: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = R
+        return T
+
+    T = robot.T_base_0.copy()
+    for i in range(robot.n_joints):
+        theta, d, a, alpha, beta = robot.links[i]
+        if robot.joint_types[i] == "revolute":
+            theta = theta + q[i]
+        else:
+            d = d + q[i]
+        T = T @ rot(rot_z(theta)) @ trans(0, 0, d) @ trans(a, 0, 0) @ rot(rot_x(alpha))
+        T = T @ rot(rot_y(beta))
+    return T @ robot.T_n_tool
+
+
+def random_robot(
+    rng: np.random.Generator, *, beta_max: float = 0.1, prismatic: bool = False
+) -> Robot:
+    """ARIA-like 6-joint robot with random link parameters, |beta| <= beta_max, random base/tool."""
+    nominal = aria()
+    links = nominal.links.copy()
+    links[:, [0, 3]] += rng.uniform(-0.3, 0.3, size=(6, 2))
+    links[:, [1, 2]] += rng.uniform(-0.05, 0.05, size=(6, 2))
+    links[:, 4] = rng.uniform(-beta_max, beta_max, size=6)
+    types = ["revolute"] * 6
+    limits = nominal.limits.copy()
+    if prismatic:
+        types[2] = "prismatic"
+        limits[2] = [-0.2, 0.3]
+    base = np.r_[rng.uniform(-1, 1, 3), rng.uniform(-np.pi, np.pi, 3)]
+    tool = np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-np.pi, np.pi, 3)]
+    return Robot(links=links, joint_types=tuple(types), limits=limits, base=base, tool=tool)  # type: ignore[arg-type]
+
+
+def perturbed_aria(rng: np.random.Generator, *, length: float = 5e-3, angle: float = np.deg2rad(5)) -> Robot:
+    """A virtual ARIA: every identified parameter perturbed uniformly by up to 5 mm / 5 deg."""
+    r = aria()
+    p = r.parameters.copy()
+    mask = r.identify_mask
+    span = np.where(r.is_length, length, angle)
+    p[mask] += rng.uniform(-1, 1, size=mask.sum()) * span[mask]
+    return r.with_parameters(p)
+
+
+def random_joints(robot: Robot, rng: np.random.Generator, N: int) -> np.ndarray:
+    lo = np.maximum(robot.limits[:, 0], -np.pi)
+    hi = np.minimum(robot.limits[:, 1], np.pi)
+    return rng.uniform(lo, hi, size=(N, robot.n_joints))
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+__all__ = ["REAL_DATA", "perturbed_aria", "random_joints", "random_robot", "reference_fk",
+           "transform_from_xyz_rpy"]  # fmt: skip
