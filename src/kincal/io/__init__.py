@@ -1,0 +1,1 @@
+"""Edges to other tools: motion-capture exports and static-pose extraction."""
