@@ -1,0 +1,605 @@
+"""Model files (YAML): exact round trips, units, and one test per kind of bad input.
+
+Every bad input raises :class:`kincal.errors.InputError` (also a ``ValueError``) whose message
+starts with the file name and names the key path (``links[2].d``), as the house style asks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import random_robot
+from kincal.errors import InputError, KincalError
+from kincal.io.model_file import (
+    dumps_robot,
+    load_robot,
+    loads_robot,
+    robot_from_dict,
+    robot_to_dict,
+    save_robot,
+)
+from kincal.model import Robot
+from kincal.robots import aria
+
+ARIA_YAML = Path(__file__).resolve().parents[1] / "src" / "kincal" / "robots" / "aria.yaml"
+
+
+# -- helpers ------------------------------------------------------------------------------
+def _bits(a: np.ndarray) -> np.ndarray:
+    """The IEEE-754 bit patterns of a float64 array (so -0.0 != 0.0 and nothing is rounded)."""
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
+
+
+def assert_robots_identical(a: Robot, b: Robot) -> None:
+    """Every field bitwise equal: parameters, limits, mask, types, names, metadata."""
+    np.testing.assert_array_equal(_bits(a.links), _bits(b.links))
+    np.testing.assert_array_equal(_bits(a.base), _bits(b.base))
+    np.testing.assert_array_equal(_bits(a.tool), _bits(b.tool))
+    np.testing.assert_array_equal(_bits(a.limits), _bits(b.limits))
+    np.testing.assert_array_equal(a.identify_mask, b.identify_mask)
+    assert a.joint_types == b.joint_types
+    assert a.joint_names == b.joint_names
+    assert a.name == b.name
+    assert dict(a.metadata) == dict(b.metadata)
+
+
+def assert_robots_close(a: Robot, b: Robot, atol: float) -> None:
+    """Parameters and limits to ``atol``; everything else exactly."""
+    np.testing.assert_allclose(b.parameters, a.parameters, rtol=0, atol=atol)
+    np.testing.assert_allclose(b.limits, a.limits, rtol=0, atol=atol)
+    np.testing.assert_array_equal(a.identify_mask, b.identify_mask)
+    assert a.joint_types == b.joint_types
+    assert a.joint_names == b.joint_names
+    assert a.name == b.name
+    assert dict(a.metadata) == dict(b.metadata)
+
+
+def rich_random_robot(seed: int) -> Robot:
+    """A random 6-joint robot with a prismatic joint, beta != 0, base/tool, names, metadata."""
+    rng = np.random.default_rng(seed)
+    r = random_robot(rng, beta_max=0.2, prismatic=True)
+    mask = rng.uniform(size=r.n_parameters) < 0.5
+    return dataclasses.replace(
+        r,
+        identify=mask,
+        name="random arm",
+        joint_names=tuple(f"j{i}_{seed}" for i in range(6)),
+        metadata={
+            "source": "test_model_file",
+            "date": "2024-05-01",
+            "calibration": {"rms_mm": 0.123, "poses": [1, 2, 3], "ok": True},
+        },
+    )
+
+
+def aria_dict() -> dict[str, Any]:
+    """The parsed ARIA model file (rad/m), to be edited into bad inputs."""
+    data = yaml.safe_load(ARIA_YAML.read_text(encoding="utf-8"))
+    assert isinstance(data, dict)
+    return data
+
+
+def write(tmp_path: Path, data: Any, name: str = "model.yaml") -> Path:
+    """Write a mapping (dumped with PyYAML) or raw text to ``tmp_path / name``."""
+    path = tmp_path / name
+    text = data if isinstance(data, str) else yaml.safe_dump(data, sort_keys=False)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def load_error(path: Path) -> InputError:
+    """Load ``path``, expecting an InputError that is a ValueError and names the file."""
+    with pytest.raises(InputError) as info:
+        load_robot(path)
+    err = info.value
+    assert isinstance(err, ValueError)
+    assert isinstance(err, KincalError)
+    assert err.file == str(path)
+    assert str(err).startswith(f"{path}")
+    return err
+
+
+# -- round trips --------------------------------------------------------------------------
+def test_aria_file_round_trip_is_bitwise(tmp_path: Path) -> None:
+    """load(aria.yaml) -> save -> load keeps every parameter, limit, name and the mask bitwise."""
+    first = load_robot(ARIA_YAML)
+    path = tmp_path / "aria.yaml"
+    save_robot(first, path)
+    second = load_robot(path)
+    assert_robots_identical(first, second)
+    assert_robots_identical(aria(), second)
+    # and once more: the written file is a fixed point
+    save_robot(second, tmp_path / "again.yaml")
+    assert (tmp_path / "again.yaml").read_text() == path.read_text()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_robot_round_trip_is_bitwise(tmp_path: Path, seed: int) -> None:
+    """A random robot (prismatic joint, beta, base/tool, custom mask, metadata) round-trips
+    through a rad/m file bitwise, names and metadata included."""
+    robot = rich_random_robot(seed)
+    save_robot(robot, tmp_path / "r.yaml")
+    back = load_robot(tmp_path / "r.yaml")
+    assert_robots_identical(robot, back)
+    assert_robots_identical(back, loads_robot(dumps_robot(back)))
+
+
+def test_round_trip_keeps_negative_zero_and_tiny_values(tmp_path: Path) -> None:
+    """-0.0, subnormal-scale and 17-digit values survive the text form bit for bit."""
+    r = aria().with_parameters({"theta1": -0.0, "d2": 5e-324, "a1": 1e-300, "beta3": 0.1 + 0.2})
+    save_robot(r, tmp_path / "r.yaml")
+    back = load_robot(tmp_path / "r.yaml")
+    assert_robots_identical(r, back)
+    assert math.copysign(1.0, back.parameter("theta1")) == -1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_deg_mm_round_trip_within_1e12(tmp_path: Path, seed: int) -> None:
+    """save(degrees=True, mm=True) -> load agrees with the robot to 1e-12 (m, rad)."""
+    for robot in (aria(), rich_random_robot(seed)):
+        path = tmp_path / "r_deg_mm.yaml"
+        save_robot(robot, path, degrees=True, mm=True)
+        data = yaml.safe_load(path.read_text())
+        assert (data["angle_unit"], data["length_unit"]) == ("deg", "mm")
+        back = load_robot(path)
+        assert_robots_close(robot, back, atol=1e-12)
+        # deg/mm file -> load -> save deg/mm -> load: still within 1e-12
+        save_robot(back, path, degrees=True, mm=True)
+        assert_robots_close(robot, load_robot(path), atol=1e-12)
+
+
+def test_deg_mm_file_loaded_then_saved_in_si_is_bitwise(tmp_path: Path) -> None:
+    """A robot read from a deg/mm file round-trips bitwise through a rad/m file."""
+    save_robot(rich_random_robot(7), tmp_path / "mm.yaml", degrees=True, mm=True)
+    from_mm = load_robot(tmp_path / "mm.yaml")
+    save_robot(from_mm, tmp_path / "si.yaml")
+    assert_robots_identical(from_mm, load_robot(tmp_path / "si.yaml"))
+
+
+def test_hand_written_deg_mm_aria_equals_builtin() -> None:
+    """ARIA typed in degrees and millimetres (Table 1: d1 = 205 mm, alpha1 = 90 deg, ...)
+    loads to the built-in SI model."""
+    text = """\
+name: ARIA
+convention: hayati
+angle_unit: deg
+length_unit: mm
+links:
+  - {name: arm_joint_1, theta: 0, d: 205, a: 0, alpha: 90, limits: [-360, 360]}
+  - {name: arm_joint_2, theta: 0, d: 0, a: 410, alpha: 0,
+     limits: [-55.57690612768985, 207.12424293979262]}
+  - {name: arm_joint_3, theta: 90, d: -4.8, a: 30, alpha: 90, limits: [-180, 96.82986737710912]}
+  - {name: arm_joint_4, theta: 0, d: 336, a: 0, alpha: -90, limits: [-360, 360]}
+  - {name: arm_joint_5, theta: 0, d: -49, a: 0, alpha: 90, limits: [-180, 180]}
+  - {name: arm_joint_6, theta: 0, d: 202, a: 0, alpha: 0, limits: [-360, 360]}
+"""
+    r = loads_robot(text, file="aria_deg_mm.yaml")
+    assert_robots_close(aria(), r, atol=1e-12)
+
+
+def test_robot_to_dict_is_plain_yaml_data() -> None:
+    """robot_to_dict gives plain Python floats/strings that robot_from_dict reads back."""
+    robot = rich_random_robot(3)
+    data = robot_to_dict(robot)
+    assert all(type(v) is float for v in data["links"][0].values() if not isinstance(v, str | list))
+    assert_robots_identical(robot, robot_from_dict(data))
+
+
+def test_save_robot_writes_atomically_and_leaves_no_temporary(tmp_path: Path) -> None:
+    """save_robot replaces an existing file in one step and leaves no temporary file behind."""
+    path = tmp_path / "r.yaml"
+    path.write_text("old contents")
+    save_robot(aria(), path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.yaml"]
+    assert_robots_identical(aria(), load_robot(path))
+
+
+# -- number syntax and defaults -----------------------------------------------------------
+def test_scientific_notation_without_dot_loads_as_number() -> None:
+    """``1e-3`` (a string to plain YAML 1.1 / PyYAML) is read as the number 0.001."""
+    assert yaml.safe_load("x: 1e-3") == {"x": "1e-3"}  # why the loader needs its own resolver
+    data = aria_dict()
+    text = yaml.safe_dump(data, sort_keys=False)
+    text = text.replace("d: 0.205", "d: 1e-3").replace("d: 0.336", "d: -2E+2")
+    text = text.replace("xyz: [0, 0, 0]", "xyz: [1e-3, 5e1, 1e0]")
+    text = text.replace("xyz:\n  - 0\n  - 0\n  - 0", "xyz: [1e-3, 5e1, 1e0]")
+    r = loads_robot(text, file="sci.yaml")
+    assert r.parameter("d1") == 0.001
+    assert r.parameter("d4") == -200.0
+    np.testing.assert_array_equal(r.base[:3], [0.001, 50.0, 1.0])
+
+
+def test_scientific_notation_in_limits_and_deg_mm_file() -> None:
+    """Exponents without a dot work inside flow lists and with unit scaling (mm -> m)."""
+    text = """\
+convention: hayati
+angle_unit: rad
+length_unit: mm
+links:
+  - {theta: 0, d: 2e2, a: 1e-3, alpha: 0, type: prismatic, limits: [-1e2, 3E2]}
+"""
+    r = loads_robot(text)
+    assert r.parameter("d1") == pytest.approx(0.2, abs=1e-15)
+    assert r.parameter("a1") == pytest.approx(1e-6, abs=1e-20)
+    np.testing.assert_allclose(r.limits, [[-0.1, 0.3]], rtol=0, atol=1e-15)
+
+
+def test_optional_keys_default() -> None:
+    """beta defaults to 0, type to revolute, names to joint<i>, base/tool to identity,
+    identify to the default mask and name to 'robot'."""
+    text = """\
+convention: hayati
+angle_unit: rad
+length_unit: m
+links:
+  - {theta: 0, d: 0.1, a: 0.2, alpha: 0, limits: [-1, 1]}
+  - {theta: 0, d: 0.0, a: 0.3, alpha: 0, limits: [-2, 2]}
+"""
+    r = loads_robot(text)
+    assert r.name == "robot"
+    assert r.joint_types == ("revolute", "revolute")
+    assert r.joint_names == ("joint1", "joint2")
+    np.testing.assert_array_equal(r.links[:, 4], 0.0)
+    np.testing.assert_array_equal(r.base, 0.0)
+    np.testing.assert_array_equal(r.tool, 0.0)
+    assert r.identified_names == ("theta1", "a1", "alpha1", "beta1", "theta2", "d2", "a2", "alpha2")
+    explicit = loads_robot(text + "identify: default\n")
+    np.testing.assert_array_equal(explicit.identify_mask, r.identify_mask)
+
+
+def test_description_is_kept_in_metadata() -> None:
+    """A top-level ``description`` is kept (as metadata) through a round trip."""
+    text = ARIA_YAML.read_text() + "description: ARIA on the calibration bench\n"
+    r = loads_robot(text)
+    assert r.metadata["description"] == "ARIA on the calibration bench"
+    assert loads_robot(dumps_robot(r)).metadata == r.metadata
+
+
+def test_empty_identify_list_means_nothing_identified() -> None:
+    """``identify: []`` gives an all-False mask (not the default), and it round-trips."""
+    data = aria_dict()
+    data["identify"] = []
+    r = robot_from_dict(data)
+    assert not r.identify_mask.any()
+    assert not loads_robot(dumps_robot(r)).identify_mask.any()
+
+
+# -- bad input: missing required keys ----------------------------------------------------
+def _drop_top(key: str) -> Any:
+    def edit(d: dict[str, Any]) -> None:
+        del d[key]
+
+    return edit
+
+
+def _drop_link(i: int, key: str) -> Any:
+    def edit(d: dict[str, Any]) -> None:
+        del d["links"][i][key]
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (_drop_top("convention"), "convention"),
+        (_drop_top("angle_unit"), "angle_unit"),
+        (_drop_top("length_unit"), "length_unit"),
+        (_drop_top("links"), "links"),
+        (_drop_link(2, "d"), "links[2].d"),
+        (_drop_link(0, "theta"), "links[0].theta"),
+        (_drop_link(1, "a"), "links[1].a"),
+        (_drop_link(5, "alpha"), "links[5].alpha"),
+        (_drop_link(4, "limits"), "links[4].limits"),
+    ],
+    ids=lambda v: v if isinstance(v, str) else "",
+)
+def test_missing_required_key(tmp_path: Path, edit: Any, key: str) -> None:
+    """A missing required key is reported with its key path."""
+    data = aria_dict()
+    edit(data)
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == key
+    assert str(err) == f"{path}, {key}: required key is missing"
+
+
+# -- bad input: wrong types and values ---------------------------------------------------
+def test_wrong_type_link_parameter(tmp_path: Path) -> None:
+    """``links[2].d: abc`` -> ``<file>, links[2].d: expected a number, got 'abc'``."""
+    data = aria_dict()
+    data["links"][2]["d"] = "abc"
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "links[2].d"
+    assert str(err) == f"{path}, links[2].d: expected a number, got 'abc'"
+
+
+def test_wrong_type_boolean_is_not_a_number(tmp_path: Path) -> None:
+    """YAML ``true`` is not accepted as a number (bool is an int in Python)."""
+    data = aria_dict()
+    data["links"][1]["a"] = True
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[1].a"
+    assert "expected a number, got bool True" in str(err)
+
+
+def test_wrong_type_null_value(tmp_path: Path) -> None:
+    """An empty value (null) names the key and says it got nothing."""
+    path = write(tmp_path, ARIA_YAML.read_text().replace("a: 0.41,", "a: ,"))
+    err = load_error(path)
+    assert err.key == "links[1].a"
+    assert "expected a number, got nothing (null)" in str(err)
+
+
+def test_wrong_type_limit_entry(tmp_path: Path) -> None:
+    """A non-number inside limits names the list element: ``links[3].limits[1]``."""
+    data = aria_dict()
+    data["links"][3]["limits"] = [-1.0, "big"]
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[3].limits[1]"
+    assert "expected a number, got 'big'" in str(err)
+
+
+def test_wrong_length_limits(tmp_path: Path) -> None:
+    """limits must be a list of exactly 2 numbers."""
+    data = aria_dict()
+    data["links"][0]["limits"] = [-1.0, 0.0, 1.0]
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[0].limits"
+    assert "expected a list of 2 numbers" in str(err)
+
+
+def test_wrong_type_base_xyz(tmp_path: Path) -> None:
+    """base.xyz entries are numbers; the element is named (``base.xyz[1]``)."""
+    data = aria_dict()
+    data["base"] = {"xyz": [0.0, "x", 0.0], "rpy": [0, 0, 0]}
+    err = load_error(write(tmp_path, data))
+    assert err.key == "base.xyz[1]"
+
+
+def test_wrong_type_name(tmp_path: Path) -> None:
+    """The robot name must be a string."""
+    data = aria_dict()
+    data["name"] = 5
+    err = load_error(write(tmp_path, data))
+    assert err.key == "name"
+    assert "expected a string, got int 5" in str(err)
+
+
+def test_unknown_parameter_in_identify(tmp_path: Path) -> None:
+    """An unknown name in identify is reported by its list index: ``identify[3]``."""
+    data = aria_dict()
+    data["identify"] = ["theta1", "d1", "a1", "gamma1", "alpha1"]
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "identify[3]"
+    assert str(err).startswith(f"{path}, identify[3]: unknown parameter 'gamma1'; expected")
+    assert "beta6" in str(err)  # the message shows the valid range of names
+
+
+def test_identify_parameter_of_a_missing_link(tmp_path: Path) -> None:
+    """``theta7`` on a 6-joint arm is an unknown parameter."""
+    data = aria_dict()
+    data["identify"] = ["theta7"]
+    assert load_error(write(tmp_path, data)).key == "identify[0]"
+
+
+def test_identify_not_a_list(tmp_path: Path) -> None:
+    """identify is a list of names or the word 'default'."""
+    data = aria_dict()
+    data["identify"] = "all"
+    err = load_error(write(tmp_path, data))
+    assert err.key == "identify"
+    assert "expected a list of parameter names or 'default', got 'all'" in str(err)
+
+
+@pytest.mark.parametrize("literal", [".nan", ".NaN", ".inf", "-.inf", "1e400"])
+def test_non_finite_number(tmp_path: Path, literal: str) -> None:
+    """.nan, +-.inf and overflowing literals are rejected with the key path."""
+    text = ARIA_YAML.read_text().replace("d: -0.0048,", f"d: {literal},")
+    path = write(tmp_path, text)
+    err = load_error(path)
+    assert err.key == "links[2].d"
+    assert f"{path}, links[2].d: expected a finite number, got " in str(err)
+
+
+def test_non_finite_limit(tmp_path: Path) -> None:
+    """A non-finite joint limit names the element."""
+    text = ARIA_YAML.read_text().replace("limits: [-0.97, 3.615]", "limits: [-.inf, 3.615]")
+    err = load_error(write(tmp_path, text))
+    assert err.key == "links[1].limits[0]"
+    assert "finite" in str(err)
+
+
+def test_limits_lower_above_upper(tmp_path: Path) -> None:
+    """Lower > upper joint limit is reported for that link, with both values."""
+    data = aria_dict()
+    data["links"][3]["limits"] = [1.5, -1.5]
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "links[3].limits"
+    assert str(err) == f"{path}, links[3].limits: lower limit 1.5 > upper limit -1.5"
+
+
+def test_unknown_top_level_key(tmp_path: Path) -> None:
+    """A misspelt top-level key (``lenght_unit``) is named, with the keys that are known."""
+    data = aria_dict()
+    data["lenght_unit"] = "m"
+    err = load_error(write(tmp_path, data))
+    assert err.key == "lenght_unit"
+    assert "unknown key; expected one of angle_unit, base" in str(err)
+
+
+def test_unknown_link_key(tmp_path: Path) -> None:
+    """A misspelt link key is named with its link index."""
+    data = aria_dict()
+    data["links"][4]["alhpa"] = 0.0
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[4].alhpa"
+    assert "unknown key" in str(err)
+
+
+def test_unknown_base_key(tmp_path: Path) -> None:
+    """base/tool accept only xyz and rpy."""
+    data = aria_dict()
+    data["tool"] = {"xyz": [0, 0, 0], "quat": [1, 0, 0, 0]}
+    err = load_error(write(tmp_path, data))
+    assert err.key == "tool.quat"
+
+
+def test_bad_convention(tmp_path: Path) -> None:
+    """Only the Hayati/mDH convention (paper eq. 8) is accepted."""
+    data = aria_dict()
+    data["convention"] = "dh"
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "convention"
+    assert str(err) == f"{path}, convention: expected one of hayati, got 'dh'"
+
+
+def test_bad_angle_unit(tmp_path: Path) -> None:
+    """angle_unit is rad or deg."""
+    data = aria_dict()
+    data["angle_unit"] = "grad"
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "angle_unit"
+    assert str(err) == f"{path}, angle_unit: expected one of rad, deg, got 'grad'"
+
+
+def test_bad_length_unit(tmp_path: Path) -> None:
+    """length_unit is m or mm."""
+    data = aria_dict()
+    data["length_unit"] = "inch"
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "length_unit"
+    assert str(err) == f"{path}, length_unit: expected one of m, mm, got 'inch'"
+
+
+def test_bad_joint_type(tmp_path: Path) -> None:
+    """A joint type other than revolute/prismatic is named."""
+    data = aria_dict()
+    data["links"][0]["type"] = "spherical"
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[0].type"
+
+
+def test_duplicate_joint_names(tmp_path: Path) -> None:
+    """Joint names must be distinct."""
+    data = aria_dict()
+    data["links"][1]["name"] = data["links"][0]["name"]
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links"
+    assert "distinct" in str(err)
+
+
+def test_top_level_not_a_mapping(tmp_path: Path) -> None:
+    """A YAML list at the top level is not a model."""
+    path = write(tmp_path, "- 1\n- 2\n")
+    err = load_error(path)
+    assert err.key == "(top level)"
+    assert str(err) == f"{path}, (top level): expected a mapping, got list [1, 2]"
+
+
+def test_empty_file_not_a_mapping(tmp_path: Path) -> None:
+    """An empty file is reported as a missing mapping, not a crash."""
+    err = load_error(write(tmp_path, ""))
+    assert "expected a mapping, got nothing (null)" in str(err)
+
+
+def test_link_not_a_mapping(tmp_path: Path) -> None:
+    """Each link is a mapping; ``links[1]`` is named."""
+    data = aria_dict()
+    data["links"][1] = [0.0, 0.0, 0.41, 0.0]
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[1]"
+    assert "expected a mapping, got list" in str(err)
+
+
+def test_links_not_a_list(tmp_path: Path) -> None:
+    """links is a non-empty list."""
+    data = aria_dict()
+    data["links"] = []
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links"
+    assert "expected a non-empty list of links" in str(err)
+
+
+def test_base_not_a_mapping(tmp_path: Path) -> None:
+    """base is a mapping with xyz and rpy."""
+    data = aria_dict()
+    data["base"] = [0, 0, 0, 0, 0, 0]
+    assert load_error(write(tmp_path, data)).key == "base"
+
+
+def test_metadata_not_a_mapping(tmp_path: Path) -> None:
+    """metadata is a mapping."""
+    data = aria_dict()
+    data["metadata"] = ["a", "b"]
+    assert load_error(write(tmp_path, data)).key == "metadata"
+
+
+def test_invalid_yaml_syntax_reports_line(tmp_path: Path) -> None:
+    """A YAML syntax error gives the 1-based line of the problem."""
+    lines = ARIA_YAML.read_text().splitlines()
+    idx = next(i for i, ln in enumerate(lines) if ln.startswith("angle_unit"))
+    lines[idx] = "angle_unit: rad\n  length_unit: m"  # a mapping value where none is allowed
+    path = write(tmp_path, "\n".join(lines) + "\n")
+    err = load_error(path)
+    assert err.line == idx + 2
+    assert str(err).startswith(f"{path}, line {idx + 2}: not valid YAML")
+
+
+def test_invalid_yaml_unclosed_flow_list(tmp_path: Path) -> None:
+    """An unclosed ``[`` is a syntax error with a line number."""
+    path = write(tmp_path, "convention: hayati\nlinks: [\n  {d: 1}\n")
+    err = load_error(path)
+    assert err.line is not None
+    assert "not valid YAML" in str(err)
+
+
+def test_python_tags_are_refused(tmp_path: Path) -> None:
+    """The loader is safe: a python/object tag is an input error, never executed."""
+    err = load_error(write(tmp_path, "name: !!python/object/apply:os.getcwd []\n"))
+    assert "not valid YAML" in str(err)
+    assert err.line == 1
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    """A file that does not exist is an InputError naming it."""
+    path = tmp_path / "nope.yaml"
+    err = load_error(path)
+    assert "cannot read model file" in str(err)
+
+
+def test_directory_instead_of_file(tmp_path: Path) -> None:
+    """A directory is not readable as a model file."""
+    err = load_error(tmp_path)
+    assert "cannot read model file" in str(err)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="core bug: load_robot lets UnicodeDecodeError escape (io/model_file.py:274)",
+)
+def test_non_utf8_file(tmp_path: Path) -> None:
+    """A file that is not UTF-8 text is an InputError naming the file."""
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\xff\xfe\x00name: ARIA\n")
+    load_error(path)
+
+
+def test_loads_robot_without_file_has_no_file_prefix() -> None:
+    """Parsing text without a file name gives the key path first."""
+    with pytest.raises(InputError, match=r"^convention: required key is missing$") as info:
+        loads_robot("angle_unit: rad\nlength_unit: m\nlinks: []\n")
+    assert info.value.file is None
