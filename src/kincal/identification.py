@@ -1,0 +1,763 @@
+"""Identification of kinematic parameters (paper sec. 3.3, 4.1.3): OLS, OPT1, OPT2.
+
+The residual of pose ``k`` is the weighted pose error of eq. 15-16,
+``r_k = (dp_k / sigma_pos, dphi_k / sigma_rot)`` (position rows only for position-only data),
+and the cost is eq. 19, ``E = sum_k |r_k|^2``. Three solvers minimise it over the parameters in
+the robot's identify mask:
+
+* ``"ols"``: Gauss-Newton whose step is a minimum-norm least-squares solve (SVD), as Matlab's
+  ``lsqminnorm`` in the paper's custom algorithm;
+* ``"opt1"``: a bounded optimiser (``scipy.optimize.minimize``, trust-constr) with prior
+  intervals per parameter (default nominal +- 10 mm / +- 10 deg), as the paper's ``fmincon``;
+* ``"opt2"``: Levenberg-Marquardt (MINPACK through ``scipy.optimize.least_squares``), as
+  ``lsqnonlin``.
+
+Before solving, the column-scaled Jacobian at the start is analysed
+(:func:`analyze_identifiability`); a structural rank deficiency raises
+:class:`~kincal.errors.IdentifiabilityError` naming the parameters and the combination that is
+identifiable, unless ``drop_unidentifiable=True``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize, stats
+from scipy.spatial.transform import Rotation
+
+from kincal.dataset import Dataset
+from kincal.errors import IdentifiabilityError
+from kincal.jacobian import identification_jacobian
+from kincal.kinematics import forward_kinematics, link_frames
+from kincal.model import Robot
+from kincal.registration import register_points
+from kincal.spatial import pose_error, right_jacobian_inv_so3, rpy_zyx_from_matrix
+
+__all__ = [
+    "CONDITION_WARNING",
+    "METHODS",
+    "RANK_RTOL",
+    "CalibrationResult",
+    "Identifiability",
+    "analyze_identifiability",
+    "error_summary",
+    "identify",
+    "initial_frames",
+]
+
+Array = NDArray[np.float64]
+Method = Literal["ols", "opt1", "opt2"]
+METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
+
+#: relative singular value (column-normalised Jacobian) below which a direction is unidentifiable
+RANK_RTOL = 1e-8
+#: column-normalised condition number above which the result carries a conditioning warning
+CONDITION_WARNING = 1e3
+#: a parameter pair whose estimates correlate beyond this is listed
+CORRELATION_WARNING = 0.95
+
+
+# ----------------------------------------------------------------------------------------
+# the weighted problem
+class _Problem:
+    def __init__(
+        self,
+        robot: Robot,
+        data: Dataset,
+        sigma_pos: float,
+        sigma_rot: float,
+        row_weights: Array | None = None,
+    ) -> None:
+        if data.n_joints != robot.n_joints:
+            raise ValueError(
+                f"dataset has {data.n_joints} joints, the model {robot.name!r} {robot.n_joints}"
+            )
+        if not (sigma_pos > 0 and sigma_rot > 0):
+            raise ValueError(f"sigma_pos, sigma_rot: expected > 0, got {sigma_pos}, {sigma_rot}")
+        self.robot = robot
+        self.data = data
+        self.mask = robot.identify_mask.copy()
+        self.full0 = robot.parameters
+        self.names = robot.identified_names
+        self.rows = 6 if data.has_orientation else 3
+        self.w = np.array([1 / sigma_pos] * 3 + [1 / sigma_rot] * 3)[: self.rows]
+        N = len(data)
+        self.row_w = np.ones(N) if row_weights is None else np.asarray(row_weights, dtype=float)
+
+    def model(self, x: Array) -> Robot:
+        p = self.full0.copy()
+        p[self.mask] = x
+        return self.robot.with_parameters(p)
+
+    def errors(self, x: Array) -> Array:
+        """Unweighted pose errors (N, 6) [m, rad]."""
+        return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+
+    def residuals(self, x: Array) -> Array:
+        e = self.errors(x)[:, : self.rows]
+        return (e * self.w * np.sqrt(self.row_w)[:, None]).ravel()
+
+    def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
+        robot = self.model(x)
+        T = forward_kinematics(robot, self.data.q)
+        e = pose_error(self.data.T, T)
+        J = identification_jacobian(robot, self.data.q)  # (N, 6, P)
+        dr = -J
+        if self.rows == 6:
+            dr[:, 3:, :] = -right_jacobian_inv_so3(e[:, 3:]) @ J[:, 3:, :]
+        sw = np.sqrt(self.row_w)[:, None]
+        r = (e[:, : self.rows] * self.w * sw).ravel()
+        Jr = (dr[:, : self.rows, :] * (self.w[None, :, None] * sw[:, :, None])).reshape(r.size, -1)
+        return r, Jr
+
+
+# ----------------------------------------------------------------------------------------
+# identifiability
+@dataclass(frozen=True)
+class Identifiability:
+    """Rank analysis of the column-normalised, weighted identification Jacobian.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameters analysed.
+    singular_values : ndarray
+        Of the column-normalised Jacobian, descending.
+    rank : int
+    condition_number : float
+        ``s_max / s_min`` of the column-normalised Jacobian (inf when rank deficient).
+    unidentifiable : tuple of str
+        Parameters to drop for a full-rank problem (a greedy choice in vector order: the later
+        parameter of a redundant group is dropped).
+    combinations : tuple of str
+        For each dropped parameter, what the data do determine, e.g. ``only d2 + d3 is
+        identifiable``.
+    weakest_direction : str
+        The parameter combination of the smallest singular value.
+    """
+
+    names: tuple[str, ...]
+    singular_values: Array
+    rank: int
+    condition_number: float
+    unidentifiable: tuple[str, ...]
+    combinations: tuple[str, ...]
+    weakest_direction: str
+    null_vectors: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def deficient(self) -> bool:
+        """True when some parameter (combination) is structurally unidentifiable."""
+        return bool(self.unidentifiable)
+
+    @property
+    def poorly_conditioned(self) -> bool:
+        """True when the condition number exceeds :data:`CONDITION_WARNING`."""
+        return bool(self.condition_number > CONDITION_WARNING)
+
+    def message(self) -> str:
+        """Human-readable summary."""
+        if self.deficient:
+            return (
+                f"{len(self.unidentifiable)} parameter(s) not identifiable from these data "
+                f"(rank {self.rank} of {len(self.names)}): " + "; ".join(self.combinations)
+            )
+        return (
+            f"all {len(self.names)} parameters identifiable; condition number "
+            f"{self.condition_number:.3g}; weakest direction {self.weakest_direction}"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "rank": self.rank,
+            "n_parameters": len(self.names),
+            "condition_number": _finite_or_none(self.condition_number),
+            "unidentifiable": list(self.unidentifiable),
+            "combinations": list(self.combinations),
+            "weakest_direction": self.weakest_direction,
+            "singular_values": [float(s) for s in self.singular_values],
+        }
+
+
+def error_summary(errors: Array, has_orientation: bool = True) -> dict[str, Any]:
+    """Per-pose position [m] and orientation [rad] error norms: mean, RMS, P95, max."""
+    out: dict[str, Any] = {}
+    parts = [("position_m", errors[:, :3])]
+    if has_orientation:
+        parts.append(("orientation_rad", errors[:, 3:]))
+    for key, e in parts:
+        nrm = np.linalg.norm(e, axis=1)
+        out[key] = {
+            "mean": float(np.mean(nrm)),
+            "rms": float(np.sqrt(np.mean(nrm**2))),
+            "p95": float(np.percentile(nrm, 95)),
+            "max": float(np.max(nrm)),
+        }
+    return out
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _format_combination(terms: dict[str, float], digits: int = 3, *, by_size: bool = True) -> str:
+    parts = []
+    items = sorted(terms.items(), key=lambda t: -abs(t[1])) if by_size else list(terms.items())
+    for k, (name, c) in enumerate(items):
+        sign = "-" if c < 0 else "+"
+        mag = abs(c)
+        coef = "" if abs(mag - 1.0) < 1e-6 else f"{mag:.{digits}g} "
+        if k == 0:
+            parts.append(f"{'-' if c < 0 else ''}{coef}{name}")
+        else:
+            parts.append(f"{sign} {coef}{name}")
+    return " ".join(parts)
+
+
+def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) -> Identifiability:
+    norms = np.linalg.norm(J, axis=0)
+    zero = norms <= 1e-300
+    scale = np.where(zero, 1.0, norms)
+    Js = J / scale
+    s = np.linalg.svd(Js, compute_uv=False)
+    smax = s[0] if s.size else 1.0
+    # greedy rank-revealing pass in vector order
+    kept: list[int] = []
+    dropped: list[int] = []
+    Q = np.zeros((Js.shape[0], 0))
+    for j in range(Js.shape[1]):
+        col = Js[:, j]
+        res = col - Q @ (Q.T @ col)
+        res = res - Q @ (Q.T @ res)
+        if np.linalg.norm(res) <= max(rtol * smax, 1e-12) * 10:
+            dropped.append(j)
+        else:
+            kept.append(j)
+            Q = np.column_stack([Q, res / np.linalg.norm(res)])
+    combos: list[str] = []
+    nulls: dict[str, dict[str, float]] = {}
+    for d in dropped:
+        if zero[d]:
+            combos.append(f"{names[d]} has no effect on any measurement")
+            nulls[names[d]] = {names[d]: 1.0}
+            continue
+        coef, *_ = np.linalg.lstsq(J[:, kept], J[:, d], rcond=None)
+        partners = {
+            names[kept[i]]: float(c)
+            for i, c in enumerate(coef)
+            if abs(c) * norms[kept[i]] > 1e-6 * norms[d]
+        }
+        nulls[names[d]] = {names[d]: 1.0, **{k: -v for k, v in partners.items()}}
+        if len(partners) == 1:
+            (pj, cj), = partners.items()
+            combos.append(
+                f"{names[d]} and {pj} cannot be separated: only "
+                f"{_format_combination({pj: 1.0, names[d]: cj}, by_size=False)} is identifiable"
+            )
+        else:
+            combos.append(
+                f"{names[d]} is not identifiable: its effect equals that of "
+                f"{_format_combination(partners)}"
+            )
+    rank = len(kept)
+    cond = float(s[0] / s[-1]) if s.size and s[-1] > rtol * smax else float("inf")
+    _, _, Vt = np.linalg.svd(Js, full_matrices=False)
+    v = Vt[-1]
+    top = np.argsort(-np.abs(v))[:4]
+    weakest = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+    return Identifiability(
+        names=names, singular_values=s, rank=rank, condition_number=cond,
+        unidentifiable=tuple(names[d] for d in dropped), combinations=tuple(combos),
+        weakest_direction=f"{weakest} (scaled)", null_vectors=nulls,
+    )  # fmt: skip
+
+
+def analyze_identifiability(
+    robot: Robot,
+    dataset: Dataset,
+    *,
+    sigma_pos: float = 1e-4,
+    sigma_rot: float = np.deg2rad(0.05),
+    rtol: float = RANK_RTOL,
+) -> Identifiability:
+    """Rank and conditioning of the identified parameters at the robot's current values.
+
+    The weighted identification Jacobian of every data row is column-normalised (so metres and
+    radians do not matter) and analysed by SVD and a greedy rank-revealing orthogonalisation.
+    """
+    prob = _Problem(robot, dataset, sigma_pos, sigma_rot)
+    _, J = prob.residuals_and_jacobian(robot.parameters[robot.identify_mask])
+    return _analyze_columns(J, prob.names, rtol)
+
+
+# ----------------------------------------------------------------------------------------
+# closed-form start of unknown base and tool frames
+def _params_from_T(T: Array) -> Array:
+    return np.r_[T[:3, 3], rpy_zyx_from_matrix(T[:3, :3])]
+
+
+def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Robot:
+    """Closed-form estimates of the base and tool frames where the mask identifies them all.
+
+    The base is registered (Kabsch) from model tool positions to measured ones; the tool
+    translation follows by linear least squares and the tool rotation by rotation averaging;
+    the two alternate a few times. Frames not fully in the mask are left as they are.
+    """
+    n = robot.n_joints
+    mask = robot.identify_mask
+    base_all = bool(mask[5 * n : 5 * n + 6].all())
+    tool_t = bool(mask[5 * n + 6 : 5 * n + 9].all())
+    tool_r = bool(mask[5 * n + 9 :].all()) and dataset.has_orientation
+    if not (base_all or tool_t or tool_r):
+        return robot
+    r = robot
+    for _ in range(iterations):
+        if base_all:
+            p_model = forward_kinematics(r, dataset.q)[:, :3, 3]
+            reg = register_points(p_model, dataset.T[:, :3, 3])
+            G = np.eye(4)
+            G[:3, :3] = reg.R
+            G[:3, 3] = reg.t
+            r = r.with_base(_params_from_T(G @ r.T_base_0))
+        F = link_frames(r, dataset.q)[:, -1]  # flange in the base (measurement) frame
+        tool = r.tool.copy()
+        if tool_t:
+            A = F[:, :3, :3].reshape(-1, 3)
+            b = (dataset.T[:, :3, 3] - F[:, :3, 3]).reshape(-1)
+            tool[:3] = np.linalg.lstsq(A, b, rcond=None)[0]
+        if tool_r:
+            Rrel = np.swapaxes(F[:, :3, :3], 1, 2) @ dataset.T[:, :3, :3]
+            tool[3:] = rpy_zyx_from_matrix(Rotation.from_matrix(Rrel).mean().as_matrix())
+        r = r.with_tool(tool)
+        if not base_all:
+            break
+    return r
+
+
+# ----------------------------------------------------------------------------------------
+# result
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """Result of :func:`identify` (like scipy's ``OptimizeResult``, frozen).
+
+    Attributes
+    ----------
+    method : str
+    success : bool
+        True only when the solver converged, the problem has full rank and the first-order
+        optimality check passed.
+    status : str
+        ``"converged"``, ``"max_iterations"``, ``"not_converged"`` or ``"numerical_failure"``.
+    message : str
+    robot : Robot
+        The calibrated model (the nominal one with the identified values).
+    nominal : Robot
+        The starting model.
+    names : tuple of str
+        Identified parameters.
+    x, x0 : ndarray
+        Identified and starting values [m, rad].
+    standard_errors : ndarray
+        From the residual variance and ``(J^T W J)^-1`` [m, rad].
+    covariance, correlation : ndarray, shape (P, P)
+    high_correlations : tuple of (str, str, float)
+        Pairs with ``|rho| > 0.95``.
+    errors_before, errors : ndarray, shape (N, 6)
+        Pose errors of the nominal and of the calibrated model [m, rad].
+    cost_before, cost : float
+        Eq. 19 in weighted units.
+    variance_factor : float
+        ``cost / (m - P)``: about 1 when the declared sigmas are right.
+    identifiability : Identifiability
+    dropped : tuple of str
+        Parameters removed from the mask as unidentifiable (``drop_unidentifiable=True``).
+    outliers : tuple of int
+        Data rows whose residual is far beyond the noise (see :func:`identify`).
+    row_weights : ndarray, shape (N,)
+        Robust weights (all 1 without ``robust=True``).
+    warnings : tuple of str
+    """
+
+    method: str
+    success: bool
+    status: str
+    message: str
+    robot: Robot
+    nominal: Robot
+    names: tuple[str, ...]
+    x: Array
+    x0: Array
+    standard_errors: Array
+    covariance: Array
+    correlation: Array
+    high_correlations: tuple[tuple[str, str, float], ...]
+    errors_before: Array
+    errors: Array
+    cost_before: float
+    cost: float
+    variance_factor: float
+    dof: int
+    iterations: int
+    identifiability: Identifiability
+    dropped: tuple[str, ...]
+    outliers: tuple[int, ...]
+    outlier_labels: tuple[str, ...]
+    row_weights: Array
+    warnings: tuple[str, ...]
+    sigma_pos: float
+    sigma_rot: float
+    elapsed_s: float
+    has_orientation: bool
+
+    def parameter_table(self) -> list[dict[str, Any]]:
+        """One entry per identified parameter: name, nominal, identified, standard error (SI)."""
+        return [
+            {"name": n, "nominal": float(a), "identified": float(b), "standard_error": float(c)}
+            for n, a, b, c in zip(self.names, self.x0, self.x, self.standard_errors, strict=True)
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record (SI units)."""
+        return {
+            "method": self.method,
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "parameters": self.parameter_table(),
+            "dropped": list(self.dropped),
+            "identifiability": self.identifiability.to_dict(),
+            "high_correlations": [list(h) for h in self.high_correlations],
+            "residuals_before": error_summary(self.errors_before, self.has_orientation),
+            "residuals_after": error_summary(self.errors, self.has_orientation),
+            "cost_before": self.cost_before,
+            "cost": self.cost,
+            "variance_factor": self.variance_factor,
+            "dof": self.dof,
+            "iterations": self.iterations,
+            "outlier_rows": list(self.outliers),
+            "outliers": list(self.outlier_labels),
+            "robust_weights": [float(w) for w in self.row_weights],
+            "warnings": list(self.warnings),
+            "sigma_pos_m": self.sigma_pos,
+            "sigma_rot_rad": self.sigma_rot,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+# ----------------------------------------------------------------------------------------
+# solvers
+def _default_bounds(robot: Robot, x0: Array) -> tuple[Array, Array]:
+    is_len = robot.is_length[robot.identify_mask]
+    span = np.where(is_len, 0.010, np.deg2rad(10.0))
+    return x0 - span, x0 + span
+
+
+def _gn_step(r: Array, J: Array, scale: Array) -> Array:
+    dx_s, *_ = np.linalg.lstsq(J / scale, -r, rcond=None)
+    return np.asarray(dx_s / scale)
+
+
+def _solve_ols(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+    x = x0.copy()
+    status = "max_iterations"
+    it = 0
+    for it in range(1, max_iter + 1):
+        r, J = prob.residuals_and_jacobian(x)
+        if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
+            return x, "numerical_failure", it
+        dx = _gn_step(r, J, scale)
+        x = x + dx
+        if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm(x * scale)):
+            status = "converged"
+            break
+    return x, status, it
+
+
+def _solve_opt1(prob: _Problem, x0: Array, scale: Array, bounds, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+    lo, hi = bounds
+    if np.any(x0 < lo) or np.any(x0 > hi):
+        raise ValueError("opt1: the starting values lie outside the bounds")
+    cache: dict[str, Any] = {}
+
+    def evaluate(z: Array) -> tuple[Array, Array]:
+        key = z.tobytes()
+        if cache.get("key") != key:
+            r, J = prob.residuals_and_jacobian(z / scale)
+            cache.update(key=key, r=r, J=J / scale)
+        return cache["r"], cache["J"]
+
+    def fun(z: Array) -> float:
+        r, _ = evaluate(z)
+        return float(r @ r)
+
+    def jac(z: Array) -> Array:
+        r, J = evaluate(z)
+        return np.asarray(2.0 * J.T @ r)
+
+    def hess(z: Array) -> Array:
+        _, J = evaluate(z)
+        return np.asarray(2.0 * J.T @ J)
+
+    res = optimize.minimize(
+        fun, x0 * scale, jac=jac, hess=hess, method="trust-constr",
+        bounds=optimize.Bounds(lo * scale, hi * scale),
+        options={"maxiter": max_iter * 10, "xtol": xtol, "gtol": 1e-12, "verbose": 0},
+    )  # fmt: skip
+    status = "converged" if res.status in (1, 2) else "max_iterations"
+    if not np.all(np.isfinite(res.x)):
+        status = "numerical_failure"
+    return res.x / scale, status, int(res.nit)
+
+
+def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+    cache: dict[str, Any] = {}
+
+    def evaluate(z: Array) -> tuple[Array, Array]:
+        key = z.tobytes()
+        if cache.get("key") != key:
+            r, J = prob.residuals_and_jacobian(z / scale)
+            cache.update(key=key, r=r, J=J / scale)
+        return cache["r"], cache["J"]
+
+    m = prob.rows * len(prob.data)
+    if m < x0.size:
+        raise ValueError(
+            f"opt2 (Levenberg-Marquardt) needs at least as many residuals ({m}) as parameters "
+            f"({x0.size})"
+        )
+    res = optimize.least_squares(
+        lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="lm",
+        xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter * 20,
+    )  # fmt: skip
+    status = "converged" if res.status > 0 else "max_iterations"
+    if not np.all(np.isfinite(res.x)):
+        status = "numerical_failure"
+    return res.x / scale, status, int(res.nfev)
+
+
+def _outlier_rows(prob: _Problem, x: Array, alpha: float = 1e-4) -> tuple[Array, Array]:
+    """Rows whose deleted (leave-one-out) residual is far beyond the noise.
+
+    For each pose ``k`` the statistic is ``d_k = r_k^T (I - H_kk)^-1 r_k`` (the residual the fit
+    without pose ``k`` would leave, in weighted units), chi-square with ``rows`` degrees of
+    freedom under the declared noise. The noise scale is taken robustly as
+    ``max(1, median(d_k) / median(chi2))`` so a wrongly declared sigma does not flag every row.
+    A row is an outlier when ``d_k > chi2.ppf(1 - alpha) * scale``.
+    """
+    r, J = prob.residuals_and_jacobian(x)
+    N, k = len(prob.data), prob.rows
+    U, s, _ = np.linalg.svd(J, full_matrices=False)
+    U = U[:, s > s[0] * 1e-12]
+    rb = r.reshape(N, k)
+    Ub = U.reshape(N, k, -1)
+    H = Ub @ np.swapaxes(Ub, 1, 2)  # (N, k, k) diagonal blocks of the hat matrix
+    A = np.eye(k)[None] - H
+    d = np.empty(N)
+    for i in range(N):
+        try:
+            d[i] = float(rb[i] @ np.linalg.solve(A[i], rb[i]))
+        except np.linalg.LinAlgError:
+            d[i] = float(rb[i] @ rb[i])
+    scale = max(1.0, float(np.median(d) / stats.chi2.median(k)))
+    threshold = stats.chi2.ppf(1 - alpha, k) * scale
+    return np.nonzero(d > threshold)[0], d
+
+
+def identify(
+    robot: Robot,
+    dataset: Dataset,
+    method: Method = "ols",
+    *,
+    sigma_pos: float = 1e-4,
+    sigma_rot: float = float(np.deg2rad(0.05)),
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    drop_unidentifiable: bool = False,
+    robust: bool = False,
+    max_iter: int = 50,
+    xtol: float = 1e-13,
+) -> CalibrationResult:
+    """Identify the parameters in ``robot``'s identify mask from measured poses.
+
+    Parameters
+    ----------
+    robot : Robot
+        Nominal model; its values are the starting point and its mask says what is identified.
+        With ``base_*`` / ``tool_*`` all in the mask the frames first get a closed-form start
+        (:func:`initial_frames`), so data in a frame metres away and rotated converge.
+    dataset : Dataset
+    method : {"ols", "opt1", "opt2"}
+    sigma_pos, sigma_rot : float
+        Declared measurement standard deviations [m], [rad]: the weights of the residuals.
+    bounds : (lower, upper), optional
+        For ``"opt1"``: intervals of the identified parameters (default nominal +- 10 mm /
+        +- 10 deg) [m, rad].
+    drop_unidentifiable : bool
+        Remove structurally unidentifiable parameters from the mask (recorded in ``dropped``)
+        instead of raising.
+    robust : bool
+        Refit with iteratively reweighted least squares (Huber, then Tukey's bisquare on the
+        per-pose residual); down-weighted rows are listed in ``outliers``.
+    max_iter : int
+    xtol : float
+        Relative step tolerance in column-scaled units.
+
+    Raises
+    ------
+    IdentifiabilityError
+        A parameter or combination is structurally unidentifiable from these data (message
+        names it), unless ``drop_unidentifiable``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    t0 = time.perf_counter()
+    start = initial_frames(robot, dataset)
+    prob = _Problem(start, dataset, sigma_pos, sigma_rot)
+    x_start = start.parameters[start.identify_mask]
+    _, J0 = prob.residuals_and_jacobian(x_start)
+    ident = _analyze_columns(J0, prob.names)
+    dropped: tuple[str, ...] = ()
+    if ident.deficient:
+        if not drop_unidentifiable:
+            err = IdentifiabilityError(ident.message())
+            err.identifiability = ident  # type: ignore[attr-defined]
+            raise err
+        dropped = ident.unidentifiable
+        start = start.with_identify([n for n in start.identified_names if n not in dropped])
+        prob = _Problem(start, dataset, sigma_pos, sigma_rot)
+        x_start = start.parameters[start.identify_mask]
+        _, J0 = prob.residuals_and_jacobian(x_start)
+        ident = _analyze_columns(J0, prob.names)
+    m_rows = prob.rows * len(dataset)
+    if m_rows < x_start.size:
+        raise IdentifiabilityError(
+            f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters"
+        )
+    scale = 1.0 / np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
+    nominal_x = robot.parameters[start.identify_mask]
+    if bounds is None:
+        lo, hi = _default_bounds(start, nominal_x)
+        # frames estimated in closed form get bounds around that estimate
+        lo = np.minimum(lo, x_start - (hi - lo) / 2)
+        hi = np.maximum(hi, x_start + (hi - lo) / 2)
+    else:
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
+        if lo.shape != x_start.shape or hi.shape != x_start.shape:
+            raise ValueError(f"bounds: expected two arrays of shape {x_start.shape}")
+    errors_before = prob.errors(robot.parameters[robot.identify_mask]) if not dropped else None
+
+    def solve(p: _Problem, x_init: Array) -> tuple[Array, str, int]:
+        if method == "ols":
+            return _solve_ols(p, x_init, scale, max_iter, xtol)  # type: ignore[no-any-return]
+        if method == "opt1":
+            return _solve_opt1(p, x_init, scale, (lo, hi), max_iter, xtol)  # type: ignore[no-any-return]
+        return _solve_opt2(p, x_init, scale, max_iter, xtol)  # type: ignore[no-any-return]
+
+    x, status, iterations = solve(prob, x_start)
+    row_w = np.ones(len(dataset))
+    warn: list[str] = []
+    if robust and status != "numerical_failure":
+        x, status, row_w, extra_it = _irls(start, dataset, sigma_pos, sigma_rot, x, solve)
+        iterations += extra_it
+        prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
+    # first-order optimality: one more Gauss-Newton step must not lower the cost noticeably
+    r, J = prob.residuals_and_jacobian(x)
+    cost = float(r @ r)
+    if status == "converged" and np.all(np.isfinite(r)):
+        dx = _gn_step(r, J, scale)
+        pred = float(np.sum((J @ dx) ** 2))
+        if pred > 1e-6 * max(cost, 1.0):
+            status = "not_converged"
+    dof = max(m_rows - x.size, 0)
+    var_factor = cost / dof if dof > 0 else float("nan")
+    if status == "converged" and iterations <= 1 and dof > 0 and var_factor > 100.0:
+        status = "not_converged"
+    # uncertainty (full rank here)
+    try:
+        JtJ_inv = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        JtJ_inv = np.full((x.size, x.size), np.nan)
+    s2 = var_factor if dof > 0 else 1.0
+    cov = s2 * JtJ_inv
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    high = tuple(
+        (prob.names[i], prob.names[j], float(corr[i, j]))
+        for i in range(x.size)
+        for j in range(i + 1, x.size)
+        if abs(corr[i, j]) > CORRELATION_WARNING
+    )
+    if ident.poorly_conditioned:
+        warn.append(
+            f"poorly conditioned: condition number {ident.condition_number:.3g} > "
+            f"{CONDITION_WARNING:g}; weakest direction {ident.weakest_direction}"
+        )
+    if dof == 0:
+        warn.append("as many residuals as parameters: no residual variance, standard errors "
+                    "use the declared sigmas")  # fmt: skip
+    # outliers
+    if robust:
+        out_rows = np.nonzero(row_w < 0.5)[0]
+    else:
+        out_rows, _ = _outlier_rows(prob, x) if dof > 0 else (np.zeros(0, dtype=int), None)
+    labels = tuple(dataset.row_label(int(k)) for k in out_rows)
+    if labels:
+        warn.append(
+            ("down-weighted by the robust fit: " if robust else "outlier rows: ")
+            + "; ".join(labels)
+        )
+    success = status == "converged"
+    message = {
+        "converged": "converged",
+        "max_iterations": f"iteration limit reached ({max_iter}) before convergence",
+        "not_converged": "stopped while the cost can still decrease (not converged)",
+        "numerical_failure": "NaN or inf in the residuals or Jacobian",
+    }[status]
+    calibrated = prob.model(x)
+    eb = errors_before if errors_before is not None else pose_error(
+        dataset.T, forward_kinematics(robot, dataset.q)
+    )
+    return CalibrationResult(
+        method=method, success=success, status=status, message=message, robot=calibrated,
+        nominal=robot, names=prob.names, x=x, x0=nominal_x, standard_errors=se,
+        covariance=cov, correlation=corr, high_correlations=high, errors_before=eb,
+        errors=prob.errors(x), cost_before=float(np.sum((eb[:, : prob.rows] * prob.w) ** 2)),
+        cost=cost, variance_factor=var_factor, dof=dof, iterations=iterations,
+        identifiability=ident, dropped=dropped, outliers=tuple(int(k) for k in out_rows),
+        outlier_labels=labels, row_weights=row_w, warnings=tuple(warn), sigma_pos=sigma_pos,
+        sigma_rot=sigma_rot, elapsed_s=time.perf_counter() - t0,
+        has_orientation=dataset.has_orientation,
+    )  # fmt: skip
+
+
+def _irls(start, dataset, sigma_pos, sigma_rot, x, solve, max_rounds: int = 20):  # type: ignore[no-untyped-def]
+    """Iteratively reweighted least squares on per-pose residual norms (Huber, then Tukey)."""
+    k = 6 if dataset.has_orientation else 3
+    w = np.ones(len(dataset))
+    status = "converged"
+    total = 0
+    for rnd in range(max_rounds):
+        prob = _Problem(start, dataset, sigma_pos, sigma_rot)
+        e = prob.errors(x)[:, :k] * prob.w
+        u = np.sqrt(np.sum(e**2, axis=1) / k)
+        s = max(1.0, 1.4826 * float(np.median(np.abs(u))) / 0.6745 * 0.6745)
+        z = u / s
+        if rnd < 3:
+            w_new = np.where(z <= 1.345, 1.0, 1.345 / np.maximum(z, 1e-300))
+        else:
+            c = 4.685
+            w_new = np.where(z < c, (1 - (z / c) ** 2) ** 2, 0.0)
+        w_new = np.maximum(w_new, 1e-12)
+        changed = np.max(np.abs(w_new - w))
+        w = w_new
+        prob_w = _Problem(start, dataset, sigma_pos, sigma_rot, w)
+        x, status, it = solve(prob_w, x)
+        total += it
+        if rnd >= 3 and changed < 1e-6:
+            break
+    return x, status, w, total
