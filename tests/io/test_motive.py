@@ -604,3 +604,205 @@ def test_timecode_column_is_skipped(tmp_path: Path) -> None:
     take = read_motive_csv(path)
     np.testing.assert_array_equal(take.rigid_body("rb").positions, [[1.0, 2.0, 3.0]])
     np.testing.assert_array_equal(take.frames, [3])
+
+
+# ------------------------------------------------------------------------- import to a dataset
+
+
+def _simulated_session(
+    rng: np.random.Generator, tmp_path: Path, n_holds: int = 5, base_drift_m: float = 0.0
+) -> dict[str, object]:
+    """A step-and-hold run: static base body, probe following T_base_ee, written Y-up."""
+    from scipy.spatial.transform import Slerp
+
+    rate = 100.0
+    T_base_hold = _random_T(rng, n_holds)
+    T_base_hold[:, :3, 3] *= 0.5
+    q_hold = rng.uniform(-2.0, 2.0, size=(n_holds, 6))
+    rots = Rotation.from_matrix(T_base_hold[:, :3, :3])
+    T_list, q_list, holds = [], [], []
+    count = 0
+    for h in range(n_holds):
+        nh = 150
+        T_list.append(np.repeat(T_base_hold[h][None], nh, axis=0))
+        q_list.append(np.repeat(q_hold[h][None], nh, axis=0))
+        holds.append((count, count + nh))
+        count += nh
+        if h + 1 < n_holds:
+            nm = 80
+            s = (1.0 - np.cos(np.pi * np.arange(1, nm + 1) / (nm + 1))) / 2.0
+            T = np.tile(np.eye(4), (nm, 1, 1))
+            T[:, :3, :3] = Slerp([0.0, 1.0], rots[[h, h + 1]])(s).as_matrix()
+            T[:, :3, 3] = T_base_hold[h, :3, 3] + s[:, None] * (
+                T_base_hold[h + 1, :3, 3] - T_base_hold[h, :3, 3]
+            )
+            T_list.append(T)
+            q_list.append(q_hold[h] + s[:, None] * (q_hold[h + 1] - q_hold[h]))
+            count += nm
+    T_base_ee = np.concatenate(T_list)
+    q = np.concatenate(q_list)
+    F = T_base_ee.shape[0]
+    t = np.arange(F) / rate
+    T_mocap_base = _random_T(rng, 1)[0]
+    T_probe_ee = np.eye(4)
+    T_probe_ee[:3, :3] = Rotation.from_euler("x", 30, degrees=True).as_matrix()
+    T_probe_ee[:3, 3] = [0.0, 0.02, 0.05]
+    base_T = np.repeat(T_mocap_base[None], F, axis=0)
+    base_T[:, 0, 3] += base_drift_m * (t / t[-1])  # the whole robot drifts in the mocap frame
+    T_mocap_probe = base_T @ T_base_ee @ np.linalg.inv(T_probe_ee)
+    sp, sr = 2e-5, 5e-5
+
+    def body(name: str, T: np.ndarray) -> MotiveRigidBody:
+        noisy = Rotation.from_rotvec(rng.normal(0.0, sr, (F, 3))) * Rotation.from_matrix(
+            T[:, :3, :3]
+        )
+        pos = T[:, :3, 3] + rng.normal(0.0, sp, (F, 3))
+        quat = _quat_wxyz(noisy)
+        return MotiveRigidBody(name=name, positions=pos, quat_wxyz=quat)
+
+    probe_body = body("probe", T_mocap_probe)
+    probe_pos = np.array(probe_body.positions)
+    probe_quat = np.array(probe_body.quat_wxyz)
+    occl = holds[2][0] + 70
+    probe_pos[occl : occl + 3] = np.nan
+    probe_quat[occl : occl + 3] = np.nan
+    take = MotiveTake(
+        time=t + 100.0,
+        rigid_bodies=(
+            body("base", base_T),
+            MotiveRigidBody(name="probe", positions=probe_pos, quat_wxyz=probe_quat),
+            body("other", _random_T(rng, F)),
+        ),
+        frame_rate=rate,
+        R_world_motive=R_ZUP_YUP,
+    )
+    take_path = tmp_path / "session.csv"
+    write_motive_csv(take_path, take, length_units="Millimeters", decimals=6)
+    return {
+        "take_path": take_path,
+        "t": t + 100.0,
+        "q": q,
+        "q_hold": q_hold,
+        "T_base_hold": T_base_hold,
+        "T_probe_ee": T_probe_ee,
+        "sigma": (sp, sr),
+    }
+
+
+def _write_joints(
+    path: Path, header: list[str], rows: np.ndarray, ids: list[str] | None = None
+) -> Path:
+    lines = [",".join(header)]
+    for k, r in enumerate(rows):
+        cells = [repr(float(x)) for x in r]
+        lines.append(",".join(([ids[k]] if ids else []) + cells))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_import_motive_with_ordered_joints(tmp_path: Path) -> None:
+    """One joints row per commanded pose (degrees): every hold becomes a dataset row with
+    the commanded q and the mean probe pose in the base, within the mocap noise; the
+    dataset CSV is written."""
+    from kincal.io.motive import import_motive
+
+    rng = np.random.default_rng(41)
+    sim = _simulated_session(rng, tmp_path)
+    q_hold = np.asarray(sim["q_hold"])
+    ids = [f"pose{k}" for k in range(q_hold.shape[0])]
+    joints = _write_joints(
+        tmp_path / "joints.csv",
+        ["id"] + [f"q{j}_deg" for j in range(1, 7)],
+        np.rad2deg(q_hold),
+        ids,
+    )
+    out = tmp_path / "dataset.csv"
+    result = import_motive(
+        sim["take_path"],  # type: ignore[arg-type]
+        base="base",
+        probe="probe",
+        joints_path=joints,
+        out_path=out,
+        T_probe_ee=sim["T_probe_ee"],  # type: ignore[arg-type]
+    )
+    ds = result.dataset
+    assert len(ds) == q_hold.shape[0] and ds.ids == tuple(ids)
+    np.testing.assert_allclose(ds.q, q_hold, atol=1e-12)
+    T_true = np.asarray(sim["T_base_hold"])
+    # base noise (averaged over the take) and probe noise over >= 100 samples per hold
+    np.testing.assert_allclose(ds.T[:, :3, 3], T_true[:, :3, 3], atol=2e-5)
+    ang = Rotation.from_matrix(np.swapaxes(T_true[:, :3, :3], 1, 2) @ ds.T[:, :3, :3]).magnitude()
+    assert np.all(ang < 5e-5)
+    assert result.base_spread_m < 2e-4
+    assert len(result.plateaus) == q_hold.shape[0]
+    assert np.all(result.poses.n_samples >= 100)
+    np.testing.assert_array_equal(result.poses.n_samples, result.plateaus.n_samples)
+    occluded = ~np.isfinite(result.take.rigid_body("probe").positions[:, 0])
+    assert occluded.sum() == 3 and not np.any(result.plateaus.used[occluded])
+    header = out.read_text().splitlines()[0]
+    assert header.startswith("id,q1_rad") and "x_m" in header
+
+
+def test_import_motive_with_timed_joints_and_offset(tmp_path: Path) -> None:
+    """A continuous joint recording on another clock (t_s, radians) is matched by time
+    overlap after time_offset_s; q is the mean over the joint plateau."""
+    from kincal.io.motive import import_motive
+
+    rng = np.random.default_rng(42)
+    sim = _simulated_session(rng, tmp_path)
+    t = np.asarray(sim["t"])
+    q = np.asarray(sim["q"]) + rng.normal(0.0, 1e-6, np.shape(sim["q"]))
+    joints = _write_joints(
+        tmp_path / "joints_t.csv",
+        ["t_s"] + [f"q{j}_rad" for j in range(1, 7)],
+        np.c_[t[::2] - 90.0, q[::2]],  # 50 Hz, clock 90 s behind the take
+    )
+    result = import_motive(
+        sim["take_path"],  # type: ignore[arg-type]
+        base="base",
+        probe="probe",
+        joints_path=joints,
+        T_probe_ee=sim["T_probe_ee"],  # type: ignore[arg-type]
+        time_offset_s=90.0,
+    )
+    q_hold = np.asarray(sim["q_hold"])
+    np.testing.assert_allclose(result.dataset.q, q_hold, atol=1e-6)
+    np.testing.assert_array_equal(result.matched, np.arange(q_hold.shape[0]))
+    np.testing.assert_allclose(
+        result.dataset.T[:, :3, 3], np.asarray(sim["T_base_hold"])[:, :3, 3], atol=2e-5
+    )
+    with pytest.raises(InputError, match="time_offset_s"):
+        import_motive(
+            sim["take_path"],  # type: ignore[arg-type]
+            base="base",
+            probe="probe",
+            joints_path=joints,
+        )
+
+
+def test_import_motive_reports_mismatch_moving_base_and_names(tmp_path: Path) -> None:
+    """Too few joint rows, a base that moves, or unknown body names are InputErrors that
+    say what was found."""
+    from kincal.io.motive import import_motive
+
+    rng = np.random.default_rng(43)
+    sim = _simulated_session(rng, tmp_path, base_drift_m=5e-3)
+    q_hold = np.asarray(sim["q_hold"])
+    joints = _write_joints(tmp_path / "j.csv", [f"q{j}_rad" for j in range(1, 7)], q_hold[:-1])
+    kw = {"base": "base", "probe": "probe", "joints_path": joints}
+    with pytest.raises(InputError, match="moves by up to"):
+        import_motive(sim["take_path"], **kw)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"4 joint rows but 5 static probe poses.*s\)"):
+        import_motive(sim["take_path"], static_base=False, **kw)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"'robot_base'.*\['base', 'probe', 'other'\]"):
+        import_motive(
+            sim["take_path"],  # type: ignore[arg-type]
+            base="robot_base",
+            probe="probe",
+            joints_path=joints,
+        )
+    bad = tmp_path / "bad.csv"
+    bad.write_text("q1_rad,q2,q3_rad\n0,0,0\n")
+    with pytest.raises(InputError, match="q2") as info:
+        import_motive(sim["take_path"], base="base", probe="probe", joints_path=bad)  # type: ignore[arg-type]
+    assert info.value.line == 1

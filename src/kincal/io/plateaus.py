@@ -42,6 +42,7 @@ __all__ = [
     "Plateaus",
     "average_poses",
     "find_plateaus",
+    "mean_pose",
 ]
 
 Array = NDArray[np.float64]
@@ -407,16 +408,45 @@ def average_poses(T: ArrayLike, plateaus: Plateaus) -> PlateauPoses:
     InputError
         Wrong shape, or a frame count that does not match the plateaus.
     """
-    from scipy.spatial.transform import Rotation
+    n = plateaus.used.shape[0]
+    arr = _as_pose_series(T, n)
+    return _average(arr, [plateaus.indices(p) for p in range(len(plateaus))])
 
+
+def mean_pose(T: ArrayLike) -> PlateauPoses:
+    """Average of a whole pose series (e.g. a static base), skipping NaN frames.
+
+    Parameters
+    ----------
+    T : array_like, shape (F, 4, 4)
+        Poses [m]; NaN frames (occlusions) are skipped.
+
+    Returns
+    -------
+    PlateauPoses
+        With a single entry (``P = 1``).
+    """
+    arr = _as_pose_series(T, None)
+    return _average(arr, [np.arange(arr.shape[0])])
+
+
+def _as_pose_series(T: ArrayLike, n: int | None) -> Array:
     try:
         arr = np.asarray(T, dtype=np.float64)
     except (TypeError, ValueError):
         raise InputError("must be numeric, shape (F, 4, 4)", key="T") from None
-    n = plateaus.used.shape[0]
-    if arr.shape != (n, 4, 4):
+    if n is None:
+        if arr.ndim != 3 or arr.shape[1:] != (4, 4):
+            raise InputError(f"expected shape (F, 4, 4), received {arr.shape}", key="T")
+    elif arr.shape != (n, 4, 4):
         raise InputError(f"expected shape ({n}, 4, 4), received {arr.shape}", key="T")
-    P = len(plateaus)
+    return arr
+
+
+def _average(arr: Array, groups: Sequence[IntArray]) -> PlateauPoses:
+    from scipy.spatial.transform import Rotation
+
+    P = len(groups)
     T_mean = np.full((P, 4, 4), np.nan)
     T_mean[:, 3] = [0.0, 0.0, 0.0, 1.0]
     pos_std = np.full((P, 3), np.nan)
@@ -425,8 +455,7 @@ def average_poses(T: ArrayLike, plateaus: Plateaus) -> PlateauPoses:
     rot_max = np.full(P, np.nan)
     counts = np.zeros(P, dtype=np.int64)
     finite = np.all(np.isfinite(arr), axis=(1, 2))
-    for p in range(P):
-        sel = plateaus.indices(p)
+    for p, sel in enumerate(groups):
         sel = sel[finite[sel]]
         counts[p] = sel.size
         if sel.size == 0:
