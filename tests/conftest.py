@@ -59,7 +59,9 @@ def random_robot(
     return Robot(links=links, joint_types=tuple(types), limits=limits, base=base, tool=tool)  # type: ignore[arg-type]
 
 
-def perturbed_aria(rng: np.random.Generator, *, length: float = 5e-3, angle: float = np.deg2rad(5)) -> Robot:
+def perturbed_aria(
+    rng: np.random.Generator, *, length: float = 5e-3, angle: float = np.deg2rad(5)
+) -> Robot:
     """A virtual ARIA: every identified parameter perturbed uniformly by up to 5 mm / 5 deg."""
     r = aria()
     p = r.parameters.copy()

@@ -1,8 +1,8 @@
 """The analytic identification Jacobian (paper eq. 13, exact for beta != 0) vs finite differences."""
 
 import numpy as np
-from conftest import random_joints, random_robot
 
+from conftest import random_joints, random_robot
 from kincal.jacobian import identification_jacobian, joint_jacobian
 from kincal.kinematics import forward_kinematics
 from kincal.spatial import log_so3
@@ -49,7 +49,9 @@ def test_paper_eq13_with_final_x_is_wrong_when_beta_nonzero() -> None:
     x2_final = link_frames(robot, q)[0, 2, :3, 0]
     col_a2 = identification_jacobian(robot, q, ["a2"])[0, :3, 0]
     assert np.linalg.norm(col_a2 - x2_final) > 0.05
-    np.testing.assert_allclose(col_a2, _numeric_columns(robot, q)[0, :3, robot.index("a2")], atol=1e-8)
+    np.testing.assert_allclose(
+        col_a2, _numeric_columns(robot, q)[0, :3, robot.index("a2")], atol=1e-8
+    )
 
 
 def test_column_selection_and_joint_jacobian(rng: np.random.Generator) -> None:

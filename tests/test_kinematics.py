@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from conftest import perturbed_aria, random_joints, random_robot, reference_fk
 
+from conftest import perturbed_aria, random_joints, random_robot, reference_fk
 from kincal.fixture import aria_table2, reach
 from kincal.kinematics import forward_kinematics, inverse_kinematics, link_frames, same_branch
 from kincal.robots import aria

@@ -10,7 +10,9 @@ from kincal import spatial as sp
 def test_rpy_zyx_convention_and_round_trip() -> None:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (paper Table 2 'RPY/zyx'), and rpy <- R inverts it."""
     rng = np.random.default_rng(0)
-    rpy = np.c_[rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.5, 1.5, 50), rng.uniform(-np.pi, np.pi, 50)]
+    rpy = np.c_[
+        rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.5, 1.5, 50), rng.uniform(-np.pi, np.pi, 50)
+    ]
     R = sp.matrix_from_rpy_zyx(rpy)
     expected = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix()
     np.testing.assert_allclose(R, expected, atol=1e-14)
@@ -58,7 +60,8 @@ def test_right_jacobian_inverse_matches_finite_differences() -> None:
             d = np.zeros(3)
             d[j] = h
             num[:, j] = (
-                sp.log_so3(sp.exp_so3(phi) @ sp.exp_so3(d)) - sp.log_so3(sp.exp_so3(phi) @ sp.exp_so3(-d))
+                sp.log_so3(sp.exp_so3(phi) @ sp.exp_so3(d))
+                - sp.log_so3(sp.exp_so3(phi) @ sp.exp_so3(-d))
             ) / (2 * h)
         np.testing.assert_allclose(Jinv, num, atol=1e-7)
 

@@ -131,9 +131,7 @@ class Dataset:
         )  # fmt: skip
 
     @classmethod
-    def simulate(
-        cls, robot: Robot, q: ArrayLike, *, ids: Sequence[str] | None = None
-    ) -> Dataset:
+    def simulate(cls, robot: Robot, q: ArrayLike, *, ids: Sequence[str] | None = None) -> Dataset:
         """Exact (noise-free) measurements of ``robot`` at joint values ``q``."""
         qa = robot.check_joints(q)
         return cls(q=qa, T=forward_kinematics(robot, qa), ids=None if ids is None else tuple(ids))
@@ -178,7 +176,7 @@ def _fail(file: str, problems: list[str], summary: str | None = None) -> InputEr
     return InputError(f"{head}:\n  {body}", file=file, problems=problems)
 
 
-def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset:  # noqa: C901
+def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset:
     rows = list(csv.reader(io.StringIO(text)))
     # drop fully empty trailing lines, keep line numbers
     numbered = [(i + 1, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]
@@ -219,7 +217,11 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             continue
         if stem.startswith("q"):
             j = int(stem[1:])
-            allowed = ("rad", "deg") if 1 <= j <= n and robot.joint_types[j - 1] == "revolute" else ("m", "mm")
+            allowed = (
+                ("rad", "deg")
+                if 1 <= j <= n and robot.joint_types[j - 1] == "revolute"
+                else ("m", "mm")
+            )
             if j < 1 or unit not in ("rad", "deg", "m", "mm"):
                 problems.append(f"line {header_line}: column {h!r}: unknown unit {unit!r}")
                 continue
@@ -230,7 +232,9 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
                 )
                 continue
             if j in joint_cols:
-                problems.append(f"line {header_line}: joint {j} is given twice ({joint_cols[j][0]!r}, {h!r})")
+                problems.append(
+                    f"line {header_line}: joint {j} is given twice ({joint_cols[j][0]!r}, {h!r})"
+                )
                 continue
             joint_cols[j] = (h, _UNIT_SCALE[unit])
         elif stem in ("x", "y", "z"):
@@ -330,9 +334,9 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
     elif has_quat:
         quat = vals[:, n + 3 : n + 7]
         norm = np.linalg.norm(quat, axis=1)
-        for r in np.nonzero(np.abs(norm - 1.0) > 1e-3)[0]:
+        for rq in np.nonzero(np.abs(norm - 1.0) > 1e-3)[0]:
             problems.append(
-                f"line {lines[r]}, columns qw..qz: quaternion norm {norm[r]:.6g} is not 1 (tolerance 1e-3)"
+                f"line {lines[rq]}, columns qw..qz: quaternion norm {norm[rq]:.6g} is not 1 (tolerance 1e-3)"
             )
         R = matrix_from_quat_wxyz(np.where(norm[:, None] > 0, quat, [1.0, 0, 0, 0]))
     else:
@@ -346,7 +350,7 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             continue
         hint = ""
         if h.endswith("_rad") and np.max(np.abs(q[:, j])) > 2 * math.pi + 1e-6:
-            hint = " (degrees given as radians? name the column q%d_deg)" % (j + 1)
+            hint = f" (degrees given as radians? name the column q{j + 1}_deg)"
         for r in bad[:_MAX_LISTED]:
             unit = "rad" if robot.joint_types[j] == "revolute" else "m"
             problems.append(
@@ -382,7 +386,9 @@ def _reach(robot: Robot) -> float:
     L = robot.links
     prismatic = ~robot.revolute
     stroke = np.sum(np.max(np.abs(robot.limits[prismatic]), axis=1)) if prismatic.any() else 0.0
-    return float(np.sum(np.abs(L[:, 1]) + np.abs(L[:, 2])) + np.linalg.norm(robot.tool[:3]) + stroke)
+    return float(
+        np.sum(np.abs(L[:, 1]) + np.abs(L[:, 2])) + np.linalg.norm(robot.tool[:3]) + stroke
+    )
 
 
 def dataset_to_csv_text(
@@ -425,13 +431,15 @@ def dataset_to_csv_text(
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
-    ids = dataset.ids if dataset.ids is not None else tuple(str(k) for k in range(len(dataset)))
-    for k in range(len(dataset)):
-        w.writerow([ids[k], *(repr(float(c[k])) for c in cols)])
+    ids = dataset.ids if dataset.ids is not None else tuple(str(i) for i in range(len(dataset)))
+    for row in range(len(dataset)):
+        w.writerow([ids[row], *(repr(float(c[row])) for c in cols)])
     return buf.getvalue()
 
 
-def write_csv(path: str | os.PathLike[str], dataset: Dataset, robot: Robot | None = None, **kw: object) -> None:
+def write_csv(
+    path: str | os.PathLike[str], dataset: Dataset, robot: Robot | None = None, **kw: object
+) -> None:
     """Write a dataset CSV atomically (``degrees=``, ``mm=``, ``orientation="rpy"|"quat"``)."""
     from kincal.io.model_file import write_text_atomic
 

@@ -254,7 +254,7 @@ def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) 
         }
         nulls[names[d]] = {names[d]: 1.0, **{k: -v for k, v in partners.items()}}
         if len(partners) == 1:
-            (pj, cj), = partners.items()
+            ((pj, cj),) = partners.items()
             combos.append(
                 f"{names[d]} and {pj} cannot be separated: only "
                 f"{_format_combination({pj: 1.0, names[d]: cj}, by_size=False)} is identifiable"
@@ -271,7 +271,7 @@ def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) 
     top = np.argsort(-np.abs(v))[:4]
     weakest = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
     return Identifiability(
-        names=names, singular_values=s, rank=rank, condition_number=cond,
+        names=names, singular_values=np.asarray(s, dtype=np.float64), rank=rank, condition_number=cond,
         unidentifiable=tuple(names[d] for d in dropped), combinations=tuple(combos),
         weakest_direction=f"{weakest} (scaled)", null_vectors=nulls,
     )  # fmt: skip
@@ -540,7 +540,7 @@ def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: fl
     return res.x / scale, status, int(res.nfev)
 
 
-def _outlier_rows(prob: _Problem, x: Array, alpha: float = 1e-4) -> tuple[Array, Array]:
+def _outlier_rows(prob: _Problem, x: Array, alpha: float = 1e-4) -> tuple[NDArray[np.intp], Array]:
     """Rows whose deleted (leave-one-out) residual is far beyond the noise.
 
     For each pose ``k`` the statistic is ``d_k = r_k^T (I - H_kk)^-1 r_k`` (the residual the fit
@@ -682,7 +682,7 @@ def identify(
     except np.linalg.LinAlgError:
         JtJ_inv = np.full((x.size, x.size), np.nan)
     s2 = var_factor if dof > 0 else 1.0
-    cov = s2 * JtJ_inv
+    cov = np.asarray(s2 * JtJ_inv, dtype=np.float64)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
@@ -702,9 +702,9 @@ def identify(
                     "use the declared sigmas")  # fmt: skip
     # outliers
     if robust:
-        out_rows = np.nonzero(row_w < 0.5)[0]
+        out_rows: NDArray[Any] = np.nonzero(row_w < 0.5)[0]
     else:
-        out_rows, _ = _outlier_rows(prob, x) if dof > 0 else (np.zeros(0, dtype=int), None)
+        out_rows = _outlier_rows(prob, x)[0] if dof > 0 else np.zeros(0, dtype=np.intp)
     labels = tuple(dataset.row_label(int(k)) for k in out_rows)
     if labels:
         warn.append(
@@ -719,8 +719,10 @@ def identify(
         "numerical_failure": "NaN or inf in the residuals or Jacobian",
     }[status]
     calibrated = prob.model(x)
-    eb = errors_before if errors_before is not None else pose_error(
-        dataset.T, forward_kinematics(robot, dataset.q)
+    eb = (
+        errors_before
+        if errors_before is not None
+        else pose_error(dataset.T, forward_kinematics(robot, dataset.q))
     )
     return CalibrationResult(
         method=method, success=success, status=status, message=message, robot=calibrated,

@@ -24,7 +24,9 @@ __all__ = ["identification_jacobian", "joint_jacobian", "parameter_columns"]
 Array = NDArray[np.float64]
 
 
-def parameter_columns(robot: Robot, parameters: str | Sequence[str] = "identified") -> NDArray[np.int64]:
+def parameter_columns(
+    robot: Robot, parameters: str | Sequence[str] = "identified"
+) -> NDArray[np.int64]:
     """Indices into the full parameter vector: ``"identified"``, ``"all"`` or a list of names."""
     if isinstance(parameters, str):
         if parameters == "identified":

@@ -67,7 +67,9 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
         e.add_column(col, justify="right")
     for label, stats in (("before", before), ("after", after)):
         p = stats["position_m"]
-        e.add_row(f"position {label} [mm]", *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max")))
+        e.add_row(
+            f"position {label} [mm]", *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max"))
+        )
         if "orientation_rad" in stats:
             o = stats["orientation_rad"]
             e.add_row(f"orientation {label} [deg]",
@@ -83,14 +85,22 @@ def calibrate(
     robot: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
     method: str = typer.Option("all", "--method", help="ols, opt1, opt2 or all."),
     sigma_pos_mm: float = typer.Option(0.1, "--sigma-pos-mm", help="Position noise std [mm]."),
-    sigma_rot_deg: float = typer.Option(0.05, "--sigma-rot-deg", help="Orientation noise std [deg]."),
+    sigma_rot_deg: float = typer.Option(
+        0.05, "--sigma-rot-deg", help="Orientation noise std [deg]."
+    ),
     out: Path = typer.Option(Path("calibration"), "--out", help="Output directory."),
     drop_unidentifiable: bool = typer.Option(
-        False, "--drop-unidentifiable", help="Fix unidentifiable parameters at nominal instead of failing."
+        False,
+        "--drop-unidentifiable",
+        help="Fix unidentifiable parameters at nominal instead of failing.",
     ),
-    robust: bool = typer.Option(False, "--robust", help="Robust refit; reports down-weighted rows."),
+    robust: bool = typer.Option(
+        False, "--robust", help="Robust refit; reports down-weighted rows."
+    ),
     identify_names: str | None = typer.Option(
-        None, "--identify", help="Comma-separated parameter names to identify (overrides the model)."
+        None,
+        "--identify",
+        help="Comma-separated parameter names to identify (overrides the model).",
     ),
 ) -> None:
     """Identify the model's parameters from measured poses; writes calibration.json and model.yaml."""
@@ -125,8 +135,12 @@ def calibrate(
     best = min(results, key=lambda r: r.cost)
     record: dict[str, Any] = {
         "kincal_version": __version__,
-        "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
-                  "has_orientation": ds.has_orientation},  # fmt: skip
+        "input": {
+            "file": str(data),
+            "sha256": ds.sha256,
+            "rows": len(ds),
+            "has_orientation": ds.has_orientation,
+        },
         "robot": model.name,
         "units": "SI: metres, radians",
         "best_method": best.method,
@@ -143,19 +157,27 @@ def calibrate(
     )  # fmt: skip
     try:
         out.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n")
+        write_text_atomic(
+            out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"
+        )
         write_text_atomic(out / "model.yaml", dumps_robot(calibrated))
     except OSError as exc:
         fail(f"cannot write into {out}: {exc}")
-    console.print(f"best: {best.method.upper()}; wrote {out / 'calibration.json'} and {out / 'model.yaml'}")
+    console.print(
+        f"best: {best.method.upper()}; wrote {out / 'calibration.json'} and {out / 'model.yaml'}"
+    )
 
 
 @app.command()
 def validate(
     data: Path = typer.Argument(..., help="Dataset CSV the calibration did not see."),
-    robot: str = typer.Option(..., "--robot", help="Built-in name or model YAML (e.g. DIR/model.yaml)."),
+    robot: str = typer.Option(
+        ..., "--robot", help="Built-in name or model YAML (e.g. DIR/model.yaml)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
-    iso9283: bool = typer.Option(False, "--iso9283", help="ISO 9283-style AP/RP from repeated ids."),
+    iso9283: bool = typer.Option(
+        False, "--iso9283", help="ISO 9283-style AP/RP from repeated ids."
+    ),
 ) -> None:
     """Per-pose errors of a model on a data set (held-out validation)."""
     model = load_robot_or_fail(robot)
@@ -187,5 +209,7 @@ def validate(
     t.add_row("position [mm]", *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max")))
     if "orientation_rad" in stats:
         o = stats["orientation_rad"]
-        t.add_row("orientation [deg]", *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max")))
+        t.add_row(
+            "orientation [deg]", *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max"))
+        )
     console.print(t)

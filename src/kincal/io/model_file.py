@@ -177,7 +177,9 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
         mask = default_identify_mask(links, types)
     else:
         if not isinstance(ident, list):
-            raise r.fail("identify", f"expected a list of parameter names or 'default', got {_show(ident)}")
+            raise r.fail(
+                "identify", f"expected a list of parameter names or 'default', got {_show(ident)}"
+            )
         mask = np.zeros(5 * n + 12, dtype=bool)
         allowed = probe.parameter_names
         for i, p in enumerate(ident):
@@ -259,7 +261,7 @@ def dumps_robot(robot: Robot, **kw: bool) -> str:
 def loads_robot(text: str, *, file: str | None = None) -> Robot:
     """Parse model-file text."""
     try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
