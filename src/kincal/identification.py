@@ -637,7 +637,8 @@ def identify(
         raise IdentifiabilityError(
             f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters"
         )
-    scale = 1.0 / np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
+    # column scaling: z = x * scale has unit-norm Jacobian columns (metres vs radians)
+    scale = np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
     nominal_x = robot.parameters[start.identify_mask]
     if bounds is None:
         lo, hi = _default_bounds(start, nominal_x)
