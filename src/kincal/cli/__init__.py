@@ -37,13 +37,38 @@ def _root(
     """kincal: identify a robot's real kinematic parameters from measured poses."""
 
 
-# Commands live in their own modules; each registers itself on ``app`` when imported.
-for _mod in ("calibrate", "study", "design", "export", "importers", "acquire"):
+# Commands live in their own modules. A module either registers its commands on ``app`` when
+# imported (calibrate), or exposes a sub-application ``app`` (design, import) or plain command
+# functions (study, requirement, export, acquire) that are registered here.
+_SUBAPPS = {"design": "kincal.cli.design", "import": "kincal.cli.importers"}
+_COMMANDS = {
+    "study": ("kincal.cli.study", "study"),
+    "requirement": ("kincal.cli.study", "requirement"),
+    "export": ("kincal.cli.export", "export"),
+    "acquire": ("kincal.cli.acquire", "acquire"),
+}
+
+
+def _optional(module: str) -> object | None:
     try:
-        importlib.import_module(f"kincal.cli.{_mod}")
-    except ModuleNotFoundError as _exc:  # a command module not written yet
-        if _exc.name != f"kincal.cli.{_mod}":
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:  # a command module not written yet
+        if exc.name != module:
             raise
+        return None
+
+
+importlib.import_module("kincal.cli.calibrate")
+for _name, _module in _SUBAPPS.items():
+    _mod = _optional(_module)
+    _sub = getattr(_mod, "app", None)
+    if isinstance(_sub, typer.Typer) and _sub is not app:
+        app.add_typer(_sub, name=_name)
+for _name, (_module, _func) in _COMMANDS.items():
+    _mod = _optional(_module)
+    _fn = getattr(_mod, _func, None)
+    if callable(_fn) and not getattr(_fn, "_kincal_registered", False):
+        app.command(name=_name)(_fn)
 
 
 def main() -> None:
