@@ -806,3 +806,10 @@ def test_import_motive_reports_mismatch_moving_base_and_names(tmp_path: Path) ->
     with pytest.raises(InputError, match="q2") as info:
         import_motive(sim["take_path"], base="base", probe="probe", joints_path=bad)  # type: ignore[arg-type]
     assert info.value.line == 1
+
+
+def test_missing_file_is_an_input_error(tmp_path: Path) -> None:
+    """A file that cannot be opened is an InputError naming it, not a bare OSError."""
+    path = tmp_path / "absent.csv"
+    err = _error(path)
+    assert "cannot read" in str(err)

@@ -240,10 +240,11 @@ class MotiveTake:
             if frames.shape != (n,):
                 raise InputError(f"expected shape ({n},), received {frames.shape}", key="frames")
         bodies = tuple(self.rigid_bodies)
-        names = [b.name for b in bodies]
         for body in bodies:
             if not isinstance(body, MotiveRigidBody):
                 raise InputError("must hold MotiveRigidBody objects", key="rigid_bodies")
+        names = [b.name for b in bodies]
+        for body in bodies:
             if body.n_frames != n:
                 raise InputError(
                     f"has {body.n_frames} frames, the take has {n}",
