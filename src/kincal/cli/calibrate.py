@@ -193,11 +193,20 @@ def validate(
             row["orientation_error_rad"] = float(np.linalg.norm(err[k, 3:]))
         out["per_pose"].append(row)
     if iso9283:
+        from kincal.io.export import display_pose_accuracy
+        from kincal.validation import pose_accuracy_repeatability
+
+        if ds.ids is None or len(set(ds.ids)) == len(ds):
+            fail("--iso9283 needs repeated visits of the same commanded pose (rows sharing an id)")
         try:
-            from kincal.validation import iso9283_from_dataset  # type: ignore[attr-defined]
-        except ImportError:
-            fail("--iso9283 is not available in this build")
-        out["iso9283"] = iso9283_from_dataset(ds, model)
+            apr = pose_accuracy_repeatability(forward_kinematics(model, ds.q), ds.T, np.array(ds.ids))
+        except (InputError, ValueError) as exc:
+            fail(str(exc))
+        out["iso9283_style"] = {
+            "note": "ISO 9283-style pose accuracy and repeatability (the standard's formulas; "
+            "not a certification)",
+            "per_pose": display_pose_accuracy(apr),
+        }
     if as_json:
         typer.echo(json.dumps(out, indent=2))
         return

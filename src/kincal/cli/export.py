@@ -1,0 +1,59 @@
+"""``kincal export``: the calibrated model for the controller (URDF, YAML, JSON, table)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from kincal.cli._common import console, fail, load_robot_or_fail
+from kincal.errors import InputError
+from kincal.io.export import EXPORT_FORMATS, export_robot, provenance_record
+from kincal.io.model_file import write_text_atomic
+
+__all__ = ["export"]
+
+
+def export(
+    robot: str = typer.Option(..., "--robot", help="Model YAML (e.g. DIR/model.yaml) or aria."),
+    fmt: str = typer.Option("yaml", "--format", help="urdf, yaml, json or table."),
+    out: Path | None = typer.Option(None, "--out", help="Output file (default: print)."),
+    into: Path | None = typer.Option(
+        None, "--into", help="Rewrite the named joints' origins of this existing URDF (keeps a .bak)."
+    ),
+    joints: str | None = typer.Option(
+        None, "--joints", help="With --into: comma-separated URDF joint names, base to tool."
+    ),
+) -> None:
+    """Export a model with its provenance (kincal version, source, calibration sha256, date)."""
+    model = load_robot_or_fail(robot)
+    calib = model.metadata.get("calibration", {}) if isinstance(model.metadata, dict) else {}
+    sha = calib.get("input_sha256") if isinstance(calib, dict) else None
+    if into is not None:
+        from kincal.io.urdf import update_urdf_file
+
+        if not joints:
+            fail("--into needs --joints NAME1,...,NAMEn")
+        names = [j.strip() for j in joints.split(",") if j.strip()]
+        if len(names) != model.n_joints:
+            fail(f"--joints: the model has {model.n_joints} joints, got {len(names)} names")
+        try:
+            prov = provenance_record(model, source=robot, calibration_sha256=sha)
+            backup = update_urdf_file(into, model, names, out=out, provenance=prov)
+        except (InputError, ValueError) as exc:
+            fail(str(exc))
+        where = out if out is not None else into
+        console.print(f"updated joints {', '.join(names)} in {where}"
+                      + (f" (original kept as {backup})" if backup else ""))  # fmt: skip
+        return
+    if fmt not in EXPORT_FORMATS:
+        fail(f"--format: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
+    text = export_robot(model, fmt, source=robot, calibration_sha256=sha)  # type: ignore[arg-type]
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    try:
+        write_text_atomic(out, text)
+    except OSError as exc:
+        fail(f"cannot write {out}: {exc}")
+    console.print(f"wrote {out}")
