@@ -642,9 +642,9 @@ def identify(
     nominal_x = robot.parameters[start.identify_mask]
     if bounds is None:
         lo, hi = _default_bounds(start, nominal_x)
-        # frames estimated in closed form get bounds around that estimate
-        lo = np.minimum(lo, x_start - (hi - lo) / 2)
-        hi = np.maximum(hi, x_start + (hi - lo) / 2)
+        # frames estimated in closed form: the interval also covers that estimate +- the span
+        half = (hi - lo) / 2
+        lo, hi = np.minimum(lo, x_start - half), np.maximum(hi, x_start + half)
     else:
         lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
         if lo.shape != x_start.shape or hi.shape != x_start.shape:
