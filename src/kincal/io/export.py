@@ -138,8 +138,8 @@ def parameter_table(
         + ("; * = not identified" if mark_unidentified else "")
     ]
     if provenance:
-        shown = ("none" if v is None else v for v in provenance.values())
-        lines.append("# " + ", ".join(f"{k}: {v}" for k, v in zip(provenance, shown)))
+        shown = ", ".join(f"{k}: {'none' if v is None else v}" for k, v in provenance.items())
+        lines.append(f"# {shown}")
     lines.append("  ".join(h.rjust(w) for h, w in zip(head, widths, strict=True)))
     for i in range(robot.n_joints):
         cells = [str(i + 1).rjust(widths[0])]
