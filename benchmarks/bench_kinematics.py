@@ -1,0 +1,446 @@
+"""Single-thread throughput of kincal's kinematics, side by side with pinocchio and numpy.
+
+Measures, for N ARIA poses drawn uniformly inside the joint limits (default N = 100,000):
+
+* kincal ``forward_kinematics``, ``link_frames``, ``identification_jacobian`` (all 42 columns
+  and the 24 identified ones) and ``joint_jacobian`` (numba kernels);
+* pinocchio on an equivalent model (built here from paper eq. 8, and from a URDF string that
+  is generated here too; both verified against kincal to 1e-10 before any timing), called per
+  pose in a Python loop: ``pin.forwardKinematics`` + ``data.oMi`` and
+  ``pin.computeFrameJacobian``; pinocchio has no batched forward-kinematics API;
+* a plain numpy ``(N, 4, 4)`` matmul chain of eq. 6-8;
+* numba's first-call compile time (fresh ``NUMBA_CACHE_DIR``, in a subprocess) against the
+  load time from that cache (a second subprocess).
+
+Targets: forward kinematics >= 5,000,000 poses/s, identification Jacobian (42 columns)
+>= 1,000,000 poses/s, single thread. Run ``benchmarks/run.sh`` or
+``.venv/bin/python benchmarks/bench_kinematics.py [--n N] [--repeats R]``.
+Exit status 1 only when a model equivalence check fails; a missed target prints FAIL.
+"""
+
+from __future__ import annotations
+
+import os
+
+# single thread, before numpy / numba are imported (also inherited by the subprocesses)
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from datetime import datetime, timezone  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from kincal.jacobian import identification_jacobian, joint_jacobian  # noqa: E402
+from kincal.kinematics import forward_kinematics, link_frames  # noqa: E402
+from kincal.model import Robot  # noqa: E402
+from kincal.robots import aria  # noqa: E402
+from kincal.spatial import rot_x, rot_y, rot_z, xyz_rpy_from_transform  # noqa: E402
+
+try:
+    import pinocchio as pin
+
+    PIN_ERROR = ""
+except Exception as exc:  # pragma: no cover - depends on the environment
+    pin = None
+    PIN_ERROR = f"{type(exc).__name__}: {exc}"
+
+FK_TARGET = 5_000_000.0
+JAC_TARGET = 1_000_000.0
+EQUIV_TOL = 1e-10
+
+Array = np.ndarray
+
+
+# -- timing ---------------------------------------------------------------------------------
+def best_of(fn: Callable[[], object], repeats: int) -> float:
+    """Best wall time [s] of ``repeats`` calls after one warm-up call (time.perf_counter)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def random_joints(robot: Robot, rng: np.random.Generator, n: int) -> Array:
+    """Uniform joint values inside the limits, shape (n, n_joints) [rad, m]."""
+    return rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(n, robot.n_joints))
+
+
+def test_robots(rng: np.random.Generator) -> list[Robot]:
+    """ARIA, a perturbed ARIA with beta != 0 and a base/tool, and one with a prismatic joint."""
+    nominal = aria()
+    out = [nominal]
+    for prismatic in (False, True):
+        links = nominal.links.copy()
+        links[:, [0, 3]] += rng.uniform(-0.3, 0.3, size=(6, 2))
+        links[:, [1, 2]] += rng.uniform(-0.05, 0.05, size=(6, 2))
+        links[:, 4] = rng.uniform(-0.2, 0.2, size=6)
+        types = ["revolute"] * 6
+        limits = nominal.limits.copy()
+        if prismatic:
+            types[2] = "prismatic"
+            limits[2] = [-0.2, 0.3]
+        base = np.r_[rng.uniform(-1, 1, 3), rng.uniform(-np.pi, np.pi, 3)]
+        tool = np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-np.pi, np.pi, 3)]
+        out.append(
+            Robot(links=links, joint_types=tuple(types), limits=limits, base=base, tool=tool)  # type: ignore[arg-type]
+        )
+    return out
+
+
+# -- eq. 8 split at the joint: A_i = [Rz(theta_i) (Tz(d_i))] J_i(q_i) [remainder_i] ------------
+def _h(R: Array | None = None, p: Array | None = None) -> Array:
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if p is not None:
+        T[:3, 3] = p
+    return T
+
+
+def joint_split(robot: Robot) -> tuple[list[Array], Array]:
+    """Joint placements and tip placement realising eq. 6-8 with RZ / PZ joints.
+
+    ``A_i(q) = Rz(theta_i) Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)`` (revolute) or
+    ``Rz(theta_i) Tz(d_i) Tz(q_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)`` (prismatic). Joint i's
+    placement in joint i-1 is the remainder of link i-1 followed by the constant head of link i
+    (``T_base_0`` for i = 1); the tip is the remainder of link n followed by ``T_n_tool``.
+    Returns (placements (n, 4x4), tip 4x4).
+    """
+    placements = []
+    prev = robot.T_base_0
+    for i in range(robot.n_joints):
+        theta, d, a, alpha, beta = robot.links[i]
+        head = _h(rot_z(theta))
+        tail = _h(p=np.array([a, 0.0, 0.0])) @ _h(rot_x(alpha)) @ _h(rot_y(beta))
+        if robot.joint_types[i] == "revolute":
+            tail = _h(p=np.array([0.0, 0.0, d])) @ tail
+        else:
+            head = head @ _h(p=np.array([0.0, 0.0, d]))
+        placements.append(prev @ head)
+        prev = tail
+    return placements, prev @ robot.T_n_tool
+
+
+def pinocchio_model(robot: Robot) -> tuple[Any, int]:
+    """A pinocchio Model with one JointModelRZ / PZ per link and an OP_FRAME at the tool."""
+    assert pin is not None
+    placements, tip = joint_split(robot)
+    model = pin.Model()
+    model.name = robot.name
+    parent = 0
+    for i, M in enumerate(placements):
+        jm = pin.JointModelRZ() if robot.joint_types[i] == "revolute" else pin.JointModelPZ()
+        parent = model.addJoint(parent, jm, pin.SE3(M), f"joint{i + 1}")
+    frame = pin.Frame("tool", parent, pin.SE3(tip), pin.FrameType.OP_FRAME)
+    tool_id = model.addFrame(frame)
+    return model, tool_id
+
+
+def _origin(T: Array) -> str:
+    xyz, rpy = xyz_rpy_from_transform(T)
+    f = " ".join(repr(float(v)) for v in xyz)
+    g = " ".join(repr(float(v)) for v in rpy)
+    return f'<origin xyz="{f}" rpy="{g}"/>'
+
+
+def urdf_from_robot(robot: Robot) -> str:
+    """A URDF of the same chain (fixed base joint, RZ/PZ joints, fixed tool joint).
+
+    URDF ``rpy`` is ``Rz(yaw) Ry(pitch) Rx(roll)``, the same as kincal's ``rpy_zyx``.
+    """
+    placements, tip = joint_split(robot)
+    n = robot.n_joints
+    parts = [f'<robot name="{robot.name}">', '<link name="world"/>']
+    parts += [f'<link name="link{i}"/>' for i in range(n + 1)] + ['<link name="tool"/>']
+    parts.append('<joint name="base" type="fixed"><parent link="world"/><child link="link0"/>'
+                 f"{_origin(np.eye(4))}</joint>")  # fmt: skip
+    for i in range(n):
+        kind = "revolute" if robot.joint_types[i] == "revolute" else "prismatic"
+        lo, hi = (float(v) for v in robot.limits[i])
+        parts.append(
+            f'<joint name="joint{i + 1}" type="{kind}"><parent link="link{i}"/>'
+            f'<child link="link{i + 1}"/>{_origin(placements[i])}<axis xyz="0 0 1"/>'
+            f'<limit lower="{lo!r}" upper="{hi!r}" effort="1" velocity="1"/></joint>'
+        )
+    parts.append(f'<joint name="tool_joint" type="fixed"><parent link="link{n}"/><child link="tool"/>'
+                 f"{_origin(tip)}</joint>")  # fmt: skip
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+def pin_fk(model: Any, data: Any, q: Array, frame_id: int) -> Array:
+    """Tool poses by a per-pose Python loop: forwardKinematics, then oMi of the last joint."""
+    tip = model.frames[frame_id].placement
+    jid = model.frames[frame_id].parentJoint
+    out = np.empty((q.shape[0], 4, 4))
+    for k in range(q.shape[0]):
+        pin.forwardKinematics(model, data, q[k])
+        out[k] = (data.oMi[jid] * tip).homogeneous
+    return out
+
+
+def pin_fk_frames(model: Any, data: Any, q: Array, frame_id: int) -> Array:
+    """Tool poses through framesForwardKinematics + data.oMf (used for the URDF model)."""
+    out = np.empty((q.shape[0], 4, 4))
+    for k in range(q.shape[0]):
+        pin.framesForwardKinematics(model, data, q[k])
+        out[k] = data.oMf[frame_id].homogeneous
+    return out
+
+
+def pin_fk_only(model: Any, data: Any, q: Array) -> None:
+    """forwardKinematics per pose without reading the result (pinocchio's floor)."""
+    for k in range(q.shape[0]):
+        pin.forwardKinematics(model, data, q[k])
+
+
+def pin_jacobian(model: Any, data: Any, q: Array, frame_id: int) -> Array:
+    """Tool-point joint Jacobian (v, omega) in the base frame, per pose (LOCAL_WORLD_ALIGNED)."""
+    out = np.empty((q.shape[0], 6, model.nv))
+    ref = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for k in range(q.shape[0]):
+        out[k] = pin.computeFrameJacobian(model, data, q[k], frame_id, ref)
+    return out
+
+
+# -- plain numpy ------------------------------------------------------------------------------
+def numpy_fk(robot: Robot, q: Array) -> Array:
+    """Eq. 6-8 as a batched numpy chain: T = T_base_0 @ Rz(q_i + theta_i) @ K_i ... @ T_n_tool."""
+    N = q.shape[0]
+    T = np.broadcast_to(robot.T_base_0, (N, 4, 4))
+    for i in range(robot.n_joints):
+        theta, d, a, alpha, beta = robot.links[i]
+        K = _h(p=np.array([a, 0.0, 0.0])) @ _h(rot_x(alpha)) @ _h(rot_y(beta))
+        A = np.zeros((N, 4, 4))
+        if robot.joint_types[i] == "revolute":
+            phi = q[:, i] + theta
+            A[:, 2, 3] = d
+        else:
+            phi = np.full(N, theta)
+            A[:, 2, 3] = d + q[:, i]
+        c, s = np.cos(phi), np.sin(phi)
+        A[:, 0, 0] = c
+        A[:, 0, 1] = -s
+        A[:, 1, 0] = s
+        A[:, 1, 1] = c
+        A[:, 2, 2] = 1.0
+        A[:, 3, 3] = 1.0
+        T = T @ (A @ K)
+    return T @ robot.T_n_tool
+
+
+# -- numba compile vs cache ---------------------------------------------------------------------
+_COMPILE_PROBE = r"""
+import json, time
+t0 = time.perf_counter()
+import numpy as np
+from kincal.robots import aria
+from kincal.kinematics import forward_kinematics, link_frames
+from kincal.jacobian import identification_jacobian, joint_jacobian
+out = {"import_s": time.perf_counter() - t0}
+r = aria()
+q = np.zeros((4, 6))
+for name, fn in [("forward_kinematics", lambda: forward_kinematics(r, q)),
+                 ("link_frames", lambda: link_frames(r, q)),
+                 ("identification_jacobian", lambda: identification_jacobian(r, q, "all")),
+                 ("joint_jacobian", lambda: joint_jacobian(r, q))]:
+    t = time.perf_counter(); fn(); first = time.perf_counter() - t
+    steady = float("inf")
+    for _ in range(20):
+        t = time.perf_counter(); fn(); steady = min(steady, time.perf_counter() - t)
+    out[name] = [first, steady]
+print(json.dumps(out))
+"""
+
+
+def compile_times() -> dict[str, dict[str, Any]]:
+    """First-call times in a fresh NUMBA_CACHE_DIR (cold compile) and again (cache load)."""
+    results: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold", "cached"):
+            proc = subprocess.run(
+                [sys.executable, "-c", _COMPILE_PROBE], env=env, capture_output=True, text=True,
+                check=False,
+            )  # fmt: skip
+            if proc.returncode != 0:
+                raise RuntimeError(f"compile probe failed:\n{proc.stderr}")
+            results[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return results
+
+
+# -- main -------------------------------------------------------------------------------------
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+def verify_pinocchio(rng: np.random.Generator) -> list[str]:
+    """Check the pinocchio models (eq. 8 and URDF) against kincal; returns failure lines."""
+    assert pin is not None
+    failures = []
+    for k, robot in enumerate(test_robots(rng)):
+        q = random_joints(robot, rng, 500)
+        T = forward_kinematics(robot, q)
+        J = joint_jacobian(robot, q)
+        model, fid = pinocchio_model(robot)
+        data = model.createData()
+        e_fk = float(np.abs(pin_fk(model, data, q, fid) - T).max())
+        e_j = float(np.abs(pin_jacobian(model, data, q, fid) - J).max())
+        umodel = pin.buildModelFromXML(urdf_from_robot(robot))
+        ufid = umodel.getFrameId("tool", pin.FrameType.BODY)
+        e_u = float(np.abs(pin_fk_frames(umodel, umodel.createData(), q, ufid) - T).max())
+        print(f"  robot {k} ({robot.joint_types.count('prismatic')} prismatic): "
+              f"|FK - pin| = {e_fk:.1e}, |J - pin J| = {e_j:.1e}, |FK - pin(URDF)| = {e_u:.1e}")  # fmt: skip
+        for name, err in (("FK", e_fk), ("joint Jacobian", e_j), ("URDF FK", e_u)):
+            if not err <= EQUIV_TOL:
+                failures.append(f"robot {k}: {name} differs from pinocchio by {err:.2e}")
+    return failures
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=100_000, help="poses per batch")
+    parser.add_argument("--repeats", type=int, default=10, help="timed repeats (best is kept)")
+    parser.add_argument("--pin-poses", type=int, default=20_000,
+                        help="poses in the per-pose pinocchio loops")  # fmt: skip
+    parser.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
+    args = parser.parse_args(argv)
+
+    print("# bench_kinematics: single-thread kinematics throughput")
+    print(f"date     {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}")  # noqa: UP017
+    print(f"machine  {machine()}")
+    pin_version = pin.__version__ if pin is not None else "unavailable"
+    print(f"versions python {platform.python_version()}, numpy {np.__version__}, "
+          f"numba {numba.__version__}, pinocchio {pin_version}")  # fmt: skip
+    print(f"threads  NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}, "
+          f"OMP/OPENBLAS/MKL=1; N = {args.n:,}, best of {args.repeats}")  # fmt: skip
+
+    rng = np.random.default_rng(20240501)
+    robot = aria()
+    q = random_joints(robot, rng, args.n)
+    rows: list[tuple[str, int, float, float | None]] = []  # label, poses, seconds, target
+
+    def add(label: str, n: int, fn: Callable[[], object], target: float | None = None) -> float:
+        t = best_of(fn, args.repeats)
+        rows.append((label, n, t, target))
+        return n / t
+
+    # correctness of the comparators first
+    T = forward_kinematics(robot, q)
+    e_np = float(np.abs(numpy_fk(robot, q[:1000]) - T[:1000]).max())
+    print(f"\ncheck    |kincal FK - numpy chain| = {e_np:.1e} (1000 poses)")
+    failures = [] if e_np <= EQUIV_TOL else [f"numpy chain differs by {e_np:.2e}"]
+    if pin is not None:
+        print("check    pinocchio models equivalent to kincal (500 poses each):")
+        failures += verify_pinocchio(rng)
+    else:
+        print(f"check    pinocchio unavailable ({PIN_ERROR}); install: "
+              "/work/main/.venv/bin/python -m pip install pin")  # fmt: skip
+    for f in failures:
+        print(f"EQUIVALENCE FAIL  {f}")
+
+    N = args.n
+    fk_rate = add("kincal forward_kinematics", N, lambda: forward_kinematics(robot, q), FK_TARGET)
+    add("kincal link_frames (n + 1 frames)", N, lambda: link_frames(robot, q))
+    jac_rate = add(
+        "kincal identification_jacobian, 42 cols", N,
+        lambda: identification_jacobian(robot, q, "all"), JAC_TARGET,
+    )  # fmt: skip
+    add("kincal identification_jacobian, 24 cols", N,
+        lambda: identification_jacobian(robot, q, "identified"))  # fmt: skip
+    jj_rate = add("kincal joint_jacobian", N, lambda: joint_jacobian(robot, q))
+    Nn = min(N, 20_000)
+    np_rate = add("numpy (N,4,4) matmul chain", Nn, lambda: numpy_fk(robot, q[:Nn]))
+    q1 = [np.ascontiguousarray(q[k : k + 1]) for k in range(min(N, 2_000))]
+
+    def one_pose_calls() -> None:
+        for qk in q1:
+            forward_kinematics(robot, qk)
+
+    add("kincal forward_kinematics, 1 pose per call", len(q1), one_pose_calls)
+
+    pin_fk_rate = pin_j_rate = pin_floor_rate = None
+    if pin is not None and not failures:
+        model, fid = pinocchio_model(robot)
+        data = model.createData()
+        qp = np.ascontiguousarray(q[: args.pin_poses])
+        Np = qp.shape[0]
+        reps = max(3, args.repeats // 2)
+        t = best_of(lambda: pin_fk(model, data, qp, fid), reps)
+        rows.append(("pinocchio forwardKinematics + oMi, loop", Np, t, None))
+        pin_fk_rate = Np / t
+        t = best_of(lambda: pin_fk_only(model, data, qp), reps)
+        rows.append(("pinocchio forwardKinematics only, loop", Np, t, None))
+        pin_floor_rate = Np / t
+        t = best_of(lambda: pin_jacobian(model, data, qp, fid), reps)
+        rows.append(("pinocchio computeFrameJacobian, loop", Np, t, None))
+        pin_j_rate = Np / t
+        batched = [n for n in dir(pin) if "InParallel" in n]
+        print(f"note     pinocchio batched APIs: {', '.join(batched) or 'none'} "
+              "(no batched forward kinematics or Jacobian); loops are per pose")  # fmt: skip
+    elif pin is None:
+        print("note     pinocchio unavailable: its rows are skipped")
+
+    print(f"\n{'what':44s} {'poses':>9s} {'best [ms]':>10s} {'poses/s':>13s} "
+          f"{'target':>11s}  status")  # fmt: skip
+    for label, n, t, target in rows:
+        rate = n / t
+        tgt = f"{target:>11,.0f}" if target else " " * 11
+        status = "" if target is None else ("PASS" if rate >= target else "FAIL")
+        print(f"{label:44s} {n:9,d} {t * 1e3:10.2f} {rate:13,.0f} {tgt}  {status}")
+    print()
+    if pin_fk_rate:
+        print(f"ratio    kincal FK / pinocchio FK + oMi loop    = {fk_rate / pin_fk_rate:8.1f} x")
+    if pin_floor_rate:
+        print(
+            f"ratio    kincal FK / pinocchio FK-only loop     = {fk_rate / pin_floor_rate:8.1f} x"
+        )
+    if pin_j_rate:
+        print(f"ratio    kincal joint_jacobian / pinocchio loop = {jj_rate / pin_j_rate:8.1f} x")
+    print(f"ratio    kincal FK / numpy chain                = {fk_rate / np_rate:8.1f} x")
+    print(f"targets  FK >= {FK_TARGET:,.0f}/s: {'PASS' if fk_rate >= FK_TARGET else 'FAIL'}; "
+          f"identification Jacobian (42) >= {JAC_TARGET:,.0f}/s: "
+          f"{'PASS' if jac_rate >= JAC_TARGET else 'FAIL'}")  # fmt: skip
+
+    if not args.no_compile:
+        ct = compile_times()
+        print("\nnumba first call [s]: cold = fresh NUMBA_CACHE_DIR (compile), "
+              "cached = same dir again (load)")  # fmt: skip
+        print(f"{'function':28s} {'cold':>9s} {'cached':>9s} {'later call, 4 poses':>20s}")
+        print(f"{'import kincal (+numba)':28s} {ct['cold']['import_s']:9.3f} "
+              f"{ct['cached']['import_s']:9.3f}")  # fmt: skip
+        tot_c = tot_w = 0.0
+        for name in ("forward_kinematics", "link_frames", "identification_jacobian",
+                     "joint_jacobian"):  # fmt: skip
+            c, w = ct["cold"][name][0], ct["cached"][name][0]
+            tot_c += c
+            tot_w += w
+            print(f"{name:28s} {c:9.3f} {w:9.3f} {ct['cached'][name][1] * 1e6:18.1f}us")
+        print(f"{'total first calls':28s} {tot_c:9.3f} {tot_w:9.3f}")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
