@@ -1,0 +1,514 @@
+"""Dataset and its CSV format: round trips (rad/m, deg/mm, quaternion, position only) and one
+test per bad input, each checking that the message names the line and column (README,
+"Dataset CSV"; paper sec. 4.1.2, "the measurements are stored in a computer memory in a CSV
+format")."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import perturbed_aria
+from kincal.dataset import Dataset, DatasetWarning, dataset_to_csv_text, read_csv, write_csv
+from kincal.errors import InputError, KincalError
+from kincal.fixture import aria_table2, reach
+from kincal.model import Robot
+from kincal.robots import aria
+from kincal.spatial import exp_so3, pose_error
+
+
+# -- helpers ---------------------------------------------------------------------------------
+def table2_dataset(seed: int) -> tuple[Robot, Dataset]:
+    """A virtual ARIA (seeded) at the 10 fixture poses of paper Table 2, noise-free."""
+    rng = np.random.default_rng(seed)
+    true = perturbed_aria(rng)
+    ik = reach(true, aria_table2())
+    assert ik.all_success
+    return true, Dataset.simulate(true, ik.q, ids=[f"slot{k + 1}" for k in range(10)])
+
+
+def write(tmp_path: Path, text: str, name: str = "data.csv") -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def table(text: str) -> list[list[str]]:
+    return list(csv.reader(io.StringIO(text)))
+
+
+def untable(rows: list[list[str]]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
+def set_cell(text: str, line: int, column: str, value: str) -> str:
+    """``text`` with the cell at 1-based ``line`` (header = line 1) and ``column`` replaced."""
+    rows = table(text)
+    rows[line - 1][rows[0].index(column)] = value
+    return untable(rows)
+
+
+def drop_column(text: str, column: str) -> str:
+    rows = table(text)
+    c = rows[0].index(column)
+    return untable([r[:c] + r[c + 1 :] for r in rows])
+
+
+def add_column(text: str, header: str, value: str) -> str:
+    rows = table(text)
+    return untable([rows[0] + [header]] + [[*r, value] for r in rows[1:]])
+
+
+def rename_column(text: str, old: str, new: str) -> str:
+    rows = table(text)
+    rows[0][rows[0].index(old)] = new
+    return untable(rows)
+
+
+def read_error(path: Path, robot: Robot | None = None) -> InputError:
+    with pytest.raises(InputError) as info:
+        read_csv(path, aria() if robot is None else robot)
+    err = info.value
+    assert isinstance(err, ValueError) and isinstance(err, KincalError)
+    assert str(path) in str(err), "the message names the file"
+    return err
+
+
+def assert_same_poses(a: Dataset, b: Dataset, tol: float) -> None:
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=tol)
+    np.testing.assert_allclose(a.T[:, :3, 3], b.T[:, :3, 3], rtol=0, atol=tol)
+    assert np.max(np.abs(pose_error(a.T, b.T)[:, 3:])) < tol
+
+
+# -- round trips -----------------------------------------------------------------------------
+def test_csv_round_trip_rad_m_is_bitwise(tmp_path: Path) -> None:
+    """write_csv (rad, m, roll/pitch/yaw) then read_csv gives the joint values bitwise and the
+    poses to 1e-15; ids, CSV lines (header = line 1), source and the file's sha256 are kept."""
+    robot, ds = table2_dataset(1)
+    p = tmp_path / "rt.csv"
+    write_csv(p, ds, robot)
+    back = read_csv(p, aria())
+    np.testing.assert_array_equal(back.q, ds.q)
+    np.testing.assert_array_equal(back.T[:, :3, 3], ds.T[:, :3, 3])
+    assert np.max(np.abs(pose_error(back.T, ds.T))) < 1e-15
+    assert back.has_orientation
+    assert back.ids == ds.ids
+    assert back.lines == tuple(range(2, 12))
+    assert back.source == str(p)
+    assert back.sha256 == hashlib.sha256(p.read_bytes()).hexdigest()
+    assert back.row_label(3) == "line 5, id 'slot4'"
+
+
+def test_csv_round_trip_deg_mm(tmp_path: Path) -> None:
+    """The deg/mm CSV has q*_deg, x_mm.., roll_deg.. columns and reads back to the same
+    SI dataset (1e-12 rad / m)."""
+    robot, ds = table2_dataset(2)
+    text = dataset_to_csv_text(ds, robot, degrees=True, mm=True)
+    header = table(text)[0]
+    assert header[1:7] == [f"q{j}_deg" for j in range(1, 7)]
+    assert header[7:13] == ["x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg"]
+    back = read_csv(write(tmp_path, text), aria())
+    assert_same_poses(back, ds, 1e-12)
+    # the values in the file really are degrees and millimetres
+    row = [float(v) for v in table(text)[1][1:]]
+    np.testing.assert_allclose(row[:6], np.rad2deg(ds.q[0]), rtol=1e-15)
+    np.testing.assert_allclose(row[6:9], ds.T[0, :3, 3] * 1e3, rtol=1e-15)
+
+
+def test_csv_round_trip_quaternion(tmp_path: Path) -> None:
+    """Orientation as a unit quaternion qw, qx, qy, qz reads back to the same rotations (1e-15)
+    and the quaternion columns hold unit quaternions."""
+    robot, ds = table2_dataset(3)
+    text = dataset_to_csv_text(ds, robot, orientation="quat")
+    header = table(text)[0]
+    assert header[-4:] == ["qw", "qx", "qy", "qz"]
+    quat = np.array([[float(v) for v in r[-4:]] for r in table(text)[1:]])
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-15)
+    back = read_csv(write(tmp_path, text), aria())
+    assert_same_poses(back, ds, 1e-15)
+
+
+def test_csv_mixed_units_per_column(tmp_path: Path) -> None:
+    """Each column carries its own unit: q1_deg beside q2_rad, x_mm beside y_m all read right."""
+    robot, ds = table2_dataset(4)
+    text = dataset_to_csv_text(ds, robot)
+    rows = table(text)
+    h = rows[0]
+    for r in rows[1:]:
+        r[h.index("q1_rad")] = repr(math.degrees(float(r[h.index("q1_rad")])))
+        r[h.index("x_m")] = repr(float(r[h.index("x_m")]) * 1e3)
+    text = rename_column(rename_column(untable(rows), "q1_rad", "q1_deg"), "x_m", "x_mm")
+    back = read_csv(write(tmp_path, text), aria())
+    assert_same_poses(back, ds, 1e-12)
+
+
+def test_position_only_data(tmp_path: Path) -> None:
+    """A CSV without orientation columns is position-only data: has_orientation is False, the
+    positions are kept, the rotations are identity, and it writes back without orientation."""
+    robot, ds = table2_dataset(5)
+    pos_only = Dataset(q=ds.q, T=ds.T, has_orientation=False, ids=ds.ids)
+    text = dataset_to_csv_text(pos_only, robot)
+    assert table(text)[0] == ["id"] + [f"q{j}_rad" for j in range(1, 7)] + ["x_m", "y_m", "z_m"]
+    back = read_csv(write(tmp_path, text), aria())
+    assert not back.has_orientation
+    np.testing.assert_array_equal(back.q, ds.q)
+    np.testing.assert_array_equal(back.T[:, :3, 3], ds.T[:, :3, 3])
+    np.testing.assert_array_equal(back.T[:, :3, :3], np.broadcast_to(np.eye(3), (10, 3, 3)))
+
+
+def test_dataset_is_immutable_and_subset_keeps_provenance(tmp_path: Path) -> None:
+    """Dataset arrays are read-only; subset() keeps ids, CSV lines, source and sha256."""
+    robot, ds = table2_dataset(6)
+    p = tmp_path / "d.csv"
+    write_csv(p, ds, robot)
+    back = read_csv(p, aria())
+    with pytest.raises(ValueError):
+        back.q[0, 0] = 1.0
+    sub = back.subset([7, 2])
+    assert sub.lines == (9, 4) and sub.ids == ("slot8", "slot3")
+    assert sub.source == back.source and sub.sha256 == back.sha256
+    np.testing.assert_array_equal(sub.q, back.q[[7, 2]])
+
+
+def test_simulate_is_exact_forward_kinematics() -> None:
+    """Dataset.simulate measures the robot's own forward kinematics: zero pose error."""
+    robot, ds = table2_dataset(7)
+    from kincal.kinematics import forward_kinematics
+
+    np.testing.assert_array_equal(ds.T, forward_kinematics(robot, ds.q))
+
+
+# -- bad input: one test per case ------------------------------------------------------------
+@pytest.fixture
+def good_text() -> str:
+    robot, ds = table2_dataset(11)
+    return dataset_to_csv_text(ds, robot)
+
+
+def test_empty_cell(tmp_path: Path, good_text: str) -> None:
+    """An empty cell is named by line and column."""
+    err = read_error(write(tmp_path, set_cell(good_text, 3, "q2_rad", "")))
+    assert err.problems == ["line 3, column 'q2_rad': empty cell"]
+
+
+def test_non_numeric_cell(tmp_path: Path, good_text: str) -> None:
+    """A cell that is not a number is named by line and column and quoted."""
+    err = read_error(write(tmp_path, set_cell(good_text, 4, "x_m", "0,5x")))
+    assert err.problems == ["line 4, column 'x_m': not a number: '0,5x'"]
+
+
+@pytest.mark.parametrize("value", ["nan", "NaN", "inf", "-inf", "Infinity"])
+def test_non_finite_cell(tmp_path: Path, good_text: str, value: str) -> None:
+    """NaN and inf cells are rejected by line and column (they would poison the solver)."""
+    err = read_error(write(tmp_path, set_cell(good_text, 5, "yaw_rad", value)))
+    assert err.problems == [f"line 5, column 'yaw_rad': not finite: {value!r}"]
+
+
+def test_missing_joint_column(tmp_path: Path, good_text: str) -> None:
+    """A missing joint column is named (q3), with the model and its joint count."""
+    err = read_error(write(tmp_path, drop_column(good_text, "q3_rad")))
+    msg = str(err)
+    assert "bad header" in msg and "line 1" in msg
+    assert "q3" in msg and "6 joints" in msg and "'ARIA'" in msg
+
+
+def test_missing_position_column(tmp_path: Path, good_text: str) -> None:
+    """A missing position column is named with its accepted spellings."""
+    err = read_error(write(tmp_path, drop_column(good_text, "y_m")))
+    assert err.problems == ["line 1: missing position column y_m (or y_mm)"]
+
+
+def test_missing_orientation_column(tmp_path: Path, good_text: str) -> None:
+    """Two of three RPY angles is an error naming the missing one, not position-only data."""
+    err = read_error(write(tmp_path, drop_column(good_text, "pitch_rad")))
+    assert "pitch_rad" in str(err) and "missing orientation" in str(err)
+
+
+def test_missing_quaternion_column(tmp_path: Path) -> None:
+    """Three of four quaternion components is an error naming the missing one."""
+    robot, ds = table2_dataset(12)
+    text = drop_column(dataset_to_csv_text(ds, robot, orientation="quat"), "qz")
+    err = read_error(write(tmp_path, text))
+    assert "quaternion" in str(err) and "qz" in str(err)
+
+
+def test_rpy_and_quaternion_together(tmp_path: Path, good_text: str) -> None:
+    """Both orientation forms at once is ambiguous and rejected."""
+    text = good_text
+    for c in ("qw", "qx", "qy", "qz"):
+        text = add_column(text, c, "0.5")
+    err = read_error(write(tmp_path, text))
+    assert "either roll/pitch/yaw or qw/qx/qy/qz" in str(err)
+
+
+def test_duplicated_column(tmp_path: Path, good_text: str) -> None:
+    """A column given twice is named with its count."""
+    rows = table(good_text)
+    c = rows[0].index("z_m")
+    text = untable([[*r, r[c]] for r in rows])
+    err = read_error(write(tmp_path, text))
+    assert "line 1: column 'z_m' appears 2 times" in err.problems
+
+
+def test_same_joint_in_two_units(tmp_path: Path, good_text: str) -> None:
+    """q2_rad and q2_deg together: the joint is given twice."""
+    err = read_error(write(tmp_path, add_column(good_text, "q2_deg", "10")))
+    assert any("joint 2 is given twice" in p for p in err.problems)
+
+
+def test_column_without_unit(tmp_path: Path, good_text: str) -> None:
+    """'q1' without a unit suffix is rejected with the spellings that would be accepted."""
+    err = read_error(write(tmp_path, rename_column(good_text, "q1_rad", "q1")))
+    assert any("'q1' has no unit" in p and "q1_rad, q1_deg" in p for p in err.problems)
+
+
+def test_position_column_without_unit(tmp_path: Path, good_text: str) -> None:
+    """'x' without a unit is rejected too (metres or millimetres must be said)."""
+    err = read_error(write(tmp_path, rename_column(good_text, "x_m", "x")))
+    assert any("'x' has no unit" in p for p in err.problems)
+
+
+@pytest.mark.parametrize(("old", "new"), [("q1_rad", "q1_mm"), ("x_m", "x_deg"),
+                                          ("roll_rad", "roll_m"), ("q2_rad", "q2_grad")])  # fmt: skip
+def test_wrong_unit_for_the_quantity(tmp_path: Path, good_text: str, old: str, new: str) -> None:
+    """A unit that does not fit the quantity (a revolute joint in mm, a position in degrees)
+    is named."""
+    err = read_error(write(tmp_path, rename_column(good_text, old, new)))
+    assert any(repr(new) in p for p in err.problems)
+
+
+def test_fewer_joints_than_the_model(tmp_path: Path, good_text: str) -> None:
+    """A 5-joint CSV for the 6-joint ARIA: the model's joint count and the missing q6."""
+    err = read_error(write(tmp_path, drop_column(good_text, "q6_rad")))
+    assert "has 6 joints" in str(err) and "q6" in str(err)
+
+
+def test_more_joints_than_the_model(tmp_path: Path, good_text: str) -> None:
+    """A 7-joint CSV for ARIA: q7 is named as beyond the model."""
+    err = read_error(write(tmp_path, add_column(good_text, "q7_rad", "0.1")))
+    assert "has 6 joints" in str(err) and "beyond the model: q7_rad" in str(err)
+
+
+def test_quaternion_norm_off(tmp_path: Path) -> None:
+    """A quaternion whose norm is off by more than 1e-3 is named by line; 5e-4 is accepted
+    (and normalised)."""
+    robot, ds = table2_dataset(13)
+    text = dataset_to_csv_text(ds, robot, orientation="quat")
+    rows = table(text)
+    h = rows[0]
+    qcols = [h.index(c) for c in ("qw", "qx", "qy", "qz")]
+    bad, ok = rows[4], rows[6]  # lines 5 and 7
+    for c in qcols:
+        bad[c] = repr(float(bad[c]) * 1.002)
+        ok[c] = repr(float(ok[c]) * 1.0005)
+    err = read_error(write(tmp_path, untable(rows)))
+    assert len(err.problems) == 1
+    (p,) = err.problems
+    assert p.startswith("line 5, columns qw..qz: quaternion norm 1.002")
+    # within tolerance: accepted, the rotation is orthonormal
+    for c in qcols:
+        bad[c] = repr(float(bad[c]) / 1.002)
+    back = read_csv(write(tmp_path, untable(rows)), aria())
+    R = back.T[:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-12)  # fmt: skip
+    assert np.max(np.abs(pose_error(back.T, ds.T)[:, 3:])) < 1e-12
+
+
+def test_zero_quaternion(tmp_path: Path) -> None:
+    """An all-zero quaternion is reported (norm 0), not turned into NaN."""
+    robot, ds = table2_dataset(14)
+    text = dataset_to_csv_text(ds, robot, orientation="quat")
+    for c in ("qw", "qx", "qy", "qz"):
+        text = set_cell(text, 3, c, "0")
+    err = read_error(write(tmp_path, text))
+    assert err.problems == ["line 3, columns qw..qz: quaternion norm 0 is not 1 (tolerance 1e-3)"]
+
+
+def test_joint_values_outside_limits_hint_degrees(tmp_path: Path) -> None:
+    """Degrees written under *_rad headers leave the joint limits (paper eq. 2): each bad cell
+    is named with the limits and the hint "degrees given as radians?"."""
+    robot, ds = table2_dataset(15)
+    text = dataset_to_csv_text(ds, robot, degrees=True).replace("_deg", "_rad")
+    err = read_error(write(tmp_path, text))
+    q1 = [p for p in err.problems if "column 'q1_rad'" in p]
+    assert q1, err.problems
+    assert "outside the joint limits [-6.28319, 6.28319]" in q1[0]
+    assert "degrees given as radians? name the column q1_deg" in q1[0]
+    assert all(p.startswith("line ") for p in err.problems)
+
+
+def test_joint_value_just_outside_limits_no_hint(tmp_path: Path, good_text: str) -> None:
+    """One q2 just beyond its upper limit 3.615 rad (eq. 2) is named; no unit hint then."""
+    err = read_error(write(tmp_path, set_cell(good_text, 6, "q2_rad", "3.7")))
+    assert err.problems == [
+        "line 6, column 'q2_rad': 3.7 rad is outside the joint limits [-0.97, 3.615]"
+    ]
+
+
+def test_positions_far_beyond_reach_hint_mm(tmp_path: Path) -> None:
+    """Millimetres written under *_m headers put the tool hundreds of metres away: each row is
+    named with the reach and the hint "mm given as m?"."""
+    robot, ds = table2_dataset(16)
+    text = dataset_to_csv_text(ds, robot, mm=True).replace("_mm", "_m")
+    err = read_error(write(tmp_path, text))
+    assert len(err.problems) == 10
+    for line, p in zip(range(2, 12), err.problems, strict=True):
+        assert p.startswith(f"line {line}, columns x/y/z:")
+        assert "beyond the arm's reach" in p and "mm given as m?" in p
+
+
+def test_single_position_beyond_reach_is_named(tmp_path: Path, good_text: str) -> None:
+    """A single position 5 m away (a typo among good rows) is named by line as beyond reach."""
+    err = read_error(write(tmp_path, set_cell(good_text, 2, "x_m", "5.0")))
+    assert len(err.problems) == 1
+    assert err.problems[0].startswith("line 2, columns x/y/z: position 5.01")
+    assert "beyond the arm's reach" in err.problems[0]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="dataset._parse gives the 'mm given as m?' hint whenever dist/1000 is within reach, "
+    "i.e. for any bad row closer than ~2 km, even when the other rows are fine in metres",
+)
+def test_single_typo_beyond_reach_gets_no_mm_hint(tmp_path: Path, good_text: str) -> None:
+    """One row 5 m away among nine good rows in metres is a typo, not a unit slip: no
+    "mm given as m?" hint (that hint should need the rows to be plausible in mm)."""
+    err = read_error(write(tmp_path, set_cell(good_text, 2, "x_m", "5.0")))
+    assert "mm given as m" not in str(err)
+
+
+def test_reach_is_not_checked_when_the_base_is_identified(tmp_path: Path) -> None:
+    """With base_* identified the data may be in a camera frame metres away: no reach error."""
+    robot, ds = table2_dataset(17)
+    far = robot.with_base([2.0, -1.0, 0.5, 0.3, 0.2, 0.1])
+    far_ds = Dataset.simulate(far, ds.q)
+    model = aria()
+    model = model.with_identify([*model.identified_names, "base_x", "base_y", "base_z"])
+    back = read_csv(write(tmp_path, dataset_to_csv_text(far_ds, far)), model)
+    assert len(back) == 10
+
+
+def test_unknown_extra_column_warns(tmp_path: Path, good_text: str) -> None:
+    """An unknown column is ignored with a DatasetWarning naming it; the data still read."""
+    p = write(tmp_path, add_column(good_text, "temperature_c", "21.5"))
+    with pytest.warns(DatasetWarning, match="'temperature_c'"):
+        back = read_csv(p, aria())
+    assert len(back) == 10
+
+
+def test_unknown_column_warning_points_at_the_caller(tmp_path: Path, good_text: str) -> None:
+    """The DatasetWarning is attributed to the caller of read_csv (stacklevel), not kincal."""
+    p = write(tmp_path, add_column(good_text, "operator", "ab"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        read_csv(p, aria())
+    (w,) = [w for w in caught if issubclass(w.category, DatasetWarning)]
+    assert w.filename == __file__
+
+
+def test_several_bad_cells_are_all_listed(tmp_path: Path, good_text: str) -> None:
+    """Every bad cell is reported, each with its line and column, not only the first."""
+    text = set_cell(good_text, 3, "q2_rad", "")
+    text = set_cell(text, 5, "x_m", "abc")
+    text = set_cell(text, 8, "yaw_rad", "inf")
+    text = set_cell(text, 11, "q6_rad", "1.2.3")
+    err = read_error(write(tmp_path, text))
+    assert err.problems == [
+        "line 3, column 'q2_rad': empty cell",
+        "line 5, column 'x_m': not a number: 'abc'",
+        "line 8, column 'yaw_rad': not finite: 'inf'",
+        "line 11, column 'q6_rad': not a number: '1.2.3'",
+    ]
+    assert str(err).count("\n  line ") == 4
+    assert "4 problem(s)" in str(err)
+
+
+def test_several_header_problems_are_all_listed(tmp_path: Path, good_text: str) -> None:
+    """Header problems are collected too: a unitless column and a missing one together."""
+    text = drop_column(rename_column(good_text, "q4_rad", "q4"), "z_m")
+    err = read_error(write(tmp_path, text))
+    assert any("'q4' has no unit" in p for p in err.problems)
+    assert any("missing position column z_m" in p for p in err.problems)
+
+
+def test_many_bad_cells_message_is_truncated_but_problems_complete(
+    tmp_path: Path, good_text: str
+) -> None:
+    """Beyond 50 problems the message says how many more, while ``problems`` keeps them all."""
+    rows = table(good_text)
+    h = rows[0]
+    for r in rows[1:]:
+        for c in range(1, len(h)):
+            r[c] = "x"
+    err = read_error(write(tmp_path, untable(rows)))
+    assert len(err.problems) == 10 * 12
+    assert "... and 70 more" in str(err)
+
+
+def test_row_with_wrong_cell_count(tmp_path: Path, good_text: str) -> None:
+    """A row with fewer cells than the header is named by line with both counts."""
+    err = read_error(write(tmp_path, good_text + "99,1,2,3\n"))
+    assert err.problems == ["line 12: 4 cells, the header has 13"]
+
+
+def test_empty_file_and_header_only(tmp_path: Path, good_text: str) -> None:
+    """An empty file and a header without data rows are input errors, not crashes."""
+    assert "empty file" in str(read_error(write(tmp_path, "", "empty.csv")))
+    header_only = good_text.splitlines()[0] + "\n"
+    assert "no data rows" in str(read_error(write(tmp_path, header_only, "h.csv")))
+
+
+def test_blank_lines_keep_line_numbers(tmp_path: Path, good_text: str) -> None:
+    """Blank lines are skipped, and the lines named afterwards are still the file's lines."""
+    lines = good_text.splitlines()
+    text = "\n".join([*lines[:3], "", *lines[3:]]) + "\n"
+    text = set_cell(text, 6, "x_m", "bad")
+    err = read_error(write(tmp_path, text))
+    assert err.problems == ["line 6, column 'x_m': not a number: 'bad'"]
+
+
+def test_missing_file_and_not_utf8(tmp_path: Path) -> None:
+    """A missing file and non-UTF-8 bytes are InputErrors naming the file."""
+    missing = tmp_path / "nope.csv"
+    assert "cannot read dataset" in str(read_error(missing))
+    p = tmp_path / "latin1.csv"
+    p.write_bytes("q1_rad\n\xe9\n".encode("latin-1"))
+    assert "not UTF-8" in str(read_error(p))
+
+
+def test_dataset_constructor_validates() -> None:
+    """Dataset checks shapes and finiteness and names the argument."""
+    with pytest.raises(ValueError, match="q: expected shape"):
+        Dataset(q=np.zeros(6), T=np.zeros((1, 4, 4)))
+    with pytest.raises(ValueError, match=r"T: expected shape \(2, 4, 4\)"):
+        Dataset(q=np.zeros((2, 6)), T=np.zeros((3, 4, 4)))
+    T = np.broadcast_to(np.eye(4), (2, 4, 4)).copy()
+    q = np.zeros((2, 6))
+    q[1, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        Dataset(q=q, T=T)
+    with pytest.raises(ValueError, match="ids: expected 2 entries"):
+        Dataset(q=np.zeros((2, 6)), T=T, ids=("a",))
+
+
+def test_noise_does_not_trip_validation(tmp_path: Path) -> None:
+    """Realistic data (0.1 mm / 0.05 deg noise) at the fixture poses read without problems."""
+    rng = np.random.default_rng(18)
+    robot, ds = table2_dataset(18)
+    T = ds.T.copy()
+    T[:, :3, 3] += rng.normal(0, 1e-4, (10, 3))
+    T[:, :3, :3] = exp_so3(rng.normal(0, np.deg2rad(0.05), (10, 3))) @ T[:, :3, :3]
+    noisy = Dataset(q=ds.q, T=T)
+    for kw in ({}, {"degrees": True, "mm": True}, {"orientation": "quat"}):
+        back = read_csv(write(tmp_path, dataset_to_csv_text(noisy, robot, **kw)), aria())
+        assert_same_poses(back, noisy, 1e-12)
