@@ -1,0 +1,241 @@
+"""Observability indices of the identification Jacobian (paper eq. 17; Sun & Hollerbach 2008).
+
+For ``m`` poses the identification Jacobians ``J_l`` (6 x P each, :func:`kincal.jacobian.
+identification_jacobian`) are stacked into one ``6 m x P`` matrix with singular values
+``s_1 >= ... >= s_P``. The five indices gathered by Sun & Hollerbach (ICRA 2008) are
+
+======  ======================================  =========================================
+name    value                                   source
+======  ======================================  =========================================
+``O1``  ``(s_1 s_2 ... s_P)^(1/P) / sqrt(m)``   Borm & Menq (the volume of the ellipsoid)
+``O2``  ``s_P / s_1``                           inverse condition number, paper eq. 17
+``O3``  ``s_P``                                 minimum singular value
+``O4``  ``s_P**2 / s_1``                        noise amplification, Nahvi & Hollerbach
+``O5``  ``1 / (1/s_1 + ... + 1/s_P)``           Sun & Hollerbach
+======  ======================================  =========================================
+
+Every index is 0 for a rank-deficient Jacobian and grows as the parameters become better
+observable. ``O1`` and ``O2`` are invariant to the number of poses in the sense that repeating
+a pose set leaves them unchanged; ``O3 .. O5`` grow with ``sqrt(m)``.
+
+Column scaling is explicit (``scaling=``): ``None`` uses the Jacobian in SI units (m and rad
+mixed, so a length column and an angle column are compared as if 1 m and 1 rad were the same
+size), ``"range"`` multiplies each column by the parameter's expected error range (default
+5 mm for lengths, 5 deg for angles, paper sec. 2.4) so that every column is the pose change
+caused by a typical manufacturing error, and an array gives the factors directly.
+
+The *stacked* index is the default. The per-pose variant (:func:`pose_indices`) uses one
+pose's 6 x P Jacobian, whose rank is at most 6: for ARIA's P = 24 its ``s_7 .. s_24`` are 0,
+so every per-pose index over all P singular values is 0 and says nothing. With
+``nonzero=True`` it is computed from the first ``min(6, P)`` singular values instead, a
+measure of how evenly one pose excites its six task directions, used to find configurations
+of near-equal observability (workspace clustering, sec. 4.2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kincal.jacobian import identification_jacobian, parameter_columns
+from kincal.model import Robot
+
+__all__ = [
+    "INDICES",
+    "IndexName",
+    "column_scales",
+    "index_from_singular_values",
+    "observability",
+    "observability_index",
+    "pose_indices",
+    "stack_jacobian",
+]
+
+Array = NDArray[np.float64]
+IndexName = Literal["O1", "O2", "O3", "O4", "O5"]
+Scaling = Literal["range"] | ArrayLike | None
+
+#: the index names, in order
+INDICES: tuple[str, ...] = ("O1", "O2", "O3", "O4", "O5")
+#: default expected error ranges of column scaling (paper sec. 2.4): 5 mm, 5 deg
+DEFAULT_LENGTH_RANGE = 5e-3
+DEFAULT_ANGLE_RANGE = float(np.deg2rad(5.0))
+
+
+def _check_index(index: str) -> str:
+    if index not in INDICES:
+        raise ValueError(f"index: expected one of {', '.join(INDICES)}, got {index!r}")
+    return index
+
+
+def index_from_singular_values(s: ArrayLike, m: int | ArrayLike, index: str = "O2") -> Array:
+    """An observability index from singular values.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., P)
+        Singular values of a stacked Jacobian, in any order, >= 0.
+    m : int or array_like, shape (...)
+        Number of poses stacked (used by ``O1`` only).
+    index : {"O1", "O2", "O3", "O4", "O5"}
+
+    Returns
+    -------
+    value : ndarray, shape (...)
+        The index; 0 where the smallest singular value is 0.
+    """
+    _check_index(index)
+    sv = np.sort(np.asarray(s, dtype=np.float64), axis=-1)[..., ::-1]
+    if sv.ndim == 0 or sv.shape[-1] < 1:
+        raise ValueError(f"s: expected shape (..., P) with P >= 1, got {np.shape(s)}")
+    if np.any(sv < 0) or not np.all(np.isfinite(sv)):
+        raise ValueError("s: singular values must be finite and >= 0")
+    s1, sP = sv[..., 0], sv[..., -1]
+    P = sv.shape[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if index == "O1":
+            mm = np.asarray(m, dtype=np.float64)
+            if np.any(mm < 1):
+                raise ValueError(f"m: expected >= 1 poses, got {mm.tolist()}")
+            # geometric mean through logs: the product of 24 singular values under/overflows
+            logs = np.log(np.where(sv > 0, sv, 1.0))
+            val = np.where(sP > 0, np.exp(np.sum(logs, axis=-1) / P), 0.0) / np.sqrt(mm)
+        elif index == "O2":
+            val = np.where(s1 > 0, sP / np.where(s1 > 0, s1, 1.0), 0.0)
+        elif index == "O3":
+            val = sP
+        elif index == "O4":
+            val = np.where(s1 > 0, sP**2 / np.where(s1 > 0, s1, 1.0), 0.0)
+        else:
+            inv = np.sum(1.0 / np.where(sv > 0, sv, 1.0), axis=-1)
+            val = np.where(sP > 0, 1.0 / inv, 0.0)
+    return np.asarray(val, dtype=np.float64)
+
+
+def column_scales(
+    robot: Robot,
+    parameters: str | Sequence[str] = "identified",
+    *,
+    length_range: float = DEFAULT_LENGTH_RANGE,
+    angle_range: float = DEFAULT_ANGLE_RANGE,
+) -> Array:
+    """Column factors (P,): each parameter's expected error range [m or rad].
+
+    Lengths get ``length_range`` [m] (default 5 mm), angles ``angle_range`` [rad] (default
+    5 deg), the manufacturing errors of paper sec. 2.4.
+    """
+    if not (length_range > 0 and angle_range > 0):
+        raise ValueError(
+            f"length_range, angle_range: expected > 0, got {length_range}, {angle_range}"
+        )
+    cols = parameter_columns(robot, parameters)
+    return np.where(robot.is_length[cols], float(length_range), float(angle_range))
+
+
+def _scales(robot: Robot, parameters: str | Sequence[str], scaling: Scaling, P: int) -> Array:
+    if scaling is None:
+        return np.ones(P)
+    if isinstance(scaling, str):
+        if scaling != "range":
+            raise ValueError(f"scaling: expected None, 'range' or an array, got {scaling!r}")
+        return column_scales(robot, parameters)
+    arr = np.asarray(scaling, dtype=np.float64)
+    if arr.shape != (P,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"scaling: expected {P} finite factors > 0, got shape {arr.shape}")
+    return arr
+
+
+def stack_jacobian(J: ArrayLike) -> Array:
+    """The ``(6 m, P)`` stack of per-pose Jacobians ``(m, 6, P)``."""
+    arr = np.asarray(J, dtype=np.float64)
+    if arr.ndim != 3:
+        raise ValueError(f"J: expected shape (m, rows, P), got {arr.shape}")
+    return arr.reshape(-1, arr.shape[2])
+
+
+def observability_index(
+    J: ArrayLike, index: str = "O2", *, scales: ArrayLike | None = None
+) -> float:
+    """Index of a stacked Jacobian given as ``(m, 6, P)`` per-pose blocks.
+
+    Parameters
+    ----------
+    J : array_like, shape (m, 6, P)
+        Per-pose identification Jacobians (any number of rows per pose).
+    index : {"O1", "O2", "O3", "O4", "O5"}
+    scales : array_like, shape (P,), optional
+        Column factors (see :func:`column_scales`).
+    """
+    _check_index(index)
+    arr = np.asarray(J, dtype=np.float64)
+    if arr.ndim != 3 or arr.shape[0] < 1:
+        raise ValueError(f"J: expected shape (m, 6, P) with m >= 1, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("J: every value must be finite")
+    A = stack_jacobian(arr)
+    if scales is not None:
+        A = A * np.asarray(scales, dtype=np.float64)[None, :]
+    P = A.shape[1]
+    s = np.linalg.svd(A, compute_uv=False)
+    if s.size < P:  # fewer rows than columns: the missing singular values are 0
+        s = np.concatenate([s, np.zeros(P - s.size)])
+    return float(index_from_singular_values(s, arr.shape[0], index))
+
+
+def observability(
+    robot: Robot,
+    q: ArrayLike,
+    index: str = "O2",
+    *,
+    parameters: str | Sequence[str] = "identified",
+    scaling: Scaling = None,
+) -> float:
+    """Observability index of a pose set on ``robot`` (stacked Jacobian, the default form).
+
+    Parameters
+    ----------
+    robot : Robot
+        Usually the nominal model (eq. 17 uses ``Phi_nom``).
+    q : array_like, shape (m, n)
+        Joint values of the m poses [rad, m].
+    index : {"O1", "O2", "O3", "O4", "O5"}
+    parameters : "identified", "all" or sequence of str
+        Jacobian columns (default: the robot's identify mask).
+    scaling : None, "range" or array_like (P,)
+        Column scaling: none (SI units), each parameter's expected error range (5 mm /
+        5 deg), or explicit factors.
+
+    Returns
+    -------
+    value : float
+    """
+    J = identification_jacobian(robot, q, parameters)
+    return observability_index(J, index, scales=_scales(robot, parameters, scaling, J.shape[2]))
+
+
+def pose_indices(
+    robot: Robot,
+    q: ArrayLike,
+    index: str = "O2",
+    *,
+    parameters: str | Sequence[str] = "identified",
+    scaling: Scaling = None,
+    nonzero: bool = False,
+) -> Array:
+    """Per-pose indices (N,) from each pose's own 6 x P Jacobian.
+
+    With ``nonzero=False`` all P singular values are used; for P > 6 the smallest is 0 and so
+    is every index (a single pose cannot observe more than 6 parameter combinations). With
+    ``nonzero=True`` only the first ``min(6, P)`` singular values are used (``m = 1``).
+    """
+    _check_index(index)
+    J = identification_jacobian(robot, q, parameters)
+    P = J.shape[2]
+    J = J * _scales(robot, parameters, scaling, P)[None, None, :]
+    s = np.linalg.svd(J, compute_uv=False)  # (N, min(6, P))
+    if not nonzero and s.shape[1] < P:
+        s = np.concatenate([s, np.zeros((s.shape[0], P - s.shape[1]))], axis=1)
+    return index_from_singular_values(s, 1, index)

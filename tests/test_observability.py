@@ -1,0 +1,153 @@
+"""Observability indices O1..O5 (Sun & Hollerbach 2008; paper eq. 17), scaling, per-pose form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import random_joints
+from kincal.fixture import aria_table2, reach
+from kincal.observability import (
+    INDICES,
+    column_scales,
+    index_from_singular_values,
+    observability,
+    observability_index,
+    pose_indices,
+    stack_jacobian,
+)
+from kincal.robots import aria
+
+
+def _jacobian_with_singular_values(rng: np.random.Generator, s: np.ndarray, m: int) -> np.ndarray:
+    """A (m, 6, P) Jacobian whose stacked (6 m, P) matrix has singular values ``s``."""
+    P = s.size
+    U, _ = np.linalg.qr(rng.standard_normal((6 * m, P)))
+    V, _ = np.linalg.qr(rng.standard_normal((P, P)))
+    return (U @ np.diag(s) @ V.T).reshape(m, 6, P)
+
+
+def test_indices_match_their_formulas_on_a_hand_built_jacobian() -> None:
+    """Each index equals its formula (O1 Borm-Menq, O2 eq. 17, O3, O4 Nahvi-Hollerbach, O5)."""
+    rng = np.random.default_rng(1)
+    s = np.array([9.0, 5.0, 4.0, 2.0, 1.5, 0.5])
+    m = 3
+    J = _jacobian_with_singular_values(rng, s, m)
+    expected = {
+        "O1": np.prod(s) ** (1 / s.size) / np.sqrt(m),
+        "O2": 0.5 / 9.0,
+        "O3": 0.5,
+        "O4": 0.25 / 9.0,
+        "O5": 1.0 / np.sum(1.0 / s),
+    }
+    for name, value in expected.items():
+        assert observability_index(J, name) == pytest.approx(value, rel=1e-12)
+        assert float(index_from_singular_values(s[::-1], m, name)) == pytest.approx(
+            value, rel=1e-12
+        )
+
+
+def test_indices_are_zero_for_a_rank_deficient_jacobian() -> None:
+    """A zero singular value gives 0 for every index (no division warning)."""
+    s = np.array([3.0, 1.0, 0.0])
+    for name in INDICES:
+        assert float(index_from_singular_values(s, 2, name)) == 0.0
+
+
+def test_o1_is_stable_for_many_tiny_singular_values() -> None:
+    """The geometric mean of 24 values of 1e-20 does not underflow to 0."""
+    s = np.full(24, 1e-20)
+    assert float(index_from_singular_values(s, 1, "O1")) == pytest.approx(1e-20, rel=1e-12)
+
+
+def test_indices_are_invariant_to_pose_order() -> None:
+    """Permuting the poses of a set leaves every index unchanged; repeating it keeps O1, O2."""
+    rng = np.random.default_rng(2)
+    robot = aria()
+    q = random_joints(robot, rng, 12)
+    perm = rng.permutation(12)
+    for name in INDICES:
+        a = observability(robot, q, name)
+        assert observability(robot, q[perm], name) == pytest.approx(a, rel=1e-10)
+        assert observability(robot, q, name, scaling="range") == pytest.approx(
+            observability(robot, q[perm], name, scaling="range"), rel=1e-10
+        )
+    twice = np.concatenate([q, q])
+    for name in ("O1", "O2"):
+        assert observability(robot, twice, name) == pytest.approx(
+            observability(robot, q, name), rel=1e-10
+        )
+    assert observability(robot, twice, "O3") == pytest.approx(
+        np.sqrt(2) * observability(robot, q, "O3"), rel=1e-10
+    )
+
+
+def test_range_scaling_multiplies_length_and_angle_columns() -> None:
+    """``scaling="range"`` is the Jacobian times 5 mm (lengths) / 5 deg (angles) per column."""
+    rng = np.random.default_rng(3)
+    robot = aria()
+    q = random_joints(robot, rng, 10)
+    sc = column_scales(robot)
+    names = robot.identified_names
+    assert sc[names.index("d1")] == 5e-3
+    assert sc[names.index("theta1")] == pytest.approx(np.deg2rad(5.0))
+    from kincal.jacobian import identification_jacobian
+
+    J = identification_jacobian(robot, q)
+    assert observability(robot, q, "O2", scaling="range") == pytest.approx(
+        observability_index(J * sc, "O2"), rel=1e-12
+    )
+    assert observability(robot, q, "O2", scaling=sc) == observability(
+        robot, q, "O2", scaling="range"
+    )
+
+
+def test_per_pose_index_is_zero_for_24_parameters_but_not_over_its_nonzero_part() -> None:
+    """One pose's 6 x 24 Jacobian has rank <= 6: its per-pose indices are 0 (docs/design.md)."""
+    rng = np.random.default_rng(4)
+    robot = aria()
+    q = random_joints(robot, rng, 5)
+    assert np.all(pose_indices(robot, q, "O2") == 0.0)
+    nz = pose_indices(robot, q, "O2", nonzero=True)
+    from kincal.jacobian import identification_jacobian
+
+    J = identification_jacobian(robot, q)
+    for k in range(5):
+        s = np.linalg.svd(J[k], compute_uv=False)
+        assert nz[k] == pytest.approx(s[5] / s[0], rel=1e-12)
+    # stacked over one pose: the same zero
+    assert observability(robot, q[:1], "O2") == 0.0
+
+
+def test_stack_and_input_validation() -> None:
+    """Bad index names, scalings and shapes are rejected with the argument named."""
+    J = np.arange(24.0).reshape(2, 3, 4)
+    assert stack_jacobian(J).shape == (6, 4)
+    robot = aria()
+    q = np.zeros((5, 6))
+    with pytest.raises(ValueError, match="index"):
+        observability(robot, q, "O9")
+    with pytest.raises(ValueError, match="scaling"):
+        observability(robot, q, "O2", scaling="bogus")
+    with pytest.raises(ValueError, match="scaling"):
+        observability(robot, q, "O2", scaling=np.ones(3))
+    with pytest.raises(ValueError, match="J: expected shape"):
+        observability_index(np.zeros((6, 24)))
+    with pytest.raises(ValueError, match="finite"):
+        observability_index(np.full((1, 6, 2), np.nan))
+    with pytest.raises(ValueError, match="s: singular values"):
+        index_from_singular_values([-1.0, 2.0], 1)
+
+
+def test_table2_o2_on_nominal_aria() -> None:
+    """O2 of paper Table 2 on nominal ARIA (stacked, 24 parameters): the values in docs/design.md.
+
+    Paper Table 2 poses, reached on one branch from the Table 2 seed.
+    """
+    robot = aria()
+    q = reach(robot, aria_table2()).q
+    unscaled = observability(robot, q, "O2")
+    scaled = observability(robot, q, "O2", scaling="range")
+    print(f"Table 2 O2: unscaled {unscaled:.5g}, range-scaled {scaled:.5g}")
+    assert unscaled == pytest.approx(0.015839, rel=1e-3)
+    assert scaled == pytest.approx(0.0011094, rel=1e-3)
