@@ -418,10 +418,6 @@ def test_derived_arrays_are_fresh_copies() -> None:
     assert not np.shares_memory(s.links, r.links)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: Robot.metadata is a plain dict, mutable on a frozen Robot (model.py:136)",
-)
 def test_metadata_is_immutable() -> None:
     """The metadata of a frozen Robot cannot be changed in place."""
     r = dataclasses.replace(aria(), metadata={"source": "a"})
@@ -449,3 +445,13 @@ def test_check_joints_and_within_limits() -> None:
         r.check_joints(np.zeros((2, 5)))
     with pytest.raises(ValueError, match="q: every value must be finite"):
         r.check_joints([0, 0, np.inf, 0, 0, 0])
+
+
+def test_with_identify_accepts_one_name_and_equals_compares_names() -> None:
+    """with_identify("theta1") means that one parameter; equals() sees joint names and metadata."""
+    r = aria()
+    assert r.with_identify("theta1").identified_names == ("theta1",)
+    renamed = dataclasses.replace(r, joint_names=tuple(f"j{i}" for i in range(6)))
+    assert not r.equals(renamed)
+    assert not r.equals(dataclasses.replace(r, metadata={"k": 1}))
+    assert r.equals(aria())

@@ -587,10 +587,6 @@ def test_directory_instead_of_file(tmp_path: Path) -> None:
     assert "cannot read model file" in str(err)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core bug: load_robot lets UnicodeDecodeError escape (io/model_file.py:274)",
-)
 def test_non_utf8_file(tmp_path: Path) -> None:
     """A file that is not UTF-8 text is an InputError naming the file."""
     path = tmp_path / "binary.yaml"
@@ -603,3 +599,14 @@ def test_loads_robot_without_file_has_no_file_prefix() -> None:
     with pytest.raises(InputError, match=r"^convention: required key is missing$") as info:
         loads_robot("angle_unit: rad\nlength_unit: m\nlinks: []\n")
     assert info.value.file is None
+
+
+def test_duplicate_key_is_an_error(tmp_path: Path) -> None:
+    """A key given twice is an error with its line, not a silent last-one-wins."""
+    path = tmp_path / "dup.yaml"
+    text = ARIA_YAML.read_text(encoding="utf-8")
+    path.write_text(text.replace("name: ARIA\n", "name: ARIA\nname: other\n", 1))
+    err = load_error(path)
+    assert "duplicate key 'name'" in str(err)
+    expected_line = text.splitlines().index("name: ARIA") + 2
+    assert err.line == expected_line

@@ -364,7 +364,8 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         bad = np.nonzero(dist > 1.5 * reach + 0.1)[0]
         if bad.size:
             hint = ""
-            if np.all(dist[bad] / 1000.0 < 1.5 * reach + 0.1):
+            # the whole data set in millimetres, not one stray row
+            if np.median(dist) > 1.5 * reach + 0.1 and np.all(dist / 1000.0 < 1.5 * reach + 0.1):
                 hint = " (mm given as m? name the columns x_mm, y_mm, z_mm)"
             for r in bad[:_MAX_LISTED]:
                 problems.append(

@@ -15,6 +15,7 @@ Lengths are metres and angles radians everywhere in this module.
 from __future__ import annotations
 
 import dataclasses
+from types import MappingProxyType
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -133,7 +134,7 @@ class Robot:
         if len(names) != n or len(set(names)) != n:
             raise ValueError(f"joint_names: expected {n} distinct names, got {list(names)}")
         object.__setattr__(self, "joint_names", names)
-        object.__setattr__(self, "metadata", dict(self.metadata))
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
 
     # -- sizes and names -------------------------------------------------------------------
     @property
@@ -229,10 +230,12 @@ class Robot:
         p[mask] = arr
         return self.with_parameters(p)
 
-    def with_identify(self, names: Iterable[str] | NDArray[np.bool_]) -> Robot:
+    def with_identify(self, names: str | Iterable[str] | NDArray[np.bool_]) -> Robot:
         """A copy identifying exactly the given parameter names (or a full boolean mask)."""
         if isinstance(names, np.ndarray) and names.dtype == bool:
             return dataclasses.replace(self, identify=names.copy())
+        if isinstance(names, str):
+            names = [names]
         mask = np.zeros(self.n_parameters, dtype=bool)
         for name in names:
             mask[self.index(name)] = True
@@ -271,11 +274,13 @@ class Robot:
         )
 
     def equals(self, other: Robot, *, atol: float = 0.0) -> bool:
-        """True when every field agrees (parameters to ``atol``)."""
+        """True when every field agrees (parameters and limits to ``atol``)."""
         return (
             self.n_joints == other.n_joints
             and self.joint_types == other.joint_types
             and self.name == other.name
+            and self.joint_names == other.joint_names
+            and dict(self.metadata) == dict(other.metadata)
             and bool(np.allclose(self.parameters, other.parameters, atol=atol, rtol=0.0))
             and bool(np.allclose(self.limits, other.limits, atol=atol, rtol=0.0))
             and bool(np.array_equal(self.identify_mask, other.identify_mask))

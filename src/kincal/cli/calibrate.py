@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from kincal import __version__
@@ -41,7 +42,7 @@ def _read(data: Path, robot: Robot) -> Dataset:
         except InputError as exc:
             fail(str(exc))
     for w in caught:
-        err_console.print(f"[yellow]warning:[/] {w.message}", highlight=False)
+        err_console.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False)
     return ds
 
 
@@ -76,7 +77,7 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
                       *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max")))  # fmt: skip
     console.print(e)
     for w in res.warnings:
-        console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False)
 
 
 @app.command()

@@ -46,6 +46,21 @@ class _Loader(yaml.SafeLoader):
 
 _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE, list("-+0123456789."))
 
+
+def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node)  # type: ignore[no-untyped-call]
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
+
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _LINK_LENGTHS = {"d": True, "a": True, "theta": False, "alpha": False, "beta": False}
@@ -241,6 +256,8 @@ def _plain(obj: Any) -> Any:
         return [_plain(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
     return obj
 
 
@@ -265,6 +282,8 @@ def loads_robot(text: str, *, file: str | None = None) -> Robot:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
+        if line is None and isinstance(getattr(exc, "position", None), int):
+            line = text.count("\n", 0, exc.position) + 1  # type: ignore[attr-defined]
         raise InputError(f"not valid YAML: {exc}", file=file, line=line) from None
     return robot_from_dict(data, file=file)
 
@@ -276,4 +295,6 @@ def load_robot(path: str | os.PathLike[str]) -> Robot:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read model file: {exc.strerror}", file=str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text: {exc.reason} at byte {exc.start}", file=str(p)) from None
     return loads_robot(text, file=str(p))
