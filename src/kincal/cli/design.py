@@ -1,0 +1,306 @@
+"""``kincal design``: fixture designs (arbitrary choice, workspace clustering) and their evaluation.
+
+Positions are millimetres and angles degrees here, and every option says so; the library
+below works in metres and radians. Bad input exits with code 2 and writes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+from rich.markup import escape
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from kincal.cli._common import console, err_console, fail, load_robot_or_fail
+from kincal.errors import InputError
+from kincal.fixture import (
+    FixtureDesign,
+    check_reachability,
+    circle_design,
+    cluster_design,
+    evaluate_design,
+    read_design_csv,
+    write_design_csv,
+)
+from kincal.model import Robot
+from kincal.observability import observability
+from kincal.spatial import xyz_rpy_from_transform
+
+__all__ = ["app"]
+
+app = typer.Typer(
+    help="Design calibration fixtures (paper sec. 4.2-4.4) and evaluate them by Monte Carlo.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+_DEG = 180.0 / math.pi
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("[progress.description]{task.description}"), BarColumn(),
+        MofNCompleteColumn(), TimeElapsedColumn(), console=err_console, transient=True,
+    )  # fmt: skip
+
+
+def _check_output(path: Path, what: str) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        fail(f"{what}: folder {str(parent)!r} does not exist")
+    if path.is_dir():
+        fail(f"{what}: {str(path)!r} is a folder")
+
+
+def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
+    xyz, rpy = xyz_rpy_from_transform(design.poses)
+    t = Table(title=f"{design.name}: {design.m} slots (RPY/zyx)")
+    for col in ("l", "X [mm]", "Y [mm]", "Z [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]"):
+        t.add_column(escape(col), justify="right")
+    for k in range(design.m):
+        t.add_row(
+            str(k + 1),
+            *(f"{v * 1e3:.1f}" for v in xyz[k]),
+            *(f"{a * _DEG + 0.0:.2f}" for a in rpy[k]),
+        )
+    console.print(t)
+    o2 = observability(robot, q, "O2")
+    o2s = observability(robot, q, "O2", scaling="range")
+    console.print(f"O2 (stacked, {len(robot.identified_names)} parameters): {o2:.5g} unscaled, "
+                  f"{o2s:.5g} scaled by 5 mm / 5 deg")  # fmt: skip
+
+
+def _finish(design: FixtureDesign, robot: Robot, out: Path, figure: Path | None,
+            check_robots: int, seed: int) -> None:  # fmt: skip
+    """Reachability, printout and atomic writes; nothing is written when slots are unreachable."""
+    with _progress() as prog:
+        task = prog.add_task("reachability on virtual robots", total=None)
+        rep = check_reachability(design, robot, robots=check_robots, rng=seed)
+        prog.update(task, completed=1, total=1)
+    if not rep.nominal_reached.all():
+        fail("design not reachable on the nominal robot:\n" + rep.message())
+    design = design.with_configurations(rep.q_nominal)
+    _print_design(design, robot, rep.q_nominal)
+    style = "green" if rep.ok else "yellow"
+    console.print(f"[{style}]reachability:[/] {escape(rep.message())}", highlight=False)
+    write_design_csv(out, design)
+    console.print(f"wrote {out}")
+    if figure is not None:
+        from kincal.fixture.figure import design_figure
+
+        design_figure(design, figure)
+        console.print(f"wrote {figure}")
+
+
+@app.command("arbitrary")
+def arbitrary(
+    center_mm: tuple[float, float, float] = typer.Option(
+        (315.6, 354.0, 235.0), "--center-mm", help="Circle centre X Y Z [mm] (Table 2)."
+    ),
+    radius_mm: float = typer.Option(250.0, "--radius-mm", help="Circle radius [mm]."),
+    count: int = typer.Option(10, "--count", help="Number of slots m."),
+    rpy_deg: tuple[float, float, float] = typer.Option(
+        (-150.0, 0.0, 0.0), "--rpy-deg", help="Roll pitch yaw (RPY/zyx) of odd slots [deg]."
+    ),
+    rpy_b_deg: tuple[float, float, float] | None = typer.Option(
+        (-160.0, 0.0, 0.0), "--rpy-b-deg", help="RPY of even slots [deg] (default Table 2)."
+    ),
+    phase_deg: float = typer.Option(
+        0.0, "--phase-deg", help="Angle of slot 1 on the circle [deg]."
+    ),
+    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
+    out: Path = typer.Option(Path("design.csv"), "--out", help="Specification CSV to write."),
+    figure: Path | None = typer.Option(None, "--figure", help="Top-view figure (png, pdf, svg)."),
+    check_robots: int = typer.Option(20, "--check-robots", help="Virtual robots for reachability."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the virtual robots."),
+    name: str = typer.Option("arbitrary", "--name", help="Design name."),
+) -> None:
+    """Arbitrary choice (sec. 4.3): COUNT slots evenly on a circle; the defaults give Table 2."""
+    robot = load_robot_or_fail(robot_spec)
+    if not (math.isfinite(radius_mm) and radius_mm > 0):
+        fail(f"--radius-mm: expected > 0, got {radius_mm}")
+    if count < 1:
+        fail(f"--count: expected >= 1, got {count}")
+    if check_robots < 0:
+        fail(f"--check-robots: expected >= 0, got {check_robots}")
+    _check_output(out, "--out")
+    if figure is not None:
+        _check_output(figure, "--figure")
+    try:
+        design = circle_design(
+            np.asarray(center_mm) * 1e-3, radius_mm * 1e-3, count, np.deg2rad(rpy_deg),
+            None if rpy_b_deg is None else np.deg2rad(rpy_b_deg), phase=math.radians(phase_deg),
+            name=name,
+        )  # fmt: skip
+    except ValueError as exc:
+        fail(str(exc))
+    _finish(design, robot, out, figure, check_robots, seed)
+
+
+@app.command("cluster")
+def cluster(
+    region_mm: tuple[float, float, float, float, float, float] = typer.Option(
+        ..., "--region-mm", help="Cuboid XMIN YMIN ZMIN XMAX YMAX ZMAX [mm]."
+    ),
+    cube_mm: float = typer.Option(..., "--cube-mm", help="Cube side L [mm]."),
+    count: int = typer.Option(10, "--count", help="Number of slots m."),
+    index: str = typer.Option("O2", "--index", help="Observability index O1 .. O5."),
+    scaling: str = typer.Option("none", "--scaling", help="Column scaling: none or range."),
+    candidates: int = typer.Option(1500, "--candidates", help="Candidate configurations."),
+    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
+    out: Path = typer.Option(Path("design.csv"), "--out", help="Specification CSV to write."),
+    figure: Path | None = typer.Option(None, "--figure", help="Top-view figure (png, pdf, svg)."),
+    check_robots: int = typer.Option(20, "--check-robots", help="Virtual robots for reachability."),
+    seed: int = typer.Option(0, "--seed", help="Seed of sampling and virtual robots."),
+    name: str = typer.Option("cluster", "--name", help="Design name."),
+) -> None:
+    """Workspace clustering (sec. 4.2): COUNT slots in COUNT different cubes of a region."""
+    robot = load_robot_or_fail(robot_spec)
+    region = np.asarray(region_mm, dtype=np.float64).reshape(2, 3) * 1e-3
+    if scaling not in ("none", "range"):
+        fail(f"--scaling: expected none or range, got {scaling!r}")
+    if index not in ("O1", "O2", "O3", "O4", "O5"):
+        fail(f"--index: expected O1 .. O5, got {index!r}")
+    if candidates < count:
+        fail(f"--candidates: expected >= --count ({count}), got {candidates}")
+    if check_robots < 0:
+        fail(f"--check-robots: expected >= 0, got {check_robots}")
+    _check_output(out, "--out")
+    if figure is not None:
+        _check_output(figure, "--figure")
+    try:
+        with _progress() as prog:
+            task = prog.add_task("clustering", total=None)
+            design = cluster_design(
+                robot, region, cube_mm * 1e-3, count, index=index,
+                scaling=None if scaling == "none" else "range", candidates=candidates,
+                check_robots=check_robots, rng=seed, name=name,
+            )  # fmt: skip
+            prog.update(task, completed=1, total=1)
+    except ValueError as exc:
+        fail(str(exc).replace("region:", "--region-mm:").replace("cube:", "--cube-mm:"))
+    lo, hi = design.info["band"]
+    console.print(f"cubes {design.info['cubes']} of {cube_mm:g} mm; per-pose {index} band "
+                  f"[{lo:.4g}, {hi:.4g}]; stacked {index} {design.info['stacked_value']:.5g}")  # fmt: skip
+    _finish(design, robot, out, figure, check_robots, seed)
+
+
+def _comparison_table(ev: Any) -> Table:
+    t = Table(title=f"{ev.design}: {ev.robots} virtual robots, pooled over robots x poses")
+    t.add_column("model")
+    t.add_column("set")
+    t.add_column(escape("position [mm] median / P95 / max"), justify="right")
+    t.add_column(escape("rotation [deg] median / P95 / max"), justify="right")
+    t.add_column("poses OK", justify="right")
+    t.add_column("robots OK", justify="right")
+    for meth in ev.methods:
+        for s in ev.sets:
+            st = ev.summary[meth][s]
+            if st.get("n", 0) == 0:
+                continue
+            t.add_row(
+                meth.upper(), s,
+                " / ".join(f"{st[f'position_{k}'] * 1e3:.3g}" for k in ("median", "p95", "max")),
+                " / ".join(f"{st[f'rotation_{k}'] * _DEG:.3g}" for k in ("median", "p95", "max")),
+                f"{100 * st['fraction_poses_meeting']:.1f}%",
+                f"{100 * st['fraction_robots_meeting']:.1f}%",
+            )  # fmt: skip
+        t.add_section()
+    t.caption = "OK: position <= 1 mm and rotation <= 0.66 deg (paper sec. 2.4)"
+    return t
+
+
+@app.command("evaluate")
+def evaluate(
+    design_csv: Path = typer.Argument(..., help="Fixture specification CSV (kincal design ...)."),
+    robots: int = typer.Option(200, "--robots", help="Number K of virtual robots."),
+    seed: int = typer.Option(0, "--seed", help="Seed; results do not depend on --jobs."),
+    jobs: int = typer.Option(1, "--jobs", help="Worker processes (-1: every core)."),
+    dask_scheduler: str | None = typer.Option(
+        None, "--dask-scheduler", help="Dask scheduler address (tcp://host:8786)."
+    ),
+    methods: str = typer.Option(
+        "ols,opt1,opt2", "--methods", help="Comma list of ols, opt1, opt2."
+    ),
+    noise_pos_mm: float = typer.Option(
+        0.05, "--noise-pos-mm", help="Fixture position noise std [mm]."
+    ),
+    noise_rot_deg: float = typer.Option(
+        0.01, "--noise-rot-deg", help="Fixture rotation noise std [deg]."
+    ),
+    noise_joint_deg: float = typer.Option(
+        float(np.rad2deg(1e-5)), "--noise-joint-deg", help="Encoder noise std [deg]."
+    ),
+    length_error_mm: float = typer.Option(
+        5.0, "--length-error-mm", help="Manufacturing error [mm]."
+    ),
+    angle_error_deg: float = typer.Option(
+        5.0, "--angle-error-deg", help="Manufacturing error [deg]."
+    ),
+    region_poses: int = typer.Option(200, "--region-poses", help="Held-out poses in the region."),
+    workspace_poses: int = typer.Option(
+        1000, "--workspace-poses", help="Poses over the workspace."
+    ),
+    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
+    out_dir: Path = typer.Option(Path("evaluation"), "--out-dir", help="Folder for the results."),
+) -> None:
+    """Monte Carlo evaluation (sec. 4.4): NOM, OLS, OPT1, OPT2 over K virtual robots."""
+    robot = load_robot_or_fail(robot_spec)
+    try:
+        design = read_design_csv(design_csv, n_joints=robot.n_joints)
+    except InputError as exc:
+        fail(str(exc))
+    meths = tuple(m.strip().lower() for m in methods.split(",") if m.strip())
+    bad = [m for m in meths if m not in ("ols", "opt1", "opt2")]
+    if bad or not meths:
+        fail(f"--methods: expected a comma list of ols, opt1, opt2, got {methods!r}")
+    if robots < 1:
+        fail(f"--robots: expected >= 1, got {robots}")
+    if jobs == 0 or jobs < -1:
+        fail(f"--jobs: expected a positive number or -1, got {jobs}")
+    for opt, v in (("--noise-pos-mm", noise_pos_mm), ("--noise-rot-deg", noise_rot_deg),
+                   ("--noise-joint-deg", noise_joint_deg), ("--length-error-mm", length_error_mm),
+                   ("--angle-error-deg", angle_error_deg)):  # fmt: skip
+        if not (math.isfinite(v) and v >= 0):
+            fail(f"{opt}: expected a finite number >= 0, got {v}")
+    if region_poses < 1 or workspace_poses < 1:
+        fail("--region-poses, --workspace-poses: expected >= 1")
+    if out_dir.exists() and not out_dir.is_dir():
+        fail(f"--out-dir: {str(out_dir)!r} exists and is not a folder")
+    try:
+        with _progress() as prog:
+            task = prog.add_task("virtual robots", total=robots)
+            ev = evaluate_design(
+                design, robot, robots=robots, seed=seed, methods=meths,
+                length_error=length_error_mm * 1e-3, angle_error=math.radians(angle_error_deg),
+                noise_pos=noise_pos_mm * 1e-3, noise_rot=math.radians(noise_rot_deg),
+                noise_joint=math.radians(noise_joint_deg), region_poses=region_poses,
+                workspace_poses=workspace_poses, jobs=jobs, dask_scheduler=dask_scheduler,
+                progress=lambda done: prog.update(task, completed=done),
+            )  # fmt: skip
+    except ValueError as exc:
+        fail(f"{design_csv}: {exc}")
+    console.print(_comparison_table(ev))
+    for meth in meths:
+        r = ev.summary[meth]["region"]
+        w = ev.summary[meth]["workspace"]
+        console.print(f"{meth.upper()}: whole workspace median position error "
+                      f"{w['position_median'] / r['position_median']:.1f}x the working region's")  # fmt: skip
+    from kincal.fixture.figure import design_figure, evaluation_figure
+    from kincal.io.model_file import write_text_atomic
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    record = ev.to_dict()
+    record["design_file"] = str(design_csv)
+    write_text_atomic(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
+    evaluation_figure(ev, out_dir / "errors.png")
+    design_figure(design, out_dir / "design.png")
+    console.print(f"wrote {out_dir / 'evaluation.json'}, {out_dir / 'errors.png'}, "
+                  f"{out_dir / 'design.png'}")  # fmt: skip

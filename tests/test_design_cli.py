@@ -1,0 +1,87 @@
+"""``kincal design arbitrary | cluster | evaluate``: mm/deg options, outputs, exit code 2."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+from typer.testing import CliRunner
+
+from kincal.cli.design import app
+from kincal.fixture import ARIA_TABLE2_XYZ_M, read_design_csv
+
+runner = CliRunner()
+
+
+def test_arbitrary_defaults_write_table2(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The defaults are paper Table 2: the CSV rounds to the printed mm; a figure is written."""
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    out, fig = tmp_path / "t2.csv", tmp_path / "t2.png"
+    res = runner.invoke(app, ["arbitrary", "--out", str(out), "--figure", str(fig),
+                              "--check-robots", "3"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "O2" in res.output and "reachability" in res.output
+    d = read_design_csv(out, n_joints=6)
+    assert np.array_equal(np.round(d.xyz_m * 1e3), np.round(ARIA_TABLE2_XYZ_M * 1e3))
+    assert d.q_design is not None
+    assert fig.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Negative radius, a missing folder, an unreachable circle, a bad CSV: exit 2, no files."""
+    out = tmp_path / "d.csv"
+    cases = [
+        ["arbitrary", "--radius-mm", "-5", "--out", str(out)],
+        ["arbitrary", "--count", "0", "--out", str(out)],
+        ["arbitrary", "--out", str(tmp_path / "nope" / "d.csv")],
+        ["arbitrary", "--center-mm", "3000", "0", "200", "--out", str(out), "--check-robots", "0"],
+        ["cluster", "--region-mm", "0", "0", "0", "100", "100", "100", "--cube-mm", "500",
+         "--out", str(out)],
+        ["cluster", "--region-mm", "100", "0", "0", "0", "100", "100", "--cube-mm", "50",
+         "--out", str(out)],
+        ["arbitrary", "--center-mm", "1", "2", "--out", str(out)],
+    ]  # fmt: skip
+    for args in cases:
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2, (args, res.output)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("slot,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n1,a,2,3,0,0,0\n")
+    res = runner.invoke(app, ["evaluate", str(bad), "--out-dir", str(tmp_path / "ev")])
+    assert res.exit_code == 2
+    assert "line 2" in res.output
+    res = runner.invoke(app, ["evaluate", str(bad), "--methods", "lsq"])
+    assert res.exit_code == 2
+    assert sorted(os.listdir(tmp_path)) == ["bad.csv"]
+
+
+def test_cluster_writes_a_design_in_distinct_cubes(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Workspace clustering from the CLI: 10 slots, 10 cubes, reachable; CSV with configurations."""
+    out = tmp_path / "c.csv"
+    res = runner.invoke(app, ["cluster", "--region-mm", "66", "116", "185", "566", "592", "335",
+                              "--cube-mm", "100", "--count", "10", "--candidates", "800",
+                              "--check-robots", "5", "--seed", "1", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    d = read_design_csv(out, n_joints=6)
+    from kincal.fixture import cube_index
+
+    cubes = cube_index(d.xyz_m, np.array([[0.066, 0.116, 0.185], [0.566, 0.592, 0.335]]), 0.1)
+    assert np.unique(cubes).size == 10 and np.all(cubes >= 0)
+
+
+def test_evaluate_prints_comparison_and_writes_json_and_figures(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """evaluate DESIGN.csv --robots K --seed S --jobs N: table, evaluation.json, errors.png."""
+    out = tmp_path / "t2.csv"
+    assert (
+        runner.invoke(app, ["arbitrary", "--out", str(out), "--check-robots", "0"]).exit_code == 0
+    )
+    ev_dir = tmp_path / "ev"
+    res = runner.invoke(app, ["evaluate", str(out), "--robots", "4", "--seed", "3", "--jobs", "1",
+                              "--methods", "ols,opt2", "--region-poses", "20",
+                              "--workspace-poses", "30", "--out-dir", str(ev_dir)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "OLS" in res.output and "workspace" in res.output
+    record = json.loads((ev_dir / "evaluation.json").read_text())
+    assert record["robots"] == 4 and record["methods"] == ["nom", "ols", "opt2"]
+    assert record["summary"]["ols"]["region"]["position_median_mm"] < 1.0
+    assert sorted(os.listdir(ev_dir)) == ["design.png", "errors.png", "evaluation.json"]
