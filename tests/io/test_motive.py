@@ -674,7 +674,9 @@ def _simulated_session(
             body("other", _random_T(rng, F)),
         ),
         frame_rate=rate,
-        R_world_motive=R_ZUP_YUP,
+        # the file holds these poses as they are; reading it Y-up re-expresses every body,
+        # and the probe in the base must come out the same (import_motive undoes the axes)
+        R_world_motive=np.eye(3),
     )
     take_path = tmp_path / "session.csv"
     write_motive_csv(take_path, take, length_units="Millimeters", decimals=6)

@@ -411,15 +411,6 @@ def test_cli_import_then_calibrate_recovers_the_robot(tmp_path: Path) -> None:
     assert (cal_dir / "model.yaml").exists()
 
 
-UP_AXIS_BUG = (
-    "import_motive: up_axis='y' conjugates every body pose (R -> A R A^T), which re-defines the "
-    "body frames; the world no longer cancels in inv(T_mocap_base) T_mocap_probe, so the "
-    "dataset becomes C T_base_probe C^-1 T_probe_ee instead of T_base_probe T_probe_ee "
-    "(C = diag(R_ZUP_YUP, 1)), contrary to its docstring and docs/motive.md"
-)
-
-
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=UP_AXIS_BUG)
 def test_up_axis_does_not_change_dataset(tmp_path: Path) -> None:
     """The default up_axis="y" gives the same dataset as keeping the file's axes (documented:
     "the base frame cancels the world frame, so this only changes the frame of take, not the
@@ -434,7 +425,6 @@ def test_up_axis_does_not_change_dataset(tmp_path: Path) -> None:
     np.testing.assert_allclose(y.T, z.T, rtol=0, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=UP_AXIS_BUG)
 def test_cli_default_up_axis_gives_true_poses(tmp_path: Path) -> None:
     """`kincal import motive` with its default --up-axis y on a Y-up take writes the true slot
     poses (probe frame = tool frame)."""

@@ -1358,7 +1358,13 @@ def import_motive(
         T_mocap_base = np.full((4, 4), np.nan)
         spread = math.nan
         base_arg = T_base_body
-    T_base_ee = probe_pose_in_base(base_arg, T_probe, T_probe_ee)
+    # The axis change conjugates every body pose (T -> C T C^-1, as mocap_optitrack does), which
+    # re-expresses the body frames too. The probe in the base must not depend on the world's
+    # axes, so undo the conjugation on the relative pose before applying T_probe_ee.
+    C = np.eye(4)
+    C[:3, :3] = take.R_world_motive
+    T_rel = probe_pose_in_base(base_arg, T_probe, None)
+    T_base_ee = probe_pose_in_base(np.eye(4), C.T @ T_rel @ C, T_probe_ee)
     p = T_base_ee[:, :3, 3]
     levers = [p + PROBE_LEVER_M * T_base_ee[:, :3, k] for k in range(3)]
     found = find_plateaus(
