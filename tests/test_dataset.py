@@ -375,11 +375,6 @@ def test_single_position_beyond_reach_is_named(tmp_path: Path, good_text: str) -
     assert "beyond the arm's reach" in err.problems[0]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="dataset._parse gives the 'mm given as m?' hint whenever dist/1000 is within reach, "
-    "i.e. for any bad row closer than ~2 km, even when the other rows are fine in metres",
-)
 def test_single_typo_beyond_reach_gets_no_mm_hint(tmp_path: Path, good_text: str) -> None:
     """One row 5 m away among nine good rows in metres is a typo, not a unit slip: no
     "mm given as m?" hint (that hint should need the rows to be plausible in mm)."""
