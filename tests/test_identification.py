@@ -519,6 +519,19 @@ def test_outlier_is_named_by_its_csv_line_and_robust_refit_recovers(
     assert np.max(z_plain) > 10.0
 
 
+def test_robust_fit_on_clean_data_changes_nothing_much() -> None:
+    """robust=True on data without outliers keeps every row (weights > 0.5, none named) and
+    lands within 0.2 standard errors of the plain fit."""
+    rng = np.random.default_rng(61)
+    true = perturbed_aria(rng)
+    q = np.vstack([table2_joints(true), working_region_joints(true, rng, 30)])
+    ds = add_noise(Dataset.simulate(true, q), rng)
+    plain = identify(aria(), ds)
+    rob = identify(aria(), ds, robust=True)
+    assert rob.success and rob.outliers == () and np.all(rob.row_weights > 0.5)
+    assert np.max(np.abs(rob.x - plain.x) / plain.standard_errors) < 0.2
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="identification._outlier_rows flags rows from the fit the outlier has corrupted: "
