@@ -65,6 +65,7 @@ __all__ = [
     "ClockOffset",
     "JointStates",
     "PoseStream",
+    "check_joint_map",
     "default_joint_map",
     "estimate_clock_offset",
     "import_bag",
@@ -119,7 +120,14 @@ def default_joint_map(n_joints: int = 6) -> dict[str, int | None]:
     return out
 
 
-def _check_joint_map(joint_map: Any, *, file: str | None = None) -> dict[str, int | None]:
+def check_joint_map(joint_map: Any, *, file: str | None = None) -> dict[str, int | None]:
+    """Validate a joint map: names to joint numbers 1 .. n (each once) or None.
+
+    Raises
+    ------
+    InputError
+        Not a mapping, empty names, numbers below 1 or not integers, numbers not 1 .. n.
+    """
     if not isinstance(joint_map, Mapping) or not joint_map:
         raise InputError(
             "a joint map is a non-empty mapping of driver joint names to model joint numbers "
@@ -182,7 +190,7 @@ def load_joint_map(path: PathLike) -> dict[str, int | None]:
         raise InputError(f"not valid YAML: {exc}", file=str(p)) from None
     if isinstance(data, Mapping) and set(data) == {"joints"}:
         data = data["joints"]
-    return _check_joint_map(data, file=str(p))
+    return check_joint_map(data, file=str(p))
 
 
 # ----------------------------------------------------------------------------------------
@@ -394,7 +402,7 @@ def read_bag(
     AnyReader, Stores, get_typestore = _rosbags()
     if stamps not in ("header", "receive"):
         raise InputError(f"expected 'header' or 'receive', received {stamps!r}", key="stamps")
-    jmap = _check_joint_map(default_joint_map() if joint_map is None else joint_map)
+    jmap = check_joint_map(default_joint_map() if joint_map is None else joint_map)
     n = max(v for v in jmap.values() if v is not None)
     p = Path(path)
     source = str(p)
