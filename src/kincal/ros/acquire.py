@@ -183,7 +183,7 @@ def render_status(status: Status, out_path: str | os.PathLike[str] = "") -> Any:
     xyz_t, rpy_t = xyz_rpy_from_transform(status.T_target)
     table = Table(title=f"slot {status.slot} / {status.n_slots}", expand=False)
     for col in ("", "x [mm]", "y [mm]", "z [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]"):
-        table.add_column(col, justify="right")
+        table.add_column(Text(col), justify="right")
     table.add_row("target", *(f"{v * 1e3:9.2f}" for v in xyz_t),
                   *(f"{math.degrees(v):9.3f}" for v in rpy_t))  # fmt: skip
     if status.T_current is not None and status.error is not None:
