@@ -1,0 +1,221 @@
+"""``kincal study`` (the paper's simulation study and simulated experiment) and
+``kincal requirement`` (the accuracy requirement of eq. 3).
+
+Plain command functions; :mod:`kincal.cli` registers them on the application.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from kincal.cli._common import console, fail
+
+__all__ = ["requirement", "study"]
+
+_DEG = 180.0 / math.pi
+
+
+def study(
+    out: Path = typer.Option(Path("kincal-study"), "--out", help="Output directory."),
+    seed: int = typer.Option(2024, "--seed", help="Seed of every random draw."),
+    robots: int = typer.Option(16, "--robots", help="Monte Carlo virtual robots K (0: none)."),
+    nongeometric: bool = typer.Option(
+        True,
+        "--nongeometric/--no-nongeometric",
+        help="Add joint compliance, encoder and measurement noise (default) or study the "
+        "pure geometric case only.",
+    ),
+    jobs: int = typer.Option(2, "--jobs", help="Worker processes of the Monte Carlo loop."),
+    validation: int = typer.Option(
+        200, "--validation", help="Validation poses in the working region and in the workspace."
+    ),
+    experiment: bool = typer.Option(
+        True, "--experiment/--no-experiment", help="Run the simulated experiment (sec. 5)."
+    ),
+    methods: str = typer.Option(
+        "ols,opt1,opt2", "--methods", help="Comma-separated identification algorithms."
+    ),
+    stiffness_factor: float = typer.Option(
+        1.0, "--stiffness-factor", help="Multiply every joint stiffness (non-geometric case)."
+    ),
+    dpi: int = typer.Option(80, "--dpi", help="Resolution of the PNG figures."),
+) -> None:
+    """Simulate the paper's calibration study on a virtual ARIA and write an HTML report."""
+    import dataclasses
+
+    from kincal.report import write_report
+    from kincal.study import ExperimentConfig, StudyConfig, run_study
+
+    mlist = tuple(m.strip().lower() for m in methods.split(",") if m.strip())
+    try:
+        cfg = StudyConfig(
+            seed=seed,
+            robots=robots,
+            nongeometric=nongeometric,
+            jobs=jobs,
+            n_region=validation,
+            n_workspace=validation,
+            mc_region=min(validation, 100),
+            mc_workspace=min(validation, 100),
+            methods=mlist,
+            experiment=ExperimentConfig(enabled=experiment),
+        )
+        if stiffness_factor != 1.0:
+            comp = cfg.simulation.compliance
+            if comp is not None:
+                sim = dataclasses.replace(cfg.simulation, compliance=comp.scaled(stiffness_factor))
+                cfg = dataclasses.replace(cfg, simulation=sim)
+    except ValueError as exc:
+        fail(str(exc))
+    t0 = time.perf_counter()
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("study", total=None)
+
+        def on_step(stage: str, done: int, total: int) -> None:
+            bar.update(task, description=stage, completed=done, total=total)
+
+        result = run_study(cfg, progress=on_step)
+        t_study = time.perf_counter() - t0
+        rtask = bar.add_task("report", total=None)
+
+        def on_file(stage: str, done: int, total: int) -> None:
+            bar.update(rtask, description=stage, completed=done, total=total)
+
+        try:
+            paths = write_report(result, out, progress=on_file, dpi=dpi, jobs=jobs)
+        except OSError as exc:
+            fail(f"cannot write into {out}: {exc}")
+    elapsed = time.perf_counter() - t0
+    doc = json.loads(paths["json"].read_text(encoding="utf-8"))
+    _summary(doc, elapsed, t_study, paths["report"])
+
+
+def _summary(doc: dict[str, Any], elapsed: float, t_study: float, report: Path) -> None:
+    """One screen: verdict table, comparison, Monte Carlo, experiment, report path."""
+    v = doc["verdict"]
+    methods = doc["config_si"]["methods"]
+    t = Table(title=f"working region, {doc['scenarios'][v['scenario']]['label']}")
+    t.add_column("acquisition")
+    t.add_column("method")
+    t.add_column("max pos. [mm]", justify="right")
+    t.add_column("max orient. [deg]", justify="right")
+    t.add_column("workspace max pos. [mm]", justify="right")
+    t.add_column("requirement")
+    acqs = doc["scenarios"][v["scenario"]]["acquisitions"]
+    for acq, a in acqs.items():
+        for m in methods:
+            c = v["region"][acq][m]
+            w = a["methods"][m]["validation"]["workspace"]["position_mm"]["norm_max"]
+            t.add_row(
+                acq,
+                m.upper(),
+                f"{c['position_max_mm']:.3g}",
+                f"{c['orientation_max_deg']:.3g}",
+                f"{w:.3g}",
+                "[green]meets[/]" if c["meets"] else "[red]fails[/]",
+            )
+    console.print(t)
+    console.print(
+        f"requirement: {v['requirement_position_mm']:.3g} mm, "
+        f"{v['requirement_orientation_deg']:.3g} deg (eq. 3)"
+    )
+    for line in v["text"]:
+        console.print(f"- {line}", highlight=False)
+    mc = doc["montecarlo"]
+    if mc is not None:
+        m0 = methods[0]
+        parts = []
+        for acq in acqs:
+            s = mc["summary"]["region"][acq][m0]
+            parts.append(
+                f"{acq} {s['position_max_mm']['median']:.3g} mm "
+                f"({s['meets_requirement_fraction']:.0%} meet)"
+            )
+        console.print(
+            f"- Monte Carlo, {mc['robots']} robots, {m0.upper()} median of the region "
+            f"maxima: " + "; ".join(parts),
+            highlight=False,
+        )
+    ex = doc["experiment"]
+    if ex is not None:
+        m0 = methods[0]
+        after = ex["methods"][m0]["measured"]
+        red = ex["reduction"][m0]
+        console.print(
+            f"- experiment ({m0.upper()}, motion capture): "
+            f"{after['position_mm']['norm_mean']:.3g} mm, "
+            f"{after['orientation_deg']['norm_mean']:.3g} deg after; reduced "
+            f"{red['measured_position_mean_factor']:.3g}x / "
+            f"{red['measured_orientation_mean_factor']:.3g}x (paper: ~5x to 0.5 mm, 0.43 deg)",
+            highlight=False,
+        )
+    console.print(f"study {t_study:.1f} s, total {elapsed:.1f} s; seed {doc['seed']}")
+    console.print(f"report: [bold]{report}[/]", highlight=False)
+
+
+def requirement(
+    tumor_radius_mm: float = typer.Option(5.0, "--tumor-radius-mm", help="Tumour radius r_t [mm]."),
+    needle_length_mm: float = typer.Option(
+        200.0, "--needle-length-mm", help="Maximum needle insertion length l_max [mm]."
+    ),
+    position_error_mm: tuple[float, float, float] = typer.Option(
+        (1.0, 1.0, 1.0), "--position-error-mm", help="Position error d_x d_y d_z [mm]."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """The orientation error a biopsy tolerates (paper eq. 3, sec. 2.4)."""
+    from kincal.errors import InputError
+    from kincal.validation import allowed_orientation_error
+
+    try:
+        phi = float(
+            allowed_orientation_error(
+                tumor_radius_mm * 1e-3,
+                needle_length_mm * 1e-3,
+                [x * 1e-3 for x in position_error_mm],
+            )
+        )
+    except InputError as exc:
+        fail(
+            str(exc)
+            .replace("tumor_radius", "--tumor-radius-mm")
+            .replace("needle_length", "--needle-length-mm")
+            .replace("position_error_xyz", "--position-error-mm")
+        )
+    d = math.sqrt(sum(x * x for x in position_error_mm))
+    if as_json:
+        console.print_json(
+            json.dumps(
+                {
+                    "tumor_radius_mm": tumor_radius_mm,
+                    "needle_length_mm": needle_length_mm,
+                    "position_error_mm": list(position_error_mm),
+                    "position_error_norm_mm": d,
+                    "allowed_orientation_error_deg": phi * _DEG,
+                    "allowed_orientation_error_rad": phi,
+                }
+            )
+        )
+        return
+    console.print(
+        f"eq. 3: r_t = {tumor_radius_mm:g} mm, l_max = {needle_length_mm:g} mm, "
+        f"d = |({', '.join(f'{x:g}' for x in position_error_mm)})| = {d:.4g} mm"
+    )
+    console.print(
+        f"allowed orientation error about Y and Z: [bold]{phi * _DEG:.4g} deg[/] ({phi:.4g} rad)"
+    )

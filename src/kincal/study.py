@@ -1,0 +1,1001 @@
+"""The paper's simulation study (sec. 4) and its simulated experiment (sec. 5), end to end.
+
+One virtual ARIA (:mod:`kincal.simulation`) is calibrated from three data sets, one per
+acquisition method of sec. 4.1.2:
+
+``standard``
+    m = 10 configurations over the whole workspace maximising the observability index of
+    eq. 17-18 under the joint limits (:func:`kincal.poses.optimize_poses`), measured by an
+    external system;
+``clustering``
+    the workspace-clustering fixture of sec. 4.2 (:func:`kincal.fixture.cluster_design`): m
+    poses of near-equal per-pose observability in distinct cubes of side L of the working
+    region, chosen to maximise the stacked index;
+``arbitrary``
+    the arbitrary-choice fixture of sec. 4.3, paper Table 2.
+
+Each data set is identified with OLS, OPT1 and OPT2 (:func:`kincal.identification.identify`)
+and the models (and the nominal one, NOM) are validated on unseen poses inside the working
+region around the fixture and over the whole workspace: the 4 x 4 arrays of Fig. 7. The study
+runs twice on the same geometry, once purely geometric and once with the non-geometric
+errors (joint compliance, encoder and measurement noise), repeats the latter over ``K``
+virtual robots (Monte Carlo), and simulates the experiment of sec. 5: a motion-capture-guided
+calibration on the Table 2 poses with its before/after error reduction.
+
+Everything here is SI (m, rad); :mod:`kincal.report` turns a :class:`StudyResult` into
+mm/deg tables, figures, ``study.json`` and the HTML report. The result is a deterministic
+function of :class:`StudyConfig` (its ``seed`` included).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kincal.dataset import Dataset
+from kincal.errors import KincalError
+from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
+from kincal.identification import identify
+from kincal.kinematics import forward_kinematics, inverse_kinematics
+from kincal.model import Robot
+from kincal.observability import observability
+from kincal.poses import optimize_poses
+from kincal.robots import aria
+from kincal.simulation import (
+    MeasurementSystem,
+    SimulationConfig,
+    VirtualRobot,
+    perturb_parameters,
+)
+from kincal.spatial import (
+    matrix_from_rpy_zyx,
+    pose_error,
+    rpy_zyx_from_matrix,
+    transform_from_rotation_translation,
+    transform_from_xyz_rpy,
+)
+
+__all__ = [
+    "ACQUISITIONS",
+    "ACQUISITION_LABELS",
+    "COLUMNS",
+    "VALIDATION_SETS",
+    "AcquisitionOutcome",
+    "Calibration",
+    "Designs",
+    "ExperimentConfig",
+    "ExperimentOutcome",
+    "MonteCarloOutcome",
+    "Requirement",
+    "ScenarioOutcome",
+    "StudyConfig",
+    "StudyResult",
+    "WorkingRegion",
+    "canonical_dataset",
+    "make_designs",
+    "run_study",
+    "validation_configurations",
+]
+
+Array = NDArray[np.float64]
+#: progress callback: ``(stage description, steps done, steps in total)``
+ProgressFn = Callable[[str, int, int], None]
+
+#: the acquisition methods of sec. 4.1.2, in report order
+ACQUISITIONS: tuple[str, ...] = ("standard", "clustering", "arbitrary")
+ACQUISITION_LABELS: Mapping[str, str] = {
+    "standard": "standard: eq. 18 poses over the whole workspace",
+    "clustering": "workspace-clustering fixture (sec. 4.2)",
+    "arbitrary": "arbitrary-choice fixture, Table 2 (sec. 4.3)",
+}
+#: the columns of Fig. 7: nominal model, then the three identification algorithms
+COLUMNS: tuple[str, ...] = ("nom", "ols", "opt1", "opt2")
+#: where the models are validated
+VALIDATION_SETS: tuple[str, ...] = ("region", "workspace")
+
+_DEG = np.pi / 180.0
+#: commanded configurations stay this far inside the joint limits [rad]
+LIMIT_MARGIN = 1e-3
+
+
+# ----------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class WorkingRegion:
+    """The working region around the fixture: a box of positions and a box of RPY angles.
+
+    The default box holds the Table 2 circle (centre (0.316, 0.354) m, radius 0.25 m, height
+    0.235 m) with 5 cm above and below; the orientations are the fixture's, tool pointing
+    down (roll -155 deg) +- 10 deg about each RPY axis.
+
+    Attributes
+    ----------
+    center : tuple of 3 float
+        Box centre in the base frame [m].
+    half_extent : tuple of 3 float
+        Box half-sizes [m].
+    rpy_center : tuple of 3 float
+        Centre of the RPY/zyx box [rad].
+    rpy_half_range : tuple of 3 float
+        Half-ranges of roll, pitch, yaw [rad].
+    """
+
+    center: tuple[float, float, float] = (0.316, 0.354, 0.235)
+    half_extent: tuple[float, float, float] = (0.25, 0.25, 0.05)
+    rpy_center: tuple[float, float, float] = (-155.0 * _DEG, 0.0, 0.0)
+    rpy_half_range: tuple[float, float, float] = (10.0 * _DEG, 10.0 * _DEG, 10.0 * _DEG)
+
+    def __post_init__(self) -> None:
+        for name in ("center", "half_extent", "rpy_center", "rpy_half_range"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 3 or not all(np.isfinite(v)):
+                raise ValueError(f"{name}: expected 3 finite numbers, got {getattr(self, name)!r}")
+            if name in ("half_extent", "rpy_half_range") and min(v) < 0:
+                raise ValueError(f"{name}: expected values >= 0, got {v}")
+            object.__setattr__(self, name, v)
+
+    def sample(self, count: int, rng: np.random.Generator | int | None = None) -> Array:
+        """``count`` poses (count, 4, 4) uniform in the position and RPY boxes [m]."""
+        gen = np.random.default_rng(rng)
+        c, h = np.asarray(self.center), np.asarray(self.half_extent)
+        a, r = np.asarray(self.rpy_center), np.asarray(self.rpy_half_range)
+        xyz = c + gen.uniform(-1.0, 1.0, (count, 3)) * h
+        rpy = a + gen.uniform(-1.0, 1.0, (count, 3)) * r
+        return transform_from_xyz_rpy(xyz, rpy)
+
+    @property
+    def box(self) -> Array:
+        """Lower and upper corner (2, 3) of the position box [m]."""
+        c, h = np.asarray(self.center), np.asarray(self.half_extent)
+        return np.stack([c - h, c + h])
+
+    def contains(self, T: Array, *, margin: float = 1e-9) -> NDArray[np.bool_]:
+        """True (N,) where a pose's position is inside the box."""
+        p = np.asarray(T)[..., :3, 3]
+        d = np.abs(p - np.asarray(self.center))
+        return np.all(d <= np.asarray(self.half_extent) + margin, axis=-1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (SI)."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """The biopsy accuracy requirement of sec. 2.4 and eq. 3.
+
+    The position limit is ``max(position_error_xyz)`` (1 mm, the paper's ``d_x = d_y = d_z``)
+    and the orientation limit is eq. 3 at that position error (0.66 deg). Both are checked
+    on the *norms* of the position and orientation errors, which is stricter than the
+    paper's per-axis reading.
+
+    Attributes
+    ----------
+    tumor_radius : float
+        ``r_t`` [m] (0.5 mL tumour: 5 mm).
+    needle_length : float
+        ``l_max`` [m] (0.2 m).
+    position_error_xyz : tuple of 3 float
+        ``(d_x, d_y, d_z)`` [m] (1 mm each).
+    """
+
+    tumor_radius: float = 5e-3
+    needle_length: float = 0.2
+    position_error_xyz: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
+
+    @property
+    def position_limit(self) -> float:
+        """Position limit [m]."""
+        return float(max(self.position_error_xyz))
+
+    @property
+    def orientation_limit(self) -> float:
+        """Orientation limit from eq. 3 [rad]."""
+        from kincal.validation import allowed_orientation_error
+
+        return float(
+            allowed_orientation_error(
+                self.tumor_radius, self.needle_length, np.asarray(self.position_error_xyz)
+            )
+        )
+
+    def met(self, position_max: float, orientation_max: float) -> bool:
+        """True when both maxima are within the limits."""
+        return bool(
+            position_max <= self.position_limit and orientation_max <= self.orientation_limit
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (SI), with the derived limits."""
+        d = dataclasses.asdict(self)
+        d["position_limit"] = self.position_limit
+        d["orientation_limit"] = self.orientation_limit
+        return d
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """The simulated experiment of sec. 5.
+
+    The virtual ARIA (the study's, with its non-geometric errors) is jogged until a
+    motion-capture system reads each Table 2 pose (sec. 5.1), the joint readings are stored,
+    the model is identified, and the errors before and after calibration are measured by the
+    same system at ``n_validation`` unseen poses of the working region.
+
+    Attributes
+    ----------
+    measurement : MeasurementSystem
+        Default :meth:`MeasurementSystem.motion_capture` (0.2 mm, 0.1 deg, registration error).
+    n_validation : int
+    enabled : bool
+    """
+
+    measurement: MeasurementSystem = field(default_factory=MeasurementSystem.motion_capture)
+    n_validation: int = 30
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if self.n_validation < 1:
+            raise ValueError(f"n_validation: expected >= 1, got {self.n_validation}")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Settings of :func:`run_study`; the defaults finish in well under a minute on 2 cores.
+
+    Attributes
+    ----------
+    seed : int
+        Every random draw of the study derives from it.
+    robots : int
+        Virtual robots of the Monte Carlo summary (0: none).
+    nongeometric : bool
+        Run the non-geometric scenario, Monte Carlo and experiment with :attr:`simulation`'s
+        compliance and noise; False gives the pure geometric study only.
+    simulation : SimulationConfig
+        Manufacturing errors, compliance, encoder noise and the acquisition measurement
+        system (the same for all three acquisition methods, so that only the poses differ).
+    m : int
+        Poses per data set (sec. 4: m = 10).
+    n_region, n_workspace : int
+        Validation poses in the working region and over the whole workspace.
+    mc_region, mc_workspace : int
+        The same for each Monte Carlo robot.
+    region : WorkingRegion
+    requirement : Requirement
+    experiment : ExperimentConfig
+    methods : tuple of str
+        Identification algorithms (subset of ``("ols", "opt1", "opt2")``).
+    jobs : int
+        Worker processes of the Monte Carlo loop (1: in this process).
+    pose_starts : int
+        Random starts of the eq. 18 optimiser.
+    cluster_size : float
+        Side L of the workspace-clustering cubes [m].
+    """
+
+    seed: int = 2024
+    robots: int = 16
+    nongeometric: bool = True
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    m: int = 10
+    n_region: int = 200
+    n_workspace: int = 200
+    mc_region: int = 100
+    mc_workspace: int = 100
+    region: WorkingRegion = field(default_factory=WorkingRegion)
+    requirement: Requirement = field(default_factory=Requirement)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    methods: tuple[str, ...] = ("ols", "opt1", "opt2")
+    jobs: int = 2
+    pose_starts: int = 4
+    cluster_size: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("robots", "n_region", "n_workspace", "mc_region", "mc_workspace"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < (0 if name == "robots" else 1):
+                raise ValueError(
+                    f"{name}: expected an integer >= {0 if name == 'robots' else 1}, got {v!r}"
+                )
+        if self.m < 4:
+            raise ValueError(f"m: expected >= 4 poses (24 parameters, 6 rows each), got {self.m}")
+        bad = [mth for mth in self.methods if mth not in ("ols", "opt1", "opt2")]
+        if bad or not self.methods:
+            raise ValueError(
+                f"methods: expected a non-empty subset of ols, opt1, opt2, got {self.methods!r}"
+            )
+        object.__setattr__(self, "methods", tuple(self.methods))
+        if self.jobs < 1:
+            raise ValueError(f"jobs: expected >= 1, got {self.jobs}")
+        if not self.cluster_size > 0:
+            raise ValueError(f"cluster_size: expected > 0 [m], got {self.cluster_size}")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Fig. 7 columns: ``nom`` then the configured methods."""
+        return ("nom", *self.methods)
+
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        """``("geometric", "nongeometric")`` or ``("geometric",)``."""
+        return ("geometric", "nongeometric") if self.nongeometric else ("geometric",)
+
+    def scenario_simulation(self, scenario: str) -> SimulationConfig:
+        """The simulation settings of a scenario (the geometric one is rigid and exact)."""
+        if scenario == "geometric":
+            return SimulationConfig.geometric(self.simulation.manufacturing)
+        return self.simulation
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (SI units)."""
+        d = dataclasses.asdict(self)
+        d["requirement"] = self.requirement.to_dict()
+        d["methods"] = list(self.methods)
+        return d
+
+
+# ----------------------------------------------------------------------------------------
+# designs and validation poses
+
+
+@dataclass(frozen=True)
+class Designs:
+    """The three acquisition designs, all computed on the nominal model.
+
+    Attributes
+    ----------
+    standard_q : ndarray, shape (m, n)
+        Eq. 18 configurations [rad].
+    standard_index : float
+        Their observability index O2 (eq. 17, stacked Jacobian).
+    clustering : FixtureDesign
+    arbitrary : FixtureDesign
+    """
+
+    standard_q: Array
+    standard_index: float
+    clustering: FixtureDesign
+    arbitrary: FixtureDesign
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def fixture(self, acquisition: str) -> FixtureDesign:
+        """The fixture of ``"clustering"`` or ``"arbitrary"``."""
+        if acquisition == "clustering":
+            return self.clustering
+        if acquisition == "arbitrary":
+            return self.arbitrary
+        raise ValueError(f"acquisition: {acquisition!r} has no fixture")
+
+
+def _stacked_o2(robot: Robot, q: Array) -> float:
+    """Eq. 17 on the stacked Jacobian of the pose set (unscaled, as the paper)."""
+    return observability(robot, q, "O2")
+
+
+def _standard_poses(robot: Robot, m: int, starts: int, rng: np.random.Generator) -> Array:
+    """Eq. 18 on the nominal model: L-BFGS-B inside the joint limits from random starts."""
+    return np.asarray(optimize_poses(robot, m, starts=starts, rng=rng).q)
+
+
+def _table2_seeds(robot: Robot) -> tuple[Array, Array]:
+    des = aria_table2()
+    res = reach(robot, des)
+    return des.xyz_m[res.success], res.q[res.success]
+
+
+def _region_ik(robot: Robot, T: Array, rng: np.random.Generator) -> tuple[Array, NDArray[np.bool_]]:
+    """Joint values of region poses on the fixture branch: IK seeded by the nearest slot."""
+    slot_xyz, slot_q = _table2_seeds(robot)
+    d = np.linalg.norm(T[:, None, :2, 3] - slot_xyz[None, :, :2], axis=2)
+    seeds = slot_q[np.argmin(d, axis=1)]
+    ik = inverse_kinematics(robot, T, seeds, restarts=0, rng=rng)
+    return ik.q, ik.success
+
+
+def make_designs(robot: Robot, config: StudyConfig, rng: np.random.Generator) -> Designs:
+    """The three acquisition designs on the nominal model."""
+    q_std = _standard_poses(robot, config.m, config.pose_starts, rng)
+    # a controller keeps commanded joints inside its soft limits, 1 mrad from the hard ones
+    lo, hi = robot.limits[:, 0] + LIMIT_MARGIN, robot.limits[:, 1] - LIMIT_MARGIN
+    q_std = np.clip(q_std, lo, hi)
+    clustering = cluster_design(
+        robot,
+        config.region.box,
+        config.cluster_size,
+        config.m,
+        check_robots=10,
+        name="workspace-clustering",
+        rng=rng,
+    )
+    q_cl = clustering.q_design if clustering.q_design is not None else reach(robot, clustering).q
+    arbitrary = aria_table2()
+    return Designs(
+        standard_q=q_std,
+        standard_index=_stacked_o2(robot, q_std),
+        clustering=clustering,
+        arbitrary=arbitrary,
+        info={
+            "clustering_stacked_o2": _stacked_o2(robot, q_cl),
+            "arbitrary_stacked_o2": _stacked_o2(robot, reach(robot, arbitrary).q),
+        },
+    )
+
+
+def validation_configurations(
+    robot: Robot, config: StudyConfig, rng: np.random.Generator, *, n_region: int, n_workspace: int
+) -> dict[str, Array]:
+    """Unseen validation configurations (encoder angles) [rad].
+
+    ``region``: poses drawn in the working region and reached on the fixture branch of the
+    nominal model; ``workspace``: uniform inside the joint limits (revolute ranges beyond
+    one turn cut to [-pi, pi]).
+    """
+    out: list[Array] = []
+    have = 0
+    for _ in range(20):
+        T = config.region.sample(2 * n_region, rng)
+        q, ok = _region_ik(robot, T, rng)
+        out.append(q[ok])
+        have += int(ok.sum())
+        if have >= n_region:
+            break
+    q_region = np.concatenate(out)[:n_region]
+    lo, hi = robot.limits[:, 0].copy(), robot.limits[:, 1].copy()
+    lo = np.where(robot.revolute, np.maximum(lo, -np.pi), lo)
+    hi = np.where(robot.revolute, np.minimum(hi, np.pi), hi)
+    q_ws = rng.uniform(lo, hi, (n_workspace, robot.n_joints))
+    return {"region": q_region, "workspace": q_ws}
+
+
+# ----------------------------------------------------------------------------------------
+# acquisition, identification, validation
+
+
+def canonical_dataset(dataset: Dataset) -> Dataset:
+    """The dataset exactly as :func:`~kincal.dataset.read_csv` returns it from its CSV.
+
+    :func:`~kincal.dataset.write_csv` keeps every float exactly (``repr``) but stores a
+    rotation as RPY/zyx angles, so the matrix read back is ``matrix_from_rpy_zyx`` of those
+    angles, which can differ from the original in the last bits. The study identifies this
+    form, so ``kincal calibrate`` on the written CSV reproduces its numbers exactly.
+    """
+    rpy = rpy_zyx_from_matrix(dataset.T[:, :3, :3])
+    T = transform_from_rotation_translation(matrix_from_rpy_zyx(rpy), dataset.T[:, :3, 3])
+    return dataclasses.replace(dataset, T=T)
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """One column of Fig. 7: a model (nominal or identified) and its validation errors.
+
+    Attributes
+    ----------
+    method : str
+        ``"nom"``, ``"ols"``, ``"opt1"`` or ``"opt2"``.
+    success : bool
+    message : str
+    robot : Robot
+        The model (nominal for NOM).
+    names : tuple of str
+        Identified parameter names.
+    x : ndarray
+        Their values [m, rad] (nominal values for NOM).
+    standard_errors : ndarray
+        [m, rad] (NaN for NOM).
+    fit_errors : ndarray, shape (m, 6)
+        Pose errors on the calibration data ``(dp [m], dphi [rad])``.
+    errors : dict of str to ndarray (N, 6)
+        Validation errors ``true - model`` per validation set [m, rad] (eq. 10).
+    """
+
+    method: str
+    success: bool
+    message: str
+    robot: Robot
+    names: tuple[str, ...]
+    x: Array
+    standard_errors: Array
+    fit_errors: Array
+    errors: dict[str, Array]
+
+
+@dataclass(frozen=True, eq=False)
+class AcquisitionOutcome:
+    """One acquisition method on one virtual robot.
+
+    Attributes
+    ----------
+    acquisition : str
+    dataset : Dataset
+        The data set as measured, as written to CSV; the models were identified from
+        :func:`canonical_dataset` of it, which is what the CSV reads back as.
+    requested : int
+        Poses requested (m).
+    calibrations : dict of str to Calibration
+        Keyed by column (``nom``, ``ols``, ...).
+    """
+
+    acquisition: str
+    dataset: Dataset
+    requested: int
+    calibrations: dict[str, Calibration]
+
+
+def _slot_seeds(design: FixtureDesign) -> Array:
+    """One seed per slot when the design has its configurations, else the slot-1 seed."""
+    qd = getattr(design, "q_design", None)
+    return np.asarray(design.seed if qd is None else qd, dtype=np.float64)
+
+
+def _acquire(
+    vr: VirtualRobot, designs: Designs, acquisition: str, rng: np.random.Generator
+) -> tuple[Dataset, int]:
+    if acquisition == "standard":
+        q = designs.standard_q
+        ids = tuple(f"std{k + 1}" for k in range(q.shape[0]))
+        return vr.measure(q, rng, ids=ids), int(q.shape[0])
+    des = designs.fixture(acquisition)
+    ids = tuple(f"slot{k + 1}" for k in range(des.m))
+    ds, _ = vr.place(des.poses, _slot_seeds(des), rng, ids=ids)
+    return ds, des.m
+
+
+def _calibrate(
+    nominal: Robot,
+    vr: VirtualRobot,
+    dataset: Dataset,
+    methods: tuple[str, ...],
+    q_val: Mapping[str, Array],
+) -> dict[str, Calibration]:
+    truth = {k: vr.true_pose(q) for k, q in q_val.items()}
+    out: dict[str, Calibration] = {}
+    mask = nominal.identify_mask
+    names = nominal.identified_names
+    for col in ("nom", *methods):
+        if col == "nom":
+            model = nominal
+            success, message = True, "nominal model (Table 1)"
+            x = nominal.parameters[mask]
+            se = np.full(x.shape, np.nan)
+            got_names = names
+        else:
+            try:
+                res = identify(nominal, dataset, col)  # type: ignore[arg-type]
+            except (KincalError, ValueError, np.linalg.LinAlgError) as exc:
+                out[col] = Calibration(
+                    method=col,
+                    success=False,
+                    message=f"{type(exc).__name__}: {exc}",
+                    robot=nominal,
+                    names=names,
+                    x=np.full(len(names), np.nan),
+                    standard_errors=np.full(len(names), np.nan),
+                    fit_errors=np.full((len(dataset), 6), np.nan),
+                    errors={k: np.full((q.shape[0], 6), np.nan) for k, q in q_val.items()},
+                )
+                continue
+            model, success, message = res.robot, bool(res.success), str(res.message)
+            x, se, got_names = np.asarray(res.x), np.asarray(res.standard_errors), res.names
+        fit = pose_error(dataset.T, forward_kinematics(model, dataset.q))
+        errs = {k: pose_error(truth[k], forward_kinematics(model, q)) for k, q in q_val.items()}
+        out[col] = Calibration(
+            method=col,
+            success=success,
+            message=message,
+            robot=model,
+            names=tuple(got_names),
+            x=x,
+            standard_errors=se,
+            fit_errors=fit,
+            errors=errs,
+        )
+    return out
+
+
+def _run_acquisitions(
+    nominal: Robot,
+    vr: VirtualRobot,
+    designs: Designs,
+    methods: tuple[str, ...],
+    q_val: Mapping[str, Array],
+    seed: np.random.SeedSequence,
+    step: Callable[[str], None] | None = None,
+) -> dict[str, AcquisitionOutcome]:
+    out: dict[str, AcquisitionOutcome] = {}
+    for acq, ss in zip(ACQUISITIONS, seed.spawn(len(ACQUISITIONS)), strict=True):
+        if step is not None:
+            step(acq)
+        ds, requested = _acquire(vr, designs, acq, np.random.default_rng(ss))
+        out[acq] = AcquisitionOutcome(
+            acquisition=acq,
+            dataset=ds,
+            requested=requested,
+            calibrations=_calibrate(nominal, vr, canonical_dataset(ds), methods, q_val),
+        )
+    return out
+
+
+def _virtual(nominal: Robot, true: Robot, sim: SimulationConfig) -> VirtualRobot:
+    return VirtualRobot(
+        nominal=nominal,
+        true=true,
+        compliance=sim.compliance,
+        joint_noise_std=sim.joint_noise_std,
+        measurement=sim.measurement,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioOutcome:
+    """The study on one virtual robot under one scenario.
+
+    Attributes
+    ----------
+    scenario : str
+        ``"geometric"`` or ``"nongeometric"``.
+    robot : VirtualRobot
+    simulation : SimulationConfig
+    acquisitions : dict of str to AcquisitionOutcome
+    q_validation : dict of str to ndarray (N, n)
+    deflection : dict of str to ndarray (N, 6)
+        Tool displacement caused by compliance at the validation poses [m, rad].
+    """
+
+    scenario: str
+    robot: VirtualRobot
+    simulation: SimulationConfig
+    acquisitions: dict[str, AcquisitionOutcome]
+    q_validation: dict[str, Array]
+    deflection: dict[str, Array]
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentOutcome:
+    """The simulated experiment (sec. 5).
+
+    Attributes
+    ----------
+    dataset : Dataset
+        Calibration data: encoder readings at the mocap-guided Table 2 poses (identified in
+        :func:`canonical_dataset` form, as for the study's data sets).
+    registration : ndarray, shape (4, 4)
+        The session's registration error.
+    validation : Dataset
+        Mocap measurements at unseen region poses.
+    calibrations : dict of str to Calibration
+        ``errors`` holds ``"measured"`` (as the mocap sees them: measured minus model at the
+        encoder readings) and ``"true"`` (true minus model) [m, rad].
+    """
+
+    dataset: Dataset
+    registration: Array
+    validation: Dataset
+    calibrations: dict[str, Calibration]
+    measurement: MeasurementSystem
+
+
+@dataclass(frozen=True)
+class MonteCarloOutcome:
+    """Maxima of the validation errors over K virtual robots.
+
+    Attributes
+    ----------
+    position_max, orientation_max : dict of str to ndarray, shape (K, 3, C)
+        Per validation set: max position [m] / orientation [rad] error norm over the
+        validation poses, per robot, acquisition (:data:`ACQUISITIONS` order) and column.
+    position_rms : dict of str to ndarray, shape (K, 3, C)
+        RMS of the position error norm [m].
+    success : ndarray of bool, shape (K, 3, C)
+    reached : ndarray of int, shape (K, 3)
+        Poses in each data set.
+    """
+
+    position_max: dict[str, Array]
+    orientation_max: dict[str, Array]
+    position_rms: dict[str, Array]
+    success: NDArray[np.bool_]
+    reached: NDArray[np.int64]
+    columns: tuple[str, ...]
+
+    @property
+    def robots(self) -> int:
+        """K."""
+        return int(self.success.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """Everything :func:`run_study` computed (SI units).
+
+    Attributes
+    ----------
+    config : StudyConfig
+    nominal : Robot
+    true : Robot
+        The main virtual robot's geometric truth.
+    designs : Designs
+    scenarios : dict of str to ScenarioOutcome
+    experiment : ExperimentOutcome or None
+    montecarlo : MonteCarloOutcome or None
+    """
+
+    config: StudyConfig
+    nominal: Robot
+    true: Robot
+    designs: Designs
+    scenarios: dict[str, ScenarioOutcome]
+    experiment: ExperimentOutcome | None
+    montecarlo: MonteCarloOutcome | None
+
+    @property
+    def main_scenario(self) -> str:
+        """``"nongeometric"`` when it ran, else ``"geometric"``."""
+        return "nongeometric" if "nongeometric" in self.scenarios else "geometric"
+
+
+# ----------------------------------------------------------------------------------------
+# Monte Carlo
+
+
+def _mc_robot(
+    nominal: Robot,
+    sim: SimulationConfig,
+    designs: Designs,
+    q_val: dict[str, Array],
+    methods: tuple[str, ...],
+    seed: np.random.SeedSequence,
+) -> dict[str, Any]:
+    """One Monte Carlo robot: summary maxima per validation set, acquisition and column."""
+    s_geo, s_acq = seed.spawn(2)
+    true = perturb_parameters(nominal, sim.manufacturing, np.random.default_rng(s_geo))
+    vr = _virtual(nominal, true, sim)
+    acqs = _run_acquisitions(nominal, vr, designs, methods, q_val, s_acq)
+    cols = ("nom", *methods)
+    shape = (len(ACQUISITIONS), len(cols))
+    pmax = {k: np.zeros(shape) for k in q_val}
+    omax = {k: np.zeros(shape) for k in q_val}
+    prms = {k: np.zeros(shape) for k in q_val}
+    success = np.zeros(shape, dtype=bool)
+    reached = np.zeros(len(ACQUISITIONS), dtype=np.int64)
+    for a, acq in enumerate(ACQUISITIONS):
+        reached[a] = len(acqs[acq].dataset)
+        for c, col in enumerate(cols):
+            cal = acqs[acq].calibrations[col]
+            success[a, c] = cal.success
+            for k in q_val:
+                e = cal.errors[k]
+                pn, on = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+                pmax[k][a, c] = float(np.max(pn))
+                omax[k][a, c] = float(np.max(on))
+                prms[k][a, c] = float(np.sqrt(np.mean(pn**2)))
+    return {"pmax": pmax, "omax": omax, "prms": prms, "success": success, "reached": reached}
+
+
+def _collect_montecarlo(
+    results: list[dict[str, Any]], columns: tuple[str, ...]
+) -> MonteCarloOutcome:
+    keys = tuple(results[0]["pmax"])
+
+    def stack(field_: str) -> dict[str, Array]:
+        return {k: np.stack([r[field_][k] for r in results]) for k in keys}
+
+    return MonteCarloOutcome(
+        position_max=stack("pmax"),
+        orientation_max=stack("omax"),
+        position_rms=stack("prms"),
+        success=np.stack([r["success"] for r in results]),
+        reached=np.stack([r["reached"] for r in results]),
+        columns=columns,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# experiment
+
+
+def _experiment(
+    nominal: Robot,
+    true: Robot,
+    config: StudyConfig,
+    designs: Designs,
+    q_region: Array,
+    seed: np.random.SeedSequence,
+) -> ExperimentOutcome:
+    sim = config.scenario_simulation(config.scenarios[-1])
+    system = config.experiment.measurement
+    vr = _virtual(nominal, true, sim).with_measurement(system)
+    s_reg, s_cal, s_val = (np.random.default_rng(s) for s in seed.spawn(3))
+    T_reg = system.draw_registration(s_reg)
+    des = designs.arbitrary
+    ds, _ = vr.place(
+        des.poses,
+        _slot_seeds(des),
+        s_cal,
+        registration=T_reg,
+        ids=tuple(f"slot{k + 1}" for k in range(des.m)),
+    )
+    qv = q_region[: config.experiment.n_validation]
+    val = vr.measure(
+        qv, s_val, registration=T_reg, ids=tuple(f"val{k + 1}" for k in range(qv.shape[0]))
+    )
+    val_read = canonical_dataset(val)
+    T_true = vr.true_pose(qv)
+    cals = _calibrate(nominal, vr, canonical_dataset(ds), config.methods, {})
+    out: dict[str, Calibration] = {}
+    for col, cal in cals.items():
+        if not np.all(np.isfinite(cal.x)):
+            errs = {
+                "measured": np.full((qv.shape[0], 6), np.nan),
+                "true": np.full((qv.shape[0], 6), np.nan),
+            }
+        else:
+            errs = {
+                "measured": pose_error(val_read.T, forward_kinematics(cal.robot, val_read.q)),
+                "true": pose_error(T_true, forward_kinematics(cal.robot, qv)),
+            }
+        out[col] = dataclasses.replace(cal, errors=errs)
+    return ExperimentOutcome(
+        dataset=ds, registration=T_reg, validation=val, calibrations=out, measurement=system
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# the study
+
+
+#: environment of the worker processes: one BLAS thread each. The study's matrices are small
+#: (60 x 24), and multithreaded BLAS on them is several times slower on a loaded machine.
+_WORKER_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
+
+
+def _run_tasks(
+    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]],
+    jobs: int,
+    on_done: Callable[[int], None] | None = None,
+) -> list[Any]:
+    """Run ``fn(*args)`` for each task, in this process (jobs = 1) or in ``jobs`` workers.
+
+    Results come back in task order whatever order they finish in, so the study does not
+    depend on scheduling.
+    """
+    if jobs <= 1:
+        out = []
+        for fn, args in tasks:
+            out.append(fn(*args))
+            if on_done is not None:
+                on_done(len(out))
+        return out
+    from concurrent.futures import as_completed
+
+    from joblib.externals.loky import get_reusable_executor
+
+    ex = get_reusable_executor(max_workers=jobs, env=_WORKER_ENV, timeout=30)
+    futures = [ex.submit(fn, *args) for fn, args in tasks]
+    for k, _ in enumerate(as_completed(futures), 1):
+        if on_done is not None:
+            on_done(k)
+    return [f.result() for f in futures]
+
+
+def _prepare(
+    nominal: Robot,
+    cfg: StudyConfig,
+    s_design: np.random.SeedSequence,
+    s_val: np.random.SeedSequence,
+) -> tuple[Designs, dict[str, Array]]:
+    designs = make_designs(nominal, cfg, np.random.default_rng(s_design))
+    q_val = validation_configurations(
+        nominal,
+        cfg,
+        np.random.default_rng(s_val),
+        n_region=cfg.n_region,
+        n_workspace=cfg.n_workspace,
+    )
+    return designs, q_val
+
+
+def _scenario(
+    nominal: Robot,
+    true: Robot,
+    cfg: StudyConfig,
+    scenario: str,
+    designs: Designs,
+    q_val: dict[str, Array],
+    seed: np.random.SeedSequence,
+) -> ScenarioOutcome:
+    sim = cfg.scenario_simulation(scenario)
+    vr = _virtual(nominal, true, sim)
+    acqs = _run_acquisitions(nominal, vr, designs, cfg.methods, q_val, seed)
+    return ScenarioOutcome(
+        scenario=scenario,
+        robot=vr,
+        simulation=sim,
+        acquisitions=acqs,
+        q_validation=q_val,
+        deflection={k: vr.deflection_displacement(q) for k, q in q_val.items()},
+    )
+
+
+def run_study(
+    config: StudyConfig | None = None,
+    *,
+    robot: Robot | None = None,
+    progress: ProgressFn | None = None,
+) -> StudyResult:
+    """Run the simulation study of sec. 4 and the simulated experiment of sec. 5.
+
+    With ``config.jobs > 1`` the work runs in that many worker processes (one BLAS thread
+    each); the results are the same for a given ``jobs`` whatever the scheduling.
+
+    Parameters
+    ----------
+    config : StudyConfig, optional
+        Default settings (seed 2024, non-geometric errors on, 16 Monte Carlo robots).
+    robot : Robot, optional
+        The nominal model (default: ARIA, Table 1). The fixture designs are ARIA's.
+    progress : callable, optional
+        Called as ``progress(stage, done, total)`` after each step.
+
+    Returns
+    -------
+    StudyResult
+    """
+    cfg = StudyConfig() if config is None else config
+    nominal = aria() if robot is None else robot
+    ss = np.random.SeedSequence(cfg.seed)
+    s_design, s_robot, s_val, s_acq, s_exp, s_mc = ss.spawn(6)
+    n_steps = 1 + len(cfg.scenarios) + int(cfg.experiment.enabled) + cfg.robots
+
+    def report(stage: str, done: int) -> None:
+        if progress is not None:
+            progress(stage, done, n_steps)
+
+    report("designing poses (eq. 18, workspace clustering)", 0)
+    [(designs, q_val)] = _run_tasks([(_prepare, (nominal, cfg, s_design, s_val))], cfg.jobs)
+    report("designs and validation poses ready", 1)
+    true = perturb_parameters(nominal, cfg.simulation.manufacturing, np.random.default_rng(s_robot))
+    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]] = [
+        (_scenario, (nominal, true, cfg, scen, designs, q_val, s))
+        for scen, s in zip(cfg.scenarios, s_acq.spawn(len(cfg.scenarios)), strict=True)
+    ]
+    if cfg.experiment.enabled:
+        tasks.append((_experiment, (nominal, true, cfg, designs, q_val["region"], s_exp)))
+    q_mc = {
+        "region": q_val["region"][: cfg.mc_region],
+        "workspace": q_val["workspace"][: cfg.mc_workspace],
+    }
+    sim_mc = cfg.scenario_simulation(cfg.scenarios[-1])
+    tasks += [
+        (_mc_robot, (nominal, sim_mc, designs, q_mc, cfg.methods, s))
+        for s in s_mc.spawn(cfg.robots)
+    ]
+    results = _run_tasks(
+        tasks, cfg.jobs, lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k)
+    )
+    n_scen = len(cfg.scenarios)
+    scenarios = {so.scenario: so for so in results[:n_scen]}
+    experiment = results[n_scen] if cfg.experiment.enabled else None
+    mc_results = results[n_scen + int(cfg.experiment.enabled) :]
+    montecarlo = _collect_montecarlo(mc_results, cfg.columns) if mc_results else None
+    return StudyResult(
+        config=cfg,
+        nominal=nominal,
+        true=true,
+        designs=designs,
+        scenarios=scenarios,
+        experiment=experiment,
+        montecarlo=montecarlo,
+    )
