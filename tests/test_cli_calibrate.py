@@ -343,7 +343,8 @@ def test_unidentifiable_exits_4_and_drop_unidentifiable_exits_0(
 ) -> None:
     """Identifying d2 beside d3 (parallel joint axes 2 and 3, paper sec. 3.1): exit 4 with
     "only d2 + d3 is identifiable" and the --drop-unidentifiable hint, nothing written; with
-    --drop-unidentifiable exit 0 and calibration.json and model.yaml record the dropped d3."""
+    --drop-unidentifiable exit 0 and calibration.json and model.yaml record the dropped d2
+    (the model's default mask keeps d3 and replaces d2 by beta2, paper sec. 5.2)."""
     true, q = table2
     data = write_data(tmp_path / "data.csv", true, q)
     names = ",".join([*NAMES_24, "d2"])
@@ -357,12 +358,12 @@ def test_unidentifiable_exits_4_and_drop_unidentifiable_exits_0(
     assert res.exit_code == 0, res.output
     rec = json.loads((out / "calibration.json").read_text("utf-8"))
     for m, r in rec["results"].items():
-        assert r["dropped"] == ["d3"], m
-        assert "d3" not in [p["name"] for p in r["parameters"]]
+        assert r["dropped"] == ["d2"], m
+        assert "d2" not in [p["name"] for p in r["parameters"]]
         assert r["residuals_after"]["position_m"]["max"] < 1e-9
     model = resolve_robot(str(out / "model.yaml"))
-    assert model.metadata["calibration"]["dropped"] == ["d3"]
-    assert model.parameter("d3") == aria().parameter("d3")
+    assert model.metadata["calibration"]["dropped"] == ["d2"]
+    assert model.parameter("d2") == aria().parameter("d2")
 
 
 # -- not converged: exit 3, nothing written --------------------------------------------------
@@ -449,12 +450,6 @@ def test_failure_in_the_middle_of_writing_leaves_no_partial_file(
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cli/calibrate.py replaces calibration.json before writing model.yaml; dying in "
-    "between leaves the new record beside the old model (suggest: write both temporaries "
-    "first, then replace model.yaml, then calibration.json last)",
-)
 def test_failure_between_the_two_files_keeps_them_consistent(
     tmp_path: Path, table2: tuple[Robot, np.ndarray], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -479,11 +474,6 @@ def test_failure_between_the_two_files_keeps_them_consistent(
     assert model.metadata["calibration"]["input_sha256"] == rec["input"]["sha256"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="io/model_file.write_text_atomic writes through tempfile.mkstemp, whose file mode "
-    "0600 survives os.replace: outputs ignore the umask (others cannot read model.yaml)",
-)
 def test_outputs_honour_the_umask(tmp_path: Path, table2: tuple[Robot, np.ndarray]) -> None:
     """calibration.json and model.yaml get the mode of an ordinary new file (0666 & ~umask),
     like the dataset they were made from."""

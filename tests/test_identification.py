@@ -203,12 +203,6 @@ def test_opt1_respects_its_bounds() -> None:
     assert r.x[model.identified_names.index("a2")] == pytest.approx(a2_true + 1e-3, abs=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="identification._solve_opt1: trust-constr with an active bound runs to its 500 "
-    "iterations (max_iterations); identify's first-order check uses an unconstrained "
-    "Gauss-Newton step, so a bound-constrained optimum could not pass it either",
-)
 def test_opt1_solution_on_a_bound_is_a_success() -> None:
     """OPT1 converging to the constrained optimum with one bound active is a success (the
     prior interval is the point of OPT1), reported in a few iterations."""
@@ -301,15 +295,16 @@ def test_unknown_base_and_tool_name_the_redundant_combinations() -> None:
         identify(model, ds)
     msg = str(info.value)
     assert "6 parameter(s) not identifiable" in msg and "rank 30 of 36" in msg
-    assert "tool_z and d6 cannot be separated: only d6 + tool_z is identifiable" in msg
-    assert "tool_x and a6 cannot be separated: only a6 + tool_x is identifiable" in msg
+    assert "d6 and tool_z cannot be separated: only d6 + tool_z is identifiable" in msg
+    assert "a6 and tool_x cannot be separated: only a6 + tool_x is identifiable" in msg
     combos = dict(zip(info.value.identifiability.unidentifiable,  # type: ignore[attr-defined]
                       info.value.identifiability.combinations, strict=True))  # type: ignore[attr-defined]  # fmt: skip
-    assert set(combos) == {"base_z", "base_rz", "tool_x", "tool_z", "tool_ry", "tool_rz"}
-    assert "theta1" in combos["base_rz"]
-    assert "d1" in combos["base_z"]
-    assert "theta6" in combos["tool_rz"]
-    assert "alpha6" in combos["tool_ry"]
+    # the frames are kept; the link parameters they absorb are the ones named
+    assert set(combos) == {"theta1", "d1", "theta6", "d6", "a6", "alpha6"}
+    assert "base_rz" in combos["theta1"]
+    assert "base_" in combos["d1"]
+    assert "tool_rz" in combos["theta6"]
+    assert "tool_rx" in combos["alpha6"]
     # analyze_identifiability says the same at the closed-form start
     a = analyze_identifiability(initial_frames(model, ds), ds)
     assert a.unidentifiable == tuple(combos)
@@ -327,20 +322,6 @@ def test_initial_frames_closed_form_is_close() -> None:
     assert np.max(np.linalg.norm(e[:, 3:], axis=1)) < np.deg2rad(20)
 
 
-_OPT1_FRAMES = pytest.mark.xfail(
-    strict=True,
-    reason="identify(): OPT1's bounds for closed-form frames are start +- 10 mm / 10 deg and "
-    "the link parameters confounded with the dropped frame parameters keep nominal +- 10 mm / "
-    "10 deg; the solution lies outside (trust-constr stops at a bound, not_converged)",
-)
-_FRAMES_FAR = pytest.mark.xfail(
-    strict=True,
-    reason="identify(): drop_unidentifiable fixes base_z/base_rz/tool_x/tool_z/tool_ry/tool_rz "
-    "at their closed-form estimates, so d1/theta1/a6/alpha6.. must absorb the start's error "
-    "(here tenths of m / rad from nominal); OLS diverges and OPT2 stops not_converged",
-)
-
-
 @pytest.mark.parametrize(
     ("method", "seed"),
     [
@@ -350,21 +331,25 @@ _FRAMES_FAR = pytest.mark.xfail(
         ("opt2", 1),
         ("opt2", 2),
         ("opt2", 3),
-        pytest.param("opt1", 1, marks=_OPT1_FRAMES),
-        pytest.param("opt1", 2, marks=_OPT1_FRAMES),
-        pytest.param("ols", 0, marks=_FRAMES_FAR),
-        pytest.param("opt2", 0, marks=_FRAMES_FAR),
+        ("opt1", 1),
+        ("opt1", 2),
+        ("ols", 0),
+        ("opt2", 0),
     ],
 )
 def test_unknown_base_and_tool_drop_unidentifiable_converges(method: str, seed: int) -> None:
     """With drop_unidentifiable=True the same problem converges from the closed-form start,
     the dropped parameters are recorded (result and JSON), the calibrated model reproduces
     the noise-free data to 1e-9, and the link parameters of links 2-5 (not confounded with
-    any frame) equal the truth to 1e-9."""
+    any frame) equal the truth to 1e-9. The frames are kept and the link parameters they
+    absorb exactly (theta1, d1 into the base; theta6, d6, a6, alpha6 into the tool) are held
+    at nominal."""
     true, ds, model = frames_case(seed, n_random=20)
     r = identify(model, ds, method, drop_unidentifiable=True)  # type: ignore[arg-type]
     assert r.success, f"{method}: {r.status}: {r.message}"
-    assert r.dropped == ("base_z", "base_rz", "tool_x", "tool_z", "tool_ry", "tool_rz")
+    assert r.dropped == ("theta1", "d1", "theta6", "d6", "a6", "alpha6")
+    for n in r.dropped:
+        assert r.robot.parameter(n) == model.parameter(n)
     assert r.to_dict()["dropped"] == list(r.dropped)
     assert not set(r.dropped) & set(r.names) and len(r.names) == 30
     assert r.identifiability.rank == 30
@@ -375,12 +360,6 @@ def test_unknown_base_and_tool_drop_unidentifiable_converges(method: str, seed: 
         assert r.robot.parameter(n) == pytest.approx(true.parameter(n), abs=1e-9), n
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="identify(): identifiability is analysed only at the start; on Table 2 alone (the "
-    "tool x axis is the base x axis in all 10 slots) the Jacobian at the OPT2 solution has rank "
-    "29 of 30, yet success=True (two exact fits differ by 0.27 m in d1)",
-)
 def test_rank_deficient_solution_is_not_reported_as_success() -> None:
     """House style: a tiny cost or success=True never overrides a rank deficiency. On the 10
     Table 2 poses alone (all rolled about the base x axis) base and tool cannot all be
@@ -424,7 +403,8 @@ def test_same_data_in_m_rad_and_mm_deg_give_the_same_parameters(tmp_path: Path) 
 def test_d2_beside_d3_is_unidentifiable_by_name() -> None:
     """Joint axes 2 and 3 of ARIA are parallel (paper sec. 3.1, Table 1: alpha2 = 0): d2 and d3
     only act through their sum, so identifying d2 beside d3 raises before solving with the
-    message "only d2 + d3 is identifiable"."""
+    message "only d2 + d3 is identifiable". Dropping keeps the model's own choice (d3 in the
+    default mask, beta2 instead of d2, sec. 5.2) and holds d2 at nominal."""
     rng = np.random.default_rng(51)
     true = perturbed_aria(rng)
     ds = Dataset.simulate(true, table2_joints(true))
@@ -434,14 +414,14 @@ def test_d2_beside_d3_is_unidentifiable_by_name() -> None:
         identify(model, ds)
     assert "rank 24 of 25" in str(info.value)
     ident = info.value.identifiability  # type: ignore[attr-defined]
-    assert ident.unidentifiable == ("d3",)
-    assert analyze_identifiability(model, ds).unidentifiable == ("d3",)
+    assert ident.unidentifiable == ("d2",)
+    assert analyze_identifiability(model, ds).unidentifiable == ("d2",)
     r = identify(model, ds, drop_unidentifiable=True)
-    assert r.success and r.dropped == ("d3",) and "d3" not in r.names
+    assert r.success and r.dropped == ("d2",) and "d2" not in r.names
     assert max_pose_error(r.robot, ds) < 1e-9
-    # d3 stays nominal and d2 takes the sum (to first order: the true alpha2, beta2 of a few
+    # d2 stays nominal and d3 takes the sum (to first order: the true alpha2, beta2 of a few
     # degrees tilt axis 3 slightly, and the other parameters absorb the rest)
-    assert r.robot.parameter("d3") == aria().parameter("d3")
+    assert r.robot.parameter("d2") == aria().parameter("d2")
     assert r.robot.parameter("d2") + r.robot.parameter("d3") == pytest.approx(
         true.parameter("d2") + true.parameter("d3"), abs=1e-6
     )
@@ -456,23 +436,22 @@ def test_too_few_poses_is_unidentifiable() -> None:
         identify(aria(), ds)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="identification._analyze_columns treats only exactly-zero columns as 'no effect'; "
-    "theta6's roundoff column (norm 8e-13 vs 3e4) is normalised to a unit vector and kept, so "
-    "a5 and alpha5 are dropped with wrong 'cannot be separated' messages",
-)
 def test_position_only_names_the_orientation_only_parameters() -> None:
     """Position-only data with the tool point on the joint-6 axis (nominal ARIA, tool =
-    flange): theta6 and alpha6 only turn the tool about its own point, so they are the
-    parameters named as having no effect; a5 and alpha5 are not blamed."""
+    flange): theta6 and alpha6 only turn the tool about its own point, so they are named as
+    having no effect. At nominal a5 = 0 the tool point also makes theta5 act like a5 (lever
+    d6 = 0.202 m) and alpha5 like d5: those pairs are named with their identifiable sums."""
     model = aria()
     full = Dataset.simulate(model, table2_joints(model))
     ds = Dataset(q=full.q, T=full.T, has_orientation=False)
     with pytest.raises(IdentifiabilityError) as info:
         identify(model, ds)
     ident = info.value.identifiability  # type: ignore[attr-defined]
-    assert set(ident.unidentifiable) == {"theta6", "alpha6"}, ident.message()
+    combos = dict(zip(ident.unidentifiable, ident.combinations, strict=True))
+    assert {"theta6", "alpha6"} <= set(combos), ident.message()
+    assert "no effect" in combos["theta6"] and "no effect" in combos["alpha6"]
+    assert set(combos) <= {"theta6", "alpha6", "a5", "alpha5"}, ident.message()
+    assert "4.95 a5" in combos["a5"]  # 1 / d6
 
 
 # -- 6. outliers -------------------------------------------------------------------------------
@@ -532,11 +511,6 @@ def test_robust_fit_on_clean_data_changes_nothing_much() -> None:
     assert np.max(np.abs(rob.x - plain.x) / plain.standard_errors) < 0.2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="identification._outlier_rows flags rows from the fit the outlier has corrupted: "
-    "a single 10 cm outlier also names 2-4 good rows (swamping)",
-)
 def test_single_outlier_is_the_only_row_named(tmp_path: Path) -> None:
     """Without robust=True the report names only the moved pose, not good poses whose
     residuals the outlier's pull has inflated."""
@@ -550,14 +524,7 @@ def test_single_outlier_is_the_only_row_named(tmp_path: Path) -> None:
     [
         "ols",
         "opt1",
-        pytest.param(
-            "opt2",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="identification._solve_opt2 passes max_nfev = 20 * max_iter, so "
-                "max_iter=1 still converges (and opt1 allows 10 * max_iter iterations)",
-            ),
-        ),
+        "opt2",
     ],
 )
 def test_iteration_limit_gives_success_false(method: str) -> None:

@@ -7,8 +7,10 @@ the robot's identify mask:
 
 * ``"ols"``: Gauss-Newton whose step is a minimum-norm least-squares solve (SVD), as Matlab's
   ``lsqminnorm`` in the paper's custom algorithm;
-* ``"opt1"``: a bounded optimiser (``scipy.optimize.minimize``, trust-constr) with prior
-  intervals per parameter (default nominal +- 10 mm / +- 10 deg), as the paper's ``fmincon``;
+* ``"opt1"``: a bounded optimiser with prior intervals per parameter (default nominal
+  +- 10 mm / +- 10 deg), the role of the paper's ``fmincon``: the trust-region reflective
+  method of ``scipy.optimize.least_squares`` (an interior-point ``trust-constr`` run was 20
+  times slower and stalled when a bound was active);
 * ``"opt2"``: Levenberg-Marquardt (MINPACK through ``scipy.optimize.least_squares``), as
   ``lsqnonlin``.
 
@@ -57,6 +59,9 @@ METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
 RANK_RTOL = 1e-8
 #: column-normalised condition number above which the result carries a conditioning warning
 CONDITION_WARNING = 1e3
+#: OPT1's default interval of a base/tool parameter started in closed form: +- this [m], [deg]
+FRAME_SPAN_M = 0.1
+FRAME_SPAN_DEG = 20.0
 #: a parameter pair whose estimates correlate beyond this is listed
 CORRELATION_WARNING = 0.95
 
@@ -219,18 +224,29 @@ def _format_combination(terms: dict[str, float], digits: int = 3, *, by_size: bo
     return " ".join(parts)
 
 
-def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) -> Identifiability:
+def _in_order(terms: dict[str, float], names: tuple[str, ...]) -> dict[str, float]:
+    return dict(sorted(terms.items(), key=lambda t: names.index(t[0])))
+
+
+def _analyze_columns(
+    J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL, order: ArrayLike | None = None
+) -> Identifiability:
     norms = np.linalg.norm(J, axis=0)
-    zero = norms <= 1e-300
+    zero = norms <= rtol * (norms.max() if norms.size else 1.0)
     scale = np.where(zero, 1.0, norms)
-    Js = J / scale
+    Js = np.where(zero[None, :], 0.0, J / scale)
     s = np.linalg.svd(Js, compute_uv=False)
-    smax = s[0] if s.size else 1.0
-    # greedy rank-revealing pass in vector order
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    # greedy rank-revealing pass in priority order: a column that adds nothing to the span of
+    # the columns before it is dropped (the later, lower-priority member of a redundant group)
     kept: list[int] = []
     dropped: list[int] = []
     Q = np.zeros((Js.shape[0], 0))
-    for j in range(Js.shape[1]):
+    seq = range(Js.shape[1]) if order is None else [int(i) for i in np.asarray(order)]
+    for j in seq:
+        if zero[j]:
+            dropped.append(j)
+            continue
         col = Js[:, j]
         res = col - Q @ (Q.T @ col)
         res = res - Q @ (Q.T @ res)
@@ -239,6 +255,8 @@ def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) 
         else:
             kept.append(j)
             Q = np.column_stack([Q, res / np.linalg.norm(res)])
+    kept.sort()
+    dropped.sort()
     combos: list[str] = []
     nulls: dict[str, dict[str, float]] = {}
     for d in dropped:
@@ -257,7 +275,8 @@ def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) 
             ((pj, cj),) = partners.items()
             combos.append(
                 f"{names[d]} and {pj} cannot be separated: only "
-                f"{_format_combination({pj: 1.0, names[d]: cj}, by_size=False)} is identifiable"
+                f"{_format_combination(_in_order({pj: 1.0, names[d]: cj}, names), by_size=False)} "
+                "is identifiable"
             )
         else:
             combos.append(
@@ -277,6 +296,24 @@ def _analyze_columns(J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL) 
     )  # fmt: skip
 
 
+def _priority(robot: Robot) -> NDArray[np.intp]:
+    """Order in which identified parameters are kept when some are redundant.
+
+    Base and tool frames first (an unknown measurement frame is better estimated than frozen
+    at a rough value), then the parameters of the default mask (:func:`default_identify_mask`,
+    e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
+    order inside each group. The dropped parameters stay at their nominal values.
+    """
+    from kincal.model import default_identify_mask
+
+    mask = robot.identify_mask
+    full = np.nonzero(mask)[0]
+    n5 = 5 * robot.n_joints
+    default = default_identify_mask(robot.links, robot.joint_types)
+    rank = np.where(full >= n5, 0, np.where(default[full], 1, 2))
+    return np.lexsort((np.arange(full.size), rank)).astype(np.intp)
+
+
 def analyze_identifiability(
     robot: Robot,
     dataset: Dataset,
@@ -292,7 +329,7 @@ def analyze_identifiability(
     """
     prob = _Problem(robot, dataset, sigma_pos, sigma_rot)
     _, J = prob.residuals_and_jacobian(robot.parameters[robot.identify_mask])
-    return _analyze_columns(J, prob.names, rtol)
+    return _analyze_columns(J, prob.names, rtol, _priority(robot))
 
 
 # ----------------------------------------------------------------------------------------
@@ -352,7 +389,8 @@ class CalibrationResult:
         True only when the solver converged, the problem has full rank and the first-order
         optimality check passed.
     status : str
-        ``"converged"``, ``"max_iterations"``, ``"not_converged"`` or ``"numerical_failure"``.
+        ``"converged"``, ``"max_iterations"``, ``"not_converged"``, ``"rank_deficient"`` or
+        ``"numerical_failure"``.
     message : str
     robot : Robot
         The calibrated model (the nominal one with the identified values).
@@ -479,9 +517,24 @@ def _solve_ols(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: flo
 
 
 def _solve_opt1(prob: _Problem, x0: Array, scale: Array, bounds, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+    """Bounded trust-region reflective least squares: the role of the paper's ``fmincon``."""
     lo, hi = bounds
     if np.any(x0 < lo) or np.any(x0 > hi):
         raise ValueError("opt1: the starting values lie outside the bounds")
+    evaluate = _cached(prob, scale)
+    res = optimize.least_squares(
+        lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="trf",
+        bounds=(lo * scale, hi * scale), xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
+        x_scale=1.0,
+    )  # fmt: skip
+    status = "converged" if res.status > 0 else "max_iterations"
+    if not np.all(np.isfinite(res.x)):
+        status = "numerical_failure"
+    return res.x / scale, status, int(res.nfev)
+
+
+def _cached(prob: _Problem, scale: Array):  # type: ignore[no-untyped-def]
+    """Residuals and Jacobian in scaled variables, evaluated once per point."""
     cache: dict[str, Any] = {}
 
     def evaluate(z: Array) -> tuple[Array, Array]:
@@ -491,39 +544,12 @@ def _solve_opt1(prob: _Problem, x0: Array, scale: Array, bounds, max_iter: int, 
             cache.update(key=key, r=r, J=J / scale)
         return cache["r"], cache["J"]
 
-    def fun(z: Array) -> float:
-        r, _ = evaluate(z)
-        return float(r @ r)
-
-    def jac(z: Array) -> Array:
-        r, J = evaluate(z)
-        return np.asarray(2.0 * J.T @ r)
-
-    def hess(z: Array) -> Array:
-        _, J = evaluate(z)
-        return np.asarray(2.0 * J.T @ J)
-
-    res = optimize.minimize(
-        fun, x0 * scale, jac=jac, hess=hess, method="trust-constr",
-        bounds=optimize.Bounds(lo * scale, hi * scale),
-        options={"maxiter": max_iter * 10, "xtol": xtol, "gtol": 1e-12, "verbose": 0},
-    )  # fmt: skip
-    status = "converged" if res.status in (1, 2) else "max_iterations"
-    if not np.all(np.isfinite(res.x)):
-        status = "numerical_failure"
-    return res.x / scale, status, int(res.nit)
+    return evaluate
 
 
 def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
-    cache: dict[str, Any] = {}
-
-    def evaluate(z: Array) -> tuple[Array, Array]:
-        key = z.tobytes()
-        if cache.get("key") != key:
-            r, J = prob.residuals_and_jacobian(z / scale)
-            cache.update(key=key, r=r, J=J / scale)
-        return cache["r"], cache["J"]
-
+    """Levenberg-Marquardt (MINPACK): the role of the paper's ``lsqnonlin``."""
+    evaluate = _cached(prob, scale)
     m = prob.rows * len(prob.data)
     if m < x0.size:
         raise ValueError(
@@ -532,7 +558,7 @@ def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: fl
         )
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="lm",
-        xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter * 20,
+        xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
     )  # fmt: skip
     status = "converged" if res.status > 0 else "max_iterations"
     if not np.all(np.isfinite(res.x)):
@@ -540,32 +566,53 @@ def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: fl
     return res.x / scale, status, int(res.nfev)
 
 
-def _outlier_rows(prob: _Problem, x: Array, alpha: float = 1e-4) -> tuple[NDArray[np.intp], Array]:
-    """Rows whose deleted (leave-one-out) residual is far beyond the noise.
-
-    For each pose ``k`` the statistic is ``d_k = r_k^T (I - H_kk)^-1 r_k`` (the residual the fit
-    without pose ``k`` would leave, in weighted units), chi-square with ``rows`` degrees of
-    freedom under the declared noise. The noise scale is taken robustly as
-    ``max(1, median(d_k) / median(chi2))`` so a wrongly declared sigma does not flag every row.
-    A row is an outlier when ``d_k > chi2.ppf(1 - alpha) * scale``.
-    """
+def _deleted_residuals(prob: _Problem, x: Array) -> Array:
+    """``d_k = r_k^T (I - H_kk)^-1 r_k`` per pose (weighted units); 0 for rows of weight 0."""
     r, J = prob.residuals_and_jacobian(x)
     N, k = len(prob.data), prob.rows
     U, s, _ = np.linalg.svd(J, full_matrices=False)
     U = U[:, s > s[0] * 1e-12]
     rb = r.reshape(N, k)
     Ub = U.reshape(N, k, -1)
-    H = Ub @ np.swapaxes(Ub, 1, 2)  # (N, k, k) diagonal blocks of the hat matrix
-    A = np.eye(k)[None] - H
-    d = np.empty(N)
-    for i in range(N):
-        try:
-            d[i] = float(rb[i] @ np.linalg.solve(A[i], rb[i]))
-        except np.linalg.LinAlgError:
-            d[i] = float(rb[i] @ rb[i])
-    scale = max(1.0, float(np.median(d) / stats.chi2.median(k)))
-    threshold = stats.chi2.ppf(1 - alpha, k) * scale
-    return np.nonzero(d > threshold)[0], d
+    A = np.eye(k)[None] - Ub @ np.swapaxes(Ub, 1, 2)  # I - diagonal blocks of the hat matrix
+    return np.asarray(np.einsum("ki,kij,kj->k", rb, np.linalg.pinv(A), rb))
+
+
+def _outlier_rows(
+    prob: _Problem, x: Array, alpha: float = 1e-4, max_fraction: float = 0.3
+) -> tuple[NDArray[np.intp], Array]:
+    """Rows whose deleted (leave-one-out) residual is far beyond the noise, by elimination.
+
+    For each pose ``k`` the statistic is ``d_k = r_k^T (I - H_kk)^-1 r_k``, the residual a fit
+    without pose ``k`` would leave (weighted units), chi-square with ``rows`` degrees of freedom
+    under the declared noise. The noise scale is taken robustly,
+    ``max(1, median(d) / median(chi2))``, so a wrongly declared sigma does not flag every row.
+    The worst row beyond ``chi2.ppf(1 - alpha) * scale`` is set aside, the rest refitted, and so
+    on, so that an outlier does not make good rows look bad (swamping). At most
+    ``max_fraction`` of the rows are named. The reported fit is not changed by this.
+    """
+    N, k = len(prob.data), prob.rows
+    weights = np.ones(N)
+    flagged: list[int] = []
+    d_all = _deleted_residuals(prob, x)
+    xw = x
+    for _ in range(int(max_fraction * N)):
+        pw = _Problem(prob.robot, prob.data, 1.0 / prob.w[0], 1.0 / prob.w[-1], weights)
+        if flagged:
+            xw, _, _ = _solve_ols(pw, xw, np.maximum(np.linalg.norm(
+                pw.residuals_and_jacobian(xw)[1], axis=0), 1e-300), 30, 1e-12)  # fmt: skip
+        d = _deleted_residuals(pw, xw)
+        live = weights > 0
+        if live.sum() * k <= x.size:
+            break
+        scale = max(1.0, float(np.median(d[live]) / stats.chi2.median(k)))
+        threshold = stats.chi2.ppf(1 - alpha, k) * scale
+        worst = int(np.argmax(np.where(live, d, -np.inf)))
+        if d[worst] <= threshold:
+            break
+        flagged.append(worst)
+        weights[worst] = 0.0
+    return np.array(sorted(flagged), dtype=np.intp), d_all
 
 
 def identify(
@@ -578,7 +625,7 @@ def identify(
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     drop_unidentifiable: bool = False,
     robust: bool = False,
-    max_iter: int = 50,
+    max_iter: int = 100,
     xtol: float = 1e-13,
 ) -> CalibrationResult:
     """Identify the parameters in ``robot``'s identify mask from measured poses.
@@ -603,6 +650,7 @@ def identify(
         Refit with iteratively reweighted least squares (Huber, then Tukey's bisquare on the
         per-pose residual); down-weighted rows are listed in ``outliers``.
     max_iter : int
+        Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2) at most.
     xtol : float
         Relative step tolerance in column-scaled units.
 
@@ -619,7 +667,7 @@ def identify(
     prob = _Problem(start, dataset, sigma_pos, sigma_rot)
     x_start = start.parameters[start.identify_mask]
     _, J0 = prob.residuals_and_jacobian(x_start)
-    ident = _analyze_columns(J0, prob.names)
+    ident = _analyze_columns(J0, prob.names, order=_priority(start))
     dropped: tuple[str, ...] = ()
     if ident.deficient:
         if not drop_unidentifiable:
@@ -628,10 +676,14 @@ def identify(
             raise err
         dropped = ident.unidentifiable
         start = start.with_identify([n for n in start.identified_names if n not in dropped])
+        # a dropped link parameter stays at its nominal value
+        start = start.with_parameters(
+            {n: robot.parameter(n) for n in dropped if robot.index(n) < 5 * robot.n_joints}
+        )
         prob = _Problem(start, dataset, sigma_pos, sigma_rot)
         x_start = start.parameters[start.identify_mask]
         _, J0 = prob.residuals_and_jacobian(x_start)
-        ident = _analyze_columns(J0, prob.names)
+        ident = _analyze_columns(J0, prob.names, order=_priority(start))
     m_rows = prob.rows * len(dataset)
     if m_rows < x_start.size:
         raise IdentifiabilityError(
@@ -642,9 +694,14 @@ def identify(
     nominal_x = robot.parameters[start.identify_mask]
     if bounds is None:
         lo, hi = _default_bounds(start, nominal_x)
-        # frames estimated in closed form: the interval also covers that estimate +- the span
-        half = (hi - lo) / 2
-        lo, hi = np.minimum(lo, x_start - half), np.maximum(hi, x_start + half)
+        # frames estimated in closed form: their interval is centred on that estimate and wider
+        # (the estimate comes from the nominal model, off by the very errors being identified)
+        frame = np.nonzero(start.identify_mask)[0] >= 5 * start.n_joints
+        moved = frame & (x_start != nominal_x)
+        is_len = start.is_length[start.identify_mask]
+        wide = np.where(is_len, FRAME_SPAN_M, np.deg2rad(FRAME_SPAN_DEG))
+        lo = np.where(moved, x_start - wide, lo)
+        hi = np.where(moved, x_start + wide, hi)
     else:
         lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
         if lo.shape != x_start.shape or hi.shape != x_start.shape:
@@ -666,13 +723,24 @@ def identify(
         iterations += extra_it
         prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
     # first-order optimality: one more Gauss-Newton step must not lower the cost noticeably
+    # (for OPT1, over the parameters not held at a bound)
     r, J = prob.residuals_and_jacobian(x)
     cost = float(r @ r)
+    at_bound = np.zeros(x.size, dtype=bool)
+    if method == "opt1":
+        tol = 1e-9 * (hi - lo)
+        at_bound = (x <= lo + tol) | (x >= hi - tol)
     if status == "converged" and np.all(np.isfinite(r)):
-        dx = _gn_step(r, J, scale)
-        pred = float(np.sum((J @ dx) ** 2))
+        free = ~at_bound
+        dx = _gn_step(r, J[:, free], scale[free])
+        pred = float(np.sum((J[:, free] @ dx) ** 2))
         if pred > 1e-6 * max(cost, 1.0):
             status = "not_converged"
+    # the rank is checked again where the solver stopped: a rank deficiency there is never a
+    # success, whatever the cost
+    ident_end = _analyze_columns(J, prob.names, order=_priority(start))
+    if status == "converged" and ident_end.deficient:
+        status = "rank_deficient"
     dof = max(m_rows - x.size, 0)
     var_factor = cost / dof if dof > 0 else float("nan")
     if status == "converged" and iterations <= 1 and dof > 0 and var_factor > 100.0:
@@ -693,6 +761,9 @@ def identify(
         for j in range(i + 1, x.size)
         if abs(corr[i, j]) > CORRELATION_WARNING
     )
+    if at_bound.any():
+        names_b = [n for n, b in zip(prob.names, at_bound, strict=True) if b]
+        warn.append(f"held at an OPT1 bound: {', '.join(names_b)}")
     if ident.poorly_conditioned:
         warn.append(
             f"poorly conditioned: condition number {ident.condition_number:.3g} > "
@@ -718,6 +789,7 @@ def identify(
         "max_iterations": f"iteration limit reached ({max_iter}) before convergence",
         "not_converged": "stopped while the cost can still decrease (not converged)",
         "numerical_failure": "NaN or inf in the residuals or Jacobian",
+        "rank_deficient": "the Jacobian at the solution is rank deficient: " + ident_end.message(),
     }[status]
     calibrated = prob.model(x)
     eb = (

@@ -15,9 +15,9 @@ Lengths are metres and angles radians everywhere in this module.
 from __future__ import annotations
 
 import dataclasses
-from types import MappingProxyType
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np

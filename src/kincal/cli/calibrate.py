@@ -26,7 +26,7 @@ from kincal.cli._common import (
 from kincal.dataset import Dataset, DatasetWarning, read_csv
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, error_summary, identify
-from kincal.io.model_file import dumps_robot, write_text_atomic
+from kincal.io.model_file import dumps_robot, write_texts_atomic
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
 from kincal.spatial import pose_error
@@ -158,10 +158,11 @@ def calibrate(
     )  # fmt: skip
     try:
         out.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(
-            out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"
-        )
-        write_text_atomic(out / "model.yaml", dumps_robot(calibrated))
+        # model.yaml first, the record that says which model it is last
+        write_texts_atomic([
+            (out / "model.yaml", dumps_robot(calibrated)),
+            (out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"),
+        ])  # fmt: skip
     except OSError as exc:
         fail(f"cannot write into {out}: {exc}")
     console.print(
@@ -200,7 +201,9 @@ def validate(
         if ds.ids is None or len(set(ds.ids)) == len(ds):
             fail("--iso9283 needs repeated visits of the same commanded pose (rows sharing an id)")
         try:
-            apr = pose_accuracy_repeatability(forward_kinematics(model, ds.q), ds.T, np.array(ds.ids))
+            apr = pose_accuracy_repeatability(
+                forward_kinematics(model, ds.q), ds.T, np.array(ds.ids)
+            )
         except (InputError, ValueError) as exc:
             fail(str(exc))
         out["iso9283_style"] = {
