@@ -19,7 +19,9 @@ def export(
     fmt: str = typer.Option("yaml", "--format", help="urdf, yaml, json or table."),
     out: Path | None = typer.Option(None, "--out", help="Output file (default: print)."),
     into: Path | None = typer.Option(
-        None, "--into", help="Rewrite the named joints' origins of this existing URDF (keeps a .bak)."
+        None,
+        "--into",
+        help="Rewrite the named joints' origins of this existing URDF (keeps a .bak).",
     ),
     joints: str | None = typer.Option(
         None, "--joints", help="With --into: comma-separated URDF joint names, base to tool."
