@@ -1,0 +1,116 @@
+"""Wall time of ``kincal study`` with its defaults, and its reproducibility.
+
+Runs the command line ``kincal study --out DIR`` (defaults: seed 2024, non-geometric errors
+on, 16 Monte Carlo robots, 2 worker processes) ``--repeats`` times in a subprocess, each into
+a fresh directory, and reports:
+
+* the wall time of each run (target: < 60 s on 2 cores);
+* whether ``study.json`` is byte-identical across the runs (it must be: exit status 1 if not,
+  or if the command fails);
+* the key numbers of the report: the largest position / orientation error in the working
+  region per acquisition method (OLS), over the whole workspace, the Monte Carlo medians
+  and the simulated experiment's reduction factor.
+
+Run ``benchmarks/run.sh`` or ``.venv/bin/python benchmarks/bench_study.py [--repeats R]
+[-- extra kincal study options]``. A missed time target prints FAIL (exit status 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TARGET_S = 60.0
+
+
+def _command() -> list[str]:
+    exe = Path(sys.executable).with_name("kincal")
+    if exe.is_file():
+        return [str(exe)]
+    return [sys.executable, "-c", "from kincal.cli import main; main()"]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=2, help="runs (>= 2 checks reproducibility)")
+    ap.add_argument("extra", nargs="*", help="extra options for kincal study (after --)")
+    args = ap.parse_args()
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    root = Path(tempfile.mkdtemp(prefix="bench_study_"))
+    times: list[float] = []
+    texts: list[bytes] = []
+    try:
+        for k in range(max(1, args.repeats)):
+            out = root / f"run{k}"
+            cmd = [*_command(), "study", "--out", str(out), *args.extra]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+            dt = time.perf_counter() - t0
+            if proc.returncode != 0:
+                print(proc.stdout[-3000:])
+                print(proc.stderr[-3000:], file=sys.stderr)
+                print(f"FAILED: kincal study exited {proc.returncode}")
+                return 1
+            times.append(dt)
+            texts.append((out / "study.json").read_bytes())
+            print(
+                f"run {k + 1}: {dt:6.1f} s  ({'PASS' if dt < TARGET_S else 'FAIL'}: "
+                f"target < {TARGET_S:.0f} s, {os.cpu_count()} cores)"
+            )
+        doc = json.loads(texts[0])
+        same = all(t == texts[0] for t in texts)
+        print(f"study.json identical across {len(texts)} runs: {'yes' if same else 'NO'}")
+        v = doc["verdict"]
+        print(
+            f"requirement: {v['requirement_position_mm']:.3g} mm, "
+            f"{v['requirement_orientation_deg']:.3g} deg; scenario {v['scenario']}"
+        )
+        scen = doc["scenarios"][v["scenario"]]["acquisitions"]
+        print(
+            f"{'acquisition':12s} {'region pos max':>15s} {'region rot max':>15s} "
+            f"{'region pos RMS':>15s} {'workspace pos max':>18s}"
+        )
+        for acq, a in scen.items():
+            st = a["methods"]["ols"]["validation"]
+            print(
+                f"{acq:12s} {st['region']['position_mm']['norm_max']:12.3f} mm "
+                f"{st['region']['orientation_deg']['norm_max']:11.3f} deg "
+                f"{st['region']['position_mm']['norm_rms']:12.3f} mm "
+                f"{st['workspace']['position_mm']['norm_max']:15.3f} mm"
+            )
+        print(
+            f"geometric case, largest calibrated error: "
+            f"{v['geometric_max_position_error_mm']:.2g} mm"
+        )
+        mc = doc["montecarlo"]
+        if mc is not None:
+            parts = [
+                f"{a} {mc['summary']['region'][a]['ols']['position_max_mm']['median']:.3f} mm"
+                for a in scen
+            ]
+            print(f"Monte Carlo ({mc['robots']} robots), median region max: " + ", ".join(parts))
+        ex = doc["experiment"]
+        if ex is not None:
+            r = ex["reduction"]["ols"]
+            after = ex["methods"]["ols"]["measured"]
+            print(
+                f"experiment: after {after['position_mm']['norm_mean']:.3f} mm / "
+                f"{after['orientation_deg']['norm_mean']:.3f} deg, reduction "
+                f"{r['measured_position_mean_factor']:.0f}x / "
+                f"{r['measured_orientation_mean_factor']:.0f}x (paper ~5x)"
+            )
+        print(f"wall time: best {min(times):.1f} s, mean {sum(times) / len(times):.1f} s")
+        return 0 if same else 1
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
