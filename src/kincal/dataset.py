@@ -7,7 +7,8 @@ its unit.
 * position ``x_m, y_m, z_m`` or ``x_mm, y_mm, z_mm``;
 * orientation ``roll_rad, pitch_rad, yaw_rad`` or ``roll_deg, ...`` (``R = Rz(yaw) Ry(pitch)
   Rx(roll)``) or a quaternion ``qw, qx, qy, qz``; none for position-only data;
-* optional ``id``; any other column is ignored with a warning naming it.
+* optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
+  read silently; any other column is ignored with a warning naming it.
 
 Every bad cell is reported (file, line, column), not only the first.
 """
@@ -21,7 +22,7 @@ import math
 import os
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,11 +39,21 @@ from kincal.spatial import (
     rpy_zyx_from_matrix,
 )
 
-__all__ = ["Dataset", "DatasetWarning", "read_csv", "write_csv"]
+__all__ = ["PROVENANCE_COLUMNS", "Dataset", "DatasetWarning", "read_csv", "write_csv"]
 
 Array = NDArray[np.float64]
 
 _MAX_LISTED = 50
+
+#: Provenance columns written by ``kincal import bag`` and ``kincal acquire`` (SI units in the
+#: names); they are read without a warning and not used by the identification.
+PROVENANCE_COLUMNS = frozenset(
+    {
+        "slot", "t_s", "t_joints_s", "t_pose_s", "clock_offset_s", "n_joint_samples",
+        "n_pose_samples", "joint_spread_max_rad", "position_spread_max_m",
+        "rotation_spread_rad", "target_position_error_m", "target_rotation_error_rad",
+    }
+)  # fmt: skip
 
 
 class DatasetWarning(UserWarning):
@@ -199,7 +210,7 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
     rpy_cols: dict[str, tuple[str, float]] = {}
     ignored: list[str] = []
     for h in names:
-        if h in _QUAT or h == "id" or h == "":
+        if h in _QUAT or h == "id" or h == "" or h in PROVENANCE_COLUMNS:
             continue
         m = _STEMS.match(h)
         if not m:
@@ -399,7 +410,7 @@ def dataset_to_csv_text(
     degrees: bool = False,
     mm: bool = False,
     orientation: str = "rpy",
-    extra: dict[str, Sequence[float]] | None = None,
+    extra: Mapping[str, ArrayLike] | None = None,
 ) -> str:
     """CSV text of a dataset (full float precision)."""
     n = dataset.n_joints

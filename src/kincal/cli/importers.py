@@ -58,3 +58,53 @@ def motive(
         fail(str(exc))
     console.print(f"wrote {len(res.dataset)} static poses to {out} (base spread "
                   f"{res.base_spread_m * 1e3:.3f} mm)")  # fmt: skip
+
+
+@app.command("bag")
+def bag(
+    path: Path = typer.Argument(..., help="ROS 1 .bag, or ROS 2 bag directory / .db3 / .mcap."),
+    pose: str = typer.Option(
+        ..., "--pose", help="PoseStamped topic of the probe, e.g. /mocap_node/probe/pose."
+    ),
+    out: Path = typer.Option(..., "--out", help="Dataset CSV to write."),
+    joints: str = typer.Option("/out/joint_states", "--joints", help="JointState topic."),
+    base_pose: str | None = typer.Option(
+        None, "--base-pose", help="PoseStamped topic of the base body."
+    ),
+    joint_map: Path | None = typer.Option(
+        None, "--joint-map", help="YAML: driver joint name -> model joint (1-based)."
+    ),
+    robot: str = typer.Option("aria", "--robot", help="Built-in name or model YAML."),
+    clock_offset_s: float | None = typer.Option(
+        None, "--clock-offset-s", help="Known offset of the pose clock [s] (default: estimated)."
+    ),
+    stamps: str = typer.Option(
+        "header", "--stamps", help="header (message stamps) or receive (bag time)."
+    ),
+    tolerance_ms: float = typer.Option(
+        20.0, "--tolerance-ms", help="Largest stamp mismatch of a pair [ms]."
+    ),
+) -> None:
+    """Static poses from a bag of joint states and motion-capture poses, clocks synchronised."""
+    model = load_robot_or_fail(robot)
+    if stamps not in ("header", "receive"):
+        fail(f"--stamps: expected header or receive, got {stamps!r}")
+    try:
+        from kincal.io.rosbag import import_bag
+
+        res = import_bag(
+            path, pose_topic=pose, joints_topic=joints, base_pose_topic=base_pose,
+            joint_map=joint_map, robot=model, stamps=stamps,  # type: ignore[arg-type]
+            clock_offset_s=clock_offset_s, tolerance_s=tolerance_ms * 1e-3,
+        )  # fmt: skip
+        extra = res.csv_columns()
+        from kincal.dataset import dataset_to_csv_text
+        from kincal.io.model_file import write_text_atomic
+
+        write_text_atomic(out, dataset_to_csv_text(res.dataset, model, extra=extra))
+    except ImportError as exc:
+        fail(f"reading bags needs the 'bag' extra (pip install 'kincal[bag]'): {exc}")
+    except (InputError, ValueError) as exc:
+        fail(str(exc))
+    console.print(res.summary(), highlight=False)
+    console.print(f"wrote {len(res.dataset)} static poses to {out}")
