@@ -35,6 +35,7 @@ from kincal.io.rosbag import (
     synchronise,
 )
 from kincal.kinematics import forward_kinematics
+from kincal.model import Robot
 from kincal.robots import aria
 from kincal.ros.simulate import sample_times, step_and_hold
 from kincal.simulation import perturb_poses
@@ -74,6 +75,7 @@ def _slots() -> np.ndarray:
 def simulate(
     rng: np.random.Generator,
     *,
+    robot: Robot | None = None,
     offset_s: float = 0.05,
     slots: int = 10,
     hold_s: float = 2.0,
@@ -84,8 +86,13 @@ def simulate(
     joint_std: float = 1e-5,
 ) -> Recording:
     """Step-and-hold through the first ``slots`` fixture slots, sampled by both streams."""
-    robot = aria()
-    qs = _slots()[:slots]
+    if robot is None:
+        robot = aria()
+        qs = _slots()[:slots]
+    else:
+        ik = reach(robot, aria_table2())
+        assert ik.success.all()
+        qs = ik.q[:slots]
     traj = step_and_hold(qs, hold_s=hold_s, joint_speed=0.5, t_start=1.0)
     end = traj.duration + 1.0
     tj = sample_times(0.0, end, joint_rate_hz, jitter_s=1e-3, rng=rng)
@@ -540,3 +547,36 @@ def test_model_with_other_joint_count_is_rejected(tmp_path: Path, small_recordin
     jmap = {f"arm_joint_{i}": i for i in range(1, 6)} | {"arm_joint_6": None, "gripper": None}
     with pytest.raises(InputError, match="has 6 joints, the joint map 5"):
         import_bag(bag, pose_topic=PROBE, joint_map=jmap, robot=aria())
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_bag_to_calibration_through_the_cli_recovers_the_robot(tmp_path: Path, kind: str):
+    """Round trip (issue: acquisition): a virtual ARIA with manufacturing errors -> a ROS 1 or
+    ROS 2 bag -> ``kincal import bag`` -> ``kincal calibrate``: the 24 identified parameters
+    come back within 5 standard errors of the truth, and the CLI exits 0 at each step."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from conftest import perturbed_aria
+    from kincal.cli import app
+
+    rng = np.random.default_rng(33)
+    true = perturbed_aria(rng)
+    rec = simulate(rng, robot=true, position_std=5e-5, rotation_std=float(np.deg2rad(0.01)))
+    bag = write_bag(tmp_path / ("run.bag" if kind == "ros1" else "run"), rec, kind=kind)
+    data = tmp_path / "data.csv"
+    runner = CliRunner()
+    res = runner.invoke(app, ["import", "bag", str(bag), "--pose", PROBE, "--base-pose", BASE,
+                              "--out", str(data)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", str(data), "--method", "ols", "--out", str(out),
+                              "--sigma-pos-mm", "0.05", "--sigma-rot-deg", "0.01"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    record = json.loads((out / "calibration.json").read_text())
+    params = record["results"]["ols"]["parameters"]
+    assert len(params) == 24
+    for p in params:
+        err = abs(p["identified"] - true.parameter(p["name"]))
+        assert err < 5 * p["standard_error"] + 1e-12, (p["name"], err, p["standard_error"])
