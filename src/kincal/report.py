@@ -945,6 +945,17 @@ def figure_experiment(result: StudyResult) -> Any:
                 color=f"C{i}",
                 label=f"{COLUMN_LABELS[col]} (measured)",
             )
+        first = cfg.methods[0]
+        if first in data:
+            y = data[first][f"true_{part}_{unit}"]
+            ax.plot(
+                np.arange(1, len(y) + 1),
+                y,
+                ":",
+                lw=1.0,
+                color="0.35",
+                label=f"{COLUMN_LABELS[first]} (true, vs the true base)",
+            )
         ax.axhline(lim, color="C3", ls="--", lw=0.8, label="requirement")
         ax.set_yscale("log")
         ax.set_xlabel("validation pose [-]")
@@ -953,7 +964,7 @@ def figure_experiment(result: StudyResult) -> Any:
     axs[0].legend(fontsize=6)
     fig.suptitle(
         "Simulated experiment (sec. 5): motion-capture-guided calibration on the "
-        "Table 2 poses, errors measured by motion capture",
+        "Table 2 poses; errors measured by motion capture, and the true ones (dotted)",
         fontsize=9,
     )
     return fig
@@ -1248,7 +1259,8 @@ def _section_figures(doc: Mapping[str, Any], images: Mapping[str, bytes]) -> str
                 "experiment",
                 "Position [mm] and orientation [deg] error norms "
                 "measured by motion capture at unseen working-region poses, before "
-                "(NOM) and after calibration.",
+                "(NOM) and after calibration; dotted: the true error of the first method "
+                "against the true base frame.",
             )
         )
     return "".join(out)
