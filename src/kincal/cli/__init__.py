@@ -14,6 +14,7 @@ from kincal import __version__
 __all__ = ["app", "main"]
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
     name="kincal",
     help="Kinematic calibration of serial robot arms (Hayati/mDH models, fixture calibration).",
     no_args_is_help=True,

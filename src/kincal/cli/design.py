@@ -35,6 +35,7 @@ from kincal.spatial import xyz_rpy_from_transform
 __all__ = ["app"]
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
     help="Design calibration fixtures (paper sec. 4.2-4.4) and evaluate them by Monte Carlo.",
     no_args_is_help=True,
     add_completion=False,

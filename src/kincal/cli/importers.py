@@ -14,7 +14,9 @@ from kincal.spatial import transform_from_xyz_rpy
 
 __all__ = ["app"]
 
-app = typer.Typer(help="Import measurements (motion capture, ROS bags) into the dataset CSV.",
+app = typer.Typer(
+    rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
+   help="Import measurements (motion capture, ROS bags) into the dataset CSV.",
                   no_args_is_help=True)  # fmt: skip
 
 
