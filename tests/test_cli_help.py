@@ -7,7 +7,16 @@ from typer.testing import CliRunner
 
 from kincal.cli import app
 
-COMMANDS = ["calibrate", "validate", "study", "requirement", "export", "acquire", "design", "import"]
+COMMANDS = [
+    "calibrate",
+    "validate",
+    "study",
+    "requirement",
+    "export",
+    "acquire",
+    "design",
+    "import",
+]
 
 
 def test_every_command_is_listed() -> None:
