@@ -357,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
         failures += verify_pinocchio(rng)
     else:
         print(f"check    pinocchio unavailable ({PIN_ERROR}); install: "
-              "/work/main/.venv/bin/python -m pip install pin")  # fmt: skip
+              ".venv/bin/python -m pip install pin")  # fmt: skip
     for f in failures:
         print(f"EQUIVALENCE FAIL  {f}")
 

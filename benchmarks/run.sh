@@ -4,7 +4,7 @@
 # Exit status: non-zero if any benchmark failed (all are still run).
 set -u
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-python="${PYTHON:-/work/main/.venv/bin/python}"
+python="${PYTHON:-$here/../.venv/bin/python}"
 # single-threaded numbers, whatever the bench sets itself
 export NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 status=0
