@@ -363,6 +363,8 @@ def main(argv: list[str] | None = None) -> int:
 
     N = args.n
     fk_rate = add("kincal forward_kinematics", N, lambda: forward_kinematics(robot, q), FK_TARGET)
+    buf = np.empty((N, 4, 4))
+    add("kincal forward_kinematics(out=buffer)", N, lambda: forward_kinematics(robot, q, out=buf))
     add("kincal link_frames (n + 1 frames)", N, lambda: link_frames(robot, q))
     jac_rate = add(
         "kincal identification_jacobian, 42 cols", N,

@@ -103,3 +103,17 @@ def test_ik_recovers_random_reachable_poses(rng: np.random.Generator) -> None:
     res = inverse_kinematics(robot, T, q + rng.normal(scale=0.05, size=q.shape))
     assert res.all_success
     np.testing.assert_allclose(forward_kinematics(robot, res.q), T, atol=1e-9)
+
+
+def test_fk_out_argument(rng: np.random.Generator) -> None:
+    """forward_kinematics(..., out=buf) writes into buf and returns it; a bad buffer is refused."""
+    robot = random_robot(rng)
+    q = random_joints(robot, rng, 7)
+    buf = np.empty((7, 4, 4))
+    res = forward_kinematics(robot, q, out=buf)
+    assert res is buf
+    np.testing.assert_array_equal(buf, forward_kinematics(robot, q))
+    with pytest.raises(ValueError, match="out: expected"):
+        forward_kinematics(robot, q, out=np.empty((6, 4, 4)))
+    with pytest.raises(ValueError, match="out: expected"):
+        forward_kinematics(robot, q, out=np.empty((7, 4, 4), dtype=np.float32))

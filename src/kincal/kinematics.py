@@ -7,6 +7,7 @@ kernel whatever ``N`` is.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,18 @@ class _Prepared:
     tool_rpy: Array
 
 
+_PREPARED: weakref.WeakKeyDictionary[Robot, _Prepared] = weakref.WeakKeyDictionary()
+
+
 def _prepare(robot: Robot) -> _Prepared:
+    """Kernel arguments of a robot, computed once per (immutable) Robot object."""
+    pr = _PREPARED.get(robot)
+    if pr is None:
+        pr = _PREPARED[robot] = _compute_prepared(robot)
+    return pr
+
+
+def _compute_prepared(robot: Robot) -> _Prepared:
     L = robot.links
     Kr = np.ascontiguousarray(rot_x(L[:, 3]) @ rot_y(L[:, 4]))
     return _Prepared(
@@ -58,7 +70,22 @@ def _prepare(robot: Robot) -> _Prepared:
     )
 
 
-def forward_kinematics(robot: Robot, q: ArrayLike) -> Array:
+def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
+    if out is None:
+        return np.empty(shape)
+    if (
+        not isinstance(out, np.ndarray)
+        or out.shape != shape
+        or out.dtype != np.float64
+        or not out.flags.c_contiguous
+        or not out.flags.writeable
+    ):
+        got = getattr(out, "shape", type(out).__name__)
+        raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
+    return out
+
+
+def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) -> Array:
     """Tool poses ``T_base_tool`` of joint values (paper eq. 6-8).
 
     Parameters
@@ -67,6 +94,9 @@ def forward_kinematics(robot: Robot, q: ArrayLike) -> Array:
     q : array_like, shape (N, n) or (n,)
         Joint values [rad for revolute, m for prismatic joints].
 
+    out : ndarray, shape (N, 4, 4), optional
+        Where to write the result (saves the allocation in a loop).
+
     Returns
     -------
     T : ndarray, shape (N, 4, 4)
@@ -74,7 +104,7 @@ def forward_kinematics(robot: Robot, q: ArrayLike) -> Array:
     """
     qa = robot.check_joints(q)
     pr = _prepare(robot)
-    out = np.empty((qa.shape[0], 4, 4))
+    out = _check_out(out, (qa.shape[0], 4, 4))
     _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
     return out
 
