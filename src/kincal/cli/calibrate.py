@@ -69,11 +69,12 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
     for label, stats in (("before", before), ("after", after)):
         p = stats["position_m"]
         e.add_row(
-            f"position {label} [mm]", *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max"))
+            escape(f"position {label} [mm]"),
+            *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max")),
         )
         if "orientation_rad" in stats:
             o = stats["orientation_rad"]
-            e.add_row(f"orientation {label} [deg]",
+            e.add_row(escape(f"orientation {label} [deg]"),
                       *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max")))  # fmt: skip
     console.print(e)
     for w in res.warnings:
@@ -200,10 +201,12 @@ def validate(
 
         if ds.ids is None or len(set(ds.ids)) == len(ds):
             fail("--iso9283 needs repeated visits of the same commanded pose (rows sharing an id)")
+        # the commanded pose of an id: the model at the mean joint values of its visits
+        ids = np.array(ds.ids)
+        uniq, inverse = np.unique(ids, return_inverse=True)
+        q_cmd = np.stack([ds.q[inverse == k].mean(axis=0) for k in range(uniq.size)])
         try:
-            apr = pose_accuracy_repeatability(
-                forward_kinematics(model, ds.q), ds.T, np.array(ds.ids)
-            )
+            apr = pose_accuracy_repeatability(forward_kinematics(model, q_cmd), ds.T, ids)
         except (InputError, ValueError) as exc:
             fail(str(exc))
         out["iso9283_style"] = {
@@ -219,10 +222,24 @@ def validate(
     for col in ("mean", "RMS", "P95", "max"):
         t.add_column(col, justify="right")
     p = stats["position_m"]
-    t.add_row("position [mm]", *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max")))
+    t.add_row(
+        escape("position [mm]"), *(f"{p[k] * 1e3:.4f}" for k in ("mean", "rms", "p95", "max"))
+    )
     if "orientation_rad" in stats:
         o = stats["orientation_rad"]
         t.add_row(
-            "orientation [deg]", *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max"))
+            escape("orientation [deg]"),
+            *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max")),
         )
     console.print(t)
+    if "iso9283_style" in out:
+        it = Table(title="ISO 9283-style accuracy (AP) and repeatability (RP); not a certification")
+        cols = ("id", "n", "AP_P [mm]", "RP_l [mm]", "AP_a [deg]", "AP_b [deg]", "AP_c [deg]")
+        for col in cols:
+            it.add_column(escape(col), justify="right")
+        for r in out["iso9283_style"]["per_pose"]:
+            it.add_row(
+                str(r["pose_id"]), str(r["n"]),
+                *(f"{r[k]:.4f}" for k in ("AP_P_mm", "RP_l_mm", "AP_a_deg", "AP_b_deg", "AP_c_deg")),
+            )  # fmt: skip
+        console.print(it)

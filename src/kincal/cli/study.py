@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -112,9 +113,9 @@ def _summary(doc: dict[str, Any], elapsed: float, t_study: float, report: Path) 
     t = Table(title=f"working region, {doc['scenarios'][v['scenario']]['label']}")
     t.add_column("acquisition")
     t.add_column("method")
-    t.add_column("max pos. [mm]", justify="right")
-    t.add_column("max orient. [deg]", justify="right")
-    t.add_column("workspace max pos. [mm]", justify="right")
+    t.add_column(escape("max pos. [mm]"), justify="right")
+    t.add_column(escape("max orient. [deg]"), justify="right")
+    t.add_column(escape("workspace max pos. [mm]"), justify="right")
     t.add_column("requirement")
     acqs = doc["scenarios"][v["scenario"]]["acquisitions"]
     for acq, a in acqs.items():
