@@ -77,7 +77,7 @@ def _write_temporary(path: Path, text: str) -> str:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # as an ordinary open() would create it
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:  # text as given
             f.write(text)
             f.flush()
             os.fsync(f.fileno())

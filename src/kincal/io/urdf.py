@@ -620,9 +620,12 @@ def update_urdf_file(
     """
     src = Path(path)
     try:
-        text = src.read_text(encoding="utf-8")
+        # bytes decoded as they are: line endings (CRLF in the maker's file) are kept
+        text = src.read_bytes().decode("utf-8")
     except OSError as exc:
         raise InputError(f"cannot read URDF: {exc.strerror}", file=str(src)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text: {exc.reason}", file=str(src)) from None
     new = update_urdf_joints(text, robot, joint_names, T_parent_0=T_parent_0, reference=reference,
                              provenance=provenance, file=str(src))  # fmt: skip
     dst = src if out is None else Path(out)
