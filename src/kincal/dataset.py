@@ -39,7 +39,14 @@ from kincal.spatial import (
     rpy_zyx_from_matrix,
 )
 
-__all__ = ["PROVENANCE_COLUMNS", "Dataset", "DatasetWarning", "read_csv", "write_csv"]
+__all__ = [
+    "PROVENANCE_COLUMNS",
+    "Dataset",
+    "DatasetWarning",
+    "number_cell",
+    "read_csv",
+    "write_csv",
+]
 
 Array = NDArray[np.float64]
 
@@ -157,6 +164,23 @@ _STEMS = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw)(?:_(.*))?$")
 
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def number_cell(cell: str, line: int, column: str, problems: list[str]) -> float:
+    """A CSV cell as a finite float; otherwise NaN, with the problem (line, column) appended."""
+    text = cell.strip()
+    if text == "":
+        problems.append(f"line {line}, column {column!r}: empty cell")
+        return math.nan
+    try:
+        v = float(text)
+    except ValueError:
+        problems.append(f"line {line}, column {column!r}: not a number: {text!r}")
+        return math.nan
+    if not math.isfinite(v):
+        problems.append(f"line {line}, column {column!r}: not finite: {text!r}")
+        return math.nan
+    return v
 
 
 def read_csv(path: str | os.PathLike[str], robot: Robot) -> Dataset:
@@ -319,19 +343,7 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             ids.append("")
             continue
         for c, h in enumerate(numeric):
-            cell = row[col_index[h]].strip()
-            if cell == "":
-                problems.append(f"line {line}, column {h!r}: empty cell")
-                continue
-            try:
-                v = float(cell)
-            except ValueError:
-                problems.append(f"line {line}, column {h!r}: not a number: {cell!r}")
-                continue
-            if not math.isfinite(v):
-                problems.append(f"line {line}, column {h!r}: not finite: {cell!r}")
-                continue
-            vals[r, c] = v
+            vals[r, c] = number_cell(row[col_index[h]], line, h, problems)
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
