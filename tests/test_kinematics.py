@@ -117,3 +117,34 @@ def test_fk_out_argument(rng: np.random.Generator) -> None:
         forward_kinematics(robot, q, out=np.empty((6, 4, 4)))
     with pytest.raises(ValueError, match="out: expected"):
         forward_kinematics(robot, q, out=np.empty((7, 4, 4), dtype=np.float32))
+
+
+def test_kernel_sincos_matches_libm() -> None:
+    """The kernels' own sin/cos (Cody-Waite reduction + Taylor series) agree with numpy to
+    within 2.3e-16 over joint-angle ranges and far beyond, and fall back to libm for huge,
+    infinite or NaN arguments."""
+    import numba
+
+    from kincal._kernels import sincos
+
+    @numba.njit
+    def both(x, s, c):  # type: ignore[no-untyped-def]
+        for i in range(x.size):
+            s[i], c[i] = sincos(x[i])
+
+    rng = np.random.default_rng(11)
+    x = np.concatenate([
+        rng.uniform(-np.pi, np.pi, 200_000),
+        rng.uniform(-30.0, 30.0, 200_000),
+        rng.uniform(-9e4, 9e4, 50_000),
+        np.arange(-40, 41) * (np.pi / 4),  # reduction boundaries
+        [0.0, 1e-300, 2e5, -3e7],
+    ])  # fmt: skip
+    s, c = np.empty_like(x), np.empty_like(x)
+    both(x, s, c)
+    assert np.max(np.abs(s - np.sin(x))) <= 2.3e-16
+    assert np.max(np.abs(c - np.cos(x))) <= 2.3e-16
+    special = np.array([np.inf, -np.inf, np.nan])
+    s, c = np.empty(3), np.empty(3)
+    both(special, s, c)
+    assert np.all(np.isnan(s)) and np.all(np.isnan(c))

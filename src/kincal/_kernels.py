@@ -19,6 +19,39 @@ import numpy as np
 _JIT = numba.njit(cache=True, nogil=True, fastmath={"contract"})
 
 
+# sin and cos together, by Cody-Waite reduction to |r| <= pi/4 and the Taylor series of sin
+# and cos there (terms to r^15 and r^16: truncation below 5e-17); error within ~2 ulp of libm.
+# pi/2 = _PIO2_HI + _PIO2_LO with _PIO2_HI on 33 bits, so fn * _PIO2_HI is exact for the
+# |x| < 1e5 handled here; larger arguments go to libm.
+_INV_PIO2 = 0.6366197723675814
+_PIO2_HI = 1.5707963267341256
+_PIO2_LO = 6.077100506506192e-11
+_S1, _S2, _S3, _S4, _S5, _S6, _S7 = ((-1.0) ** k / math.factorial(2 * k + 1) for k in range(1, 8))
+_C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8 = ((-1.0) ** k / math.factorial(2 * k) for k in range(1, 9))
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``(sin(x), cos(x))``."""
+    if not abs(x) < 1e5:  # also NaN
+        return math.sin(x), math.cos(x)
+    fn = math.floor(x * _INV_PIO2 + 0.5)
+    r = (x - fn * _PIO2_HI) - fn * _PIO2_LO
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * (_S6 + z * _S7))))))
+    c = 1.0 + z * (
+        _C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * (_C6 + z * (_C7 + z * _C8))))))
+    )
+    quadrant = int(fn) & 3
+    if quadrant == 0:
+        return s, c
+    if quadrant == 1:
+        return c, -s
+    if quadrant == 2:
+        return -s, -c
+    return -c, s
+
+
 @_JIT
 def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` for every row of ``q``."""
@@ -43,8 +76,7 @@ def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-
             else:
                 phi = theta[i]
                 dz = d[i] + q[k, i]
-            c = math.cos(phi)
-            s = math.sin(phi)
+            s, c = sincos(phi)
             # rotation of A_i: rows (c K0 - s K1, s K0 + c K1, K2) with K = Rx(alpha) Ry(beta)
             a00 = c * Kr[i, 0, 0] - s * Kr[i, 1, 0]
             a01 = c * Kr[i, 0, 1] - s * Kr[i, 1, 1]
@@ -95,42 +127,49 @@ def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-
         out[k, 3, 3] = 1.0
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames of pose ``k`` into ``F`` (n + 1, 4, 4); ``A`` is a (4, 4) work array."""
+    n = q.shape[1]
+    for r in range(4):
+        for c_ in range(4):
+            F[0, r, c_] = Tb[r, c_]
+    for i in range(n):
+        if rev[i]:
+            phi = theta[i] + q[k, i]
+            dz = d[i]
+        else:
+            phi = theta[i]
+            dz = d[i] + q[k, i]
+        s, c = sincos(phi)
+        for j in range(3):
+            A[0, j] = c * Kr[i, 0, j] - s * Kr[i, 1, j]
+            A[1, j] = s * Kr[i, 0, j] + c * Kr[i, 1, j]
+            A[2, j] = Kr[i, 2, j]
+        A[0, 3] = a[i] * c
+        A[1, 3] = a[i] * s
+        A[2, 3] = dz
+        for r in range(3):
+            for c_ in range(4):
+                F[i + 1, r, c_] = (
+                    F[i, r, 0] * A[0, c_]
+                    + F[i, r, 1] * A[1, c_]
+                    + F[i, r, 2] * A[2, c_]
+                    + F[i, r, 3] * A[3, c_]
+                )
+        F[i + 1, 3, 0] = 0.0
+        F[i + 1, 3, 1] = 0.0
+        F[i + 1, 3, 2] = 0.0
+        F[i + 1, 3, 3] = 1.0
+
+
 @_JIT
 def frames_kernel(q, theta, d, a, Kr, rev, Tb, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform)."""
-    N, n = q.shape
     A = np.zeros((4, 4))
     A[3, 3] = 1.0
-    for k in range(N):
-        for r in range(4):
-            for c_ in range(4):
-                out[k, 0, r, c_] = Tb[r, c_]
-        for i in range(n):
-            if rev[i]:
-                phi = theta[i] + q[k, i]
-                dz = d[i]
-            else:
-                phi = theta[i]
-                dz = d[i] + q[k, i]
-            c = math.cos(phi)
-            s = math.sin(phi)
-            for j in range(3):
-                A[0, j] = c * Kr[i, 0, j] - s * Kr[i, 1, j]
-                A[1, j] = s * Kr[i, 0, j] + c * Kr[i, 1, j]
-                A[2, j] = Kr[i, 2, j]
-            A[0, 3] = a[i] * c
-            A[1, 3] = a[i] * s
-            A[2, 3] = dz
-            for r in range(3):
-                for c_ in range(4):
-                    acc = 0.0
-                    for m in range(4):
-                        acc += out[k, i, r, m] * A[m, c_]
-                    out[k, i + 1, r, c_] = acc
-            out[k, i + 1, 3, 0] = 0.0
-            out[k, i + 1, 3, 1] = 0.0
-            out[k, i + 1, 3, 2] = 0.0
-            out[k, i + 1, 3, 3] = 1.0
+    for k in range(q.shape[0]):
+        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, out[k], A)
 
 
 @_JIT
@@ -151,7 +190,7 @@ def jacobian_kernel(q, theta, d, a, beta, Kr, rev, Tb, Tt, base_rpy, tool_rpy, c
     N, n = q.shape
     P = 5 * n + 12
     F = np.zeros((n + 1, 4, 4))
-    Jf = np.zeros((6, P))
+    Jbuf = np.zeros((6, P))
     A = np.zeros((4, 4))
     A[3, 3] = 1.0
     cbz = math.cos(base_rpy[2])
@@ -169,34 +208,14 @@ def jacobian_kernel(q, theta, d, a, beta, Kr, rev, Tb, Tt, base_rpy, tool_rpy, c
     # tool rotation axes in the flange frame
     lty0, lty1, lty2 = -stz, ctz, 0.0
     ltx0, ltx1, ltx2 = ctz * cty, stz * cty, -sty
+    # all columns in vector order: write each pose's Jacobian in place, no gather
+    identity = cols.shape[0] == P
+    for j in range(cols.shape[0]):
+        if cols[j] != j:
+            identity = False
     for k in range(N):
-        for r in range(4):
-            for c_ in range(4):
-                F[0, r, c_] = Tb[r, c_]
-        for i in range(n):
-            if rev[i]:
-                phi = theta[i] + q[k, i]
-                dz = d[i]
-            else:
-                phi = theta[i]
-                dz = d[i] + q[k, i]
-            c = math.cos(phi)
-            s = math.sin(phi)
-            for j in range(3):
-                A[0, j] = c * Kr[i, 0, j] - s * Kr[i, 1, j]
-                A[1, j] = s * Kr[i, 0, j] + c * Kr[i, 1, j]
-                A[2, j] = Kr[i, 2, j]
-            A[0, 3] = a[i] * c
-            A[1, 3] = a[i] * s
-            A[2, 3] = dz
-            for r in range(3):
-                for c_ in range(4):
-                    F[i + 1, r, c_] = (
-                        F[i, r, 0] * A[0, c_]
-                        + F[i, r, 1] * A[1, c_]
-                        + F[i, r, 2] * A[2, c_]
-                        + F[i, r, 3] * A[3, c_]
-                    )
+        Jf = out[k] if identity else Jbuf
+        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A)
         # tool point
         Fn = F[n]
         pe0 = Fn[0, 3] + Fn[0, 0] * Tt[0, 3] + Fn[0, 1] * Tt[1, 3] + Fn[0, 2] * Tt[2, 3]
@@ -283,7 +302,8 @@ def jacobian_kernel(q, theta, d, a, beta, Kr, rev, Tb, Tt, base_rpy, tool_rpy, c
             Jf[r + 3, ct_ + 3] = Fn[r, 0] * ltx0 + Fn[r, 1] * ltx1 + Fn[r, 2] * ltx2
             Jf[r + 3, ct_ + 4] = Fn[r, 0] * lty0 + Fn[r, 1] * lty1 + Fn[r, 2] * lty2
             Jf[r + 3, ct_ + 5] = Fn[r, 2]
-        for j in range(cols.shape[0]):
-            cj = cols[j]
-            for r in range(6):
-                out[k, r, j] = Jf[r, cj]
+        if not identity:
+            for j in range(cols.shape[0]):
+                cj = cols[j]
+                for r in range(6):
+                    out[k, r, j] = Jf[r, cj]
