@@ -9,8 +9,8 @@ clock of one ``identify(aria(), data, method)`` call (identifiability analysis, 
 uncertainty, outlier test): the median of several runs after a warm-up that loads the numba
 kernels.
 
-Targets (OLS and OPT2): < 20 ms for 10 poses, < 1 s for 10,000 poses. OPT1 (trust-constr,
-the paper's fmincon) has no target; at 10,000 poses it runs in a child process and is
+Targets (OLS and OPT2): < 20 ms for 10 poses, < 1 s for 10,000 poses. OPT1 (bounded trust-region
+reflective, the role of the paper's fmincon) has no target; at 10,000 poses it runs in a child process and is
 skipped if it takes longer than a minute.
 
     benchmarks/run.sh                                   # or
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{tgt:>8}  {verdict}")  # fmt: skip
     for s in notes:
         print(s)
-    print("targets apply to OLS and OPT2; OPT1 (trust-constr) has none")
+    print("targets apply to OLS and OPT2; OPT1 (bounded TRF) has none")
     return 1 if failed else 0
 
 

@@ -231,6 +231,9 @@ def _in_order(terms: dict[str, float], names: tuple[str, ...]) -> dict[str, floa
 def _analyze_columns(
     J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL, order: ArrayLike | None = None
 ) -> Identifiability:
+    if J.shape[0] > 2 * J.shape[1]:
+        # same column geometry (J^T J = R^T R), far fewer rows to orthogonalise
+        J = np.asarray(np.linalg.qr(J, mode="r"), dtype=np.float64)
     norms = np.linalg.norm(J, axis=0)
     zero = norms <= rtol * (norms.max() if norms.size else 1.0)
     scale = np.where(zero, 1.0, norms)
@@ -575,11 +578,15 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     rb = r.reshape(N, k)
     Ub = U.reshape(N, k, -1)
     A = np.eye(k)[None] - Ub @ np.swapaxes(Ub, 1, 2)  # I - diagonal blocks of the hat matrix
-    return np.asarray(np.einsum("ki,kij,kj->k", rb, np.linalg.pinv(A), rb))
+    try:
+        x = np.linalg.solve(A, rb[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # a pose of leverage 1 (it alone fixes some parameter)
+        x = (np.linalg.pinv(A) @ rb[..., None])[..., 0]
+    return np.asarray(np.einsum("ki,ki->k", rb, x))
 
 
 def _outlier_rows(
-    prob: _Problem, x: Array, alpha: float = 1e-4, max_fraction: float = 0.3
+    prob: _Problem, x: Array, alpha: float = 0.01, max_fraction: float = 0.3
 ) -> tuple[NDArray[np.intp], Array]:
     """Rows whose deleted (leave-one-out) residual is far beyond the noise, by elimination.
 
@@ -587,9 +594,10 @@ def _outlier_rows(
     without pose ``k`` would leave (weighted units), chi-square with ``rows`` degrees of freedom
     under the declared noise. The noise scale is taken robustly,
     ``max(1, median(d) / median(chi2))``, so a wrongly declared sigma does not flag every row.
-    The worst row beyond ``chi2.ppf(1 - alpha) * scale`` is set aside, the rest refitted, and so
-    on, so that an outlier does not make good rows look bad (swamping). At most
-    ``max_fraction`` of the rows are named. The reported fit is not changed by this.
+    The threshold is ``chi2.ppf(1 - alpha / N) * scale``: on clean data the chance that any of
+    the N rows is named is about ``alpha`` (1 %). The worst row beyond it is set aside, the rest
+    refitted, and so on, so that an outlier does not make good rows look bad (swamping). At
+    most ``max_fraction`` of the rows are named. The reported fit is not changed by this.
     """
     N, k = len(prob.data), prob.rows
     weights = np.ones(N)
@@ -597,16 +605,18 @@ def _outlier_rows(
     d_all = _deleted_residuals(prob, x)
     xw = x
     for _ in range(int(max_fraction * N)):
-        pw = _Problem(prob.robot, prob.data, 1.0 / prob.w[0], 1.0 / prob.w[-1], weights)
         if flagged:
+            pw = _Problem(prob.robot, prob.data, 1.0 / prob.w[0], 1.0 / prob.w[-1], weights)
             xw, _, _ = _solve_ols(pw, xw, np.maximum(np.linalg.norm(
                 pw.residuals_and_jacobian(xw)[1], axis=0), 1e-300), 30, 1e-12)  # fmt: skip
-        d = _deleted_residuals(pw, xw)
+            d = _deleted_residuals(pw, xw)
+        else:
+            d = d_all
         live = weights > 0
         if live.sum() * k <= x.size:
             break
         scale = max(1.0, float(np.median(d[live]) / stats.chi2.median(k)))
-        threshold = stats.chi2.ppf(1 - alpha, k) * scale
+        threshold = stats.chi2.isf(alpha / N, k) * scale
         worst = int(np.argmax(np.where(live, d, -np.inf)))
         if d[worst] <= threshold:
             break
