@@ -203,8 +203,8 @@ def test_monte_carlo_with_default_noise_meets_the_requirement_in_the_region() ->
     """Table 2, K = 200 ARIAs, fixture noise 0.05 mm / 0.01 deg and encoder noise: the median
     error on held-out poses of the working region is below 1 mm and 0.66 deg (sec. 2.4) for
     each method; the whole workspace is worse (ratio printed)."""
-    ev = evaluate_design(aria_table2(), aria(), robots=200, seed=8, methods=("ols", "opt2"))
-    for meth in ("ols", "opt2"):
+    ev = evaluate_design(aria_table2(), aria(), robots=200, seed=8, methods=("ols", "opt1", "opt2"))
+    for meth in ("ols", "opt1", "opt2"):
         st = ev.summary[meth]["region"]
         ws = ev.summary[meth]["workspace"]
         print(f"{meth}: region median {st['position_median'] * 1e3:.3f} mm "
@@ -216,17 +216,6 @@ def test_monte_carlo_with_default_noise_meets_the_requirement_in_the_region() ->
         assert st["rotation_median"] < np.deg2rad(0.66)
         assert ws["position_median"] > st["position_median"]
     json.dumps(ev.to_dict())  # JSON-ready
-
-
-@pytest.mark.slow
-def test_monte_carlo_opt1_on_table2() -> None:
-    """OPT1 (bounded, fmincon-like; about 0.2 s per fit) on K = 40 of the noisy robots meets the
-    requirement in the working region too."""
-    ev = evaluate_design(aria_table2(), aria(), robots=40, seed=8, methods=("opt1",), jobs=2,
-                         region_poses=100, workspace_poses=100)  # fmt: skip
-    st = ev.summary["opt1"]["region"]
-    assert st["position_median"] < 1e-3 and st["rotation_median"] < np.deg2rad(0.66)
-    assert ev.success.all()
 
 
 def test_monte_carlo_identical_whatever_the_workers() -> None:
