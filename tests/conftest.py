@@ -11,7 +11,9 @@ from kincal.model import Robot
 from kincal.robots import aria
 from kincal.spatial import rot_x, rot_y, rot_z, transform_from_xyz_rpy
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = Path(__file__).resolve().parents[2] / "shared"  # ../shared beside the checkout
+if not SHARED.exists():  # a clone elsewhere on this machine
+    SHARED = Path("/work/shared")
 REAL_DATA = SHARED / "data" / "real"
 
 
