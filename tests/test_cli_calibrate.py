@@ -487,3 +487,19 @@ def test_outputs_honour_the_umask(tmp_path: Path, table2: tuple[Robot, np.ndarra
             assert stat.S_IMODE((out / name).stat().st_mode) == 0o644, name
     finally:
         os.umask(old)
+
+
+def test_opt1_span_options(tmp_path: Path, table2: tuple[Robot, np.ndarray]) -> None:
+    """--opt1-span-mm/--opt1-span-deg set OPT1's prior intervals: a 0.01 mm / 0.01 deg interval
+    around nominal cannot hold the 5 mm / 5 deg errors, so OPT1 ends on its bounds and the
+    result names the parameters held there; a non-positive span is bad input (exit 2)."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    out = tmp_path / "cal"
+    res = calibrate(data, out, "--method", "opt1", "--opt1-span-mm", "0", "--opt1-span-deg", "1")
+    assert res.exit_code == 2 and "--opt1-span-mm" in res.stderr
+    assert_nothing_written(out)
+    res = calibrate(
+        data, out, "--method", "opt1", "--opt1-span-mm", "0.01", "--opt1-span-deg", "0.01"
+    )
+    assert "held at an OPT1 bound" in res.output

@@ -492,9 +492,11 @@ class CalibrationResult:
 
 # ----------------------------------------------------------------------------------------
 # solvers
-def _default_bounds(robot: Robot, x0: Array) -> tuple[Array, Array]:
+def _default_bounds(
+    robot: Robot, x0: Array, span_length: float, span_angle: float
+) -> tuple[Array, Array]:
     is_len = robot.is_length[robot.identify_mask]
-    span = np.where(is_len, 0.010, np.deg2rad(10.0))
+    span = np.where(is_len, span_length, span_angle)
     return x0 - span, x0 + span
 
 
@@ -633,6 +635,8 @@ def identify(
     sigma_pos: float = 1e-4,
     sigma_rot: float = float(np.deg2rad(0.05)),
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    span_length: float = 0.010,
+    span_angle: float = float(np.deg2rad(10.0)),
     drop_unidentifiable: bool = False,
     robust: bool = False,
     max_iter: int = 100,
@@ -651,8 +655,10 @@ def identify(
     sigma_pos, sigma_rot : float
         Declared measurement standard deviations [m], [rad]: the weights of the residuals.
     bounds : (lower, upper), optional
-        For ``"opt1"``: intervals of the identified parameters (default nominal +- 10 mm /
-        +- 10 deg) [m, rad].
+        For ``"opt1"``: intervals of the identified parameters [m, rad]; by default nominal
+        +- ``span_length`` / ``span_angle``.
+    span_length, span_angle : float
+        Half-widths of OPT1's default intervals (10 mm, 10 deg) [m], [rad].
     drop_unidentifiable : bool
         Remove structurally unidentifiable parameters from the mask (recorded in ``dropped``)
         instead of raising.
@@ -703,7 +709,11 @@ def identify(
     scale = np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
     nominal_x = robot.parameters[start.identify_mask]
     if bounds is None:
-        lo, hi = _default_bounds(start, nominal_x)
+        if not (span_length > 0 and span_angle > 0):
+            raise ValueError(
+                f"span_length, span_angle: expected > 0, got {span_length}, {span_angle}"
+            )
+        lo, hi = _default_bounds(start, nominal_x, span_length, span_angle)
         # frames estimated in closed form: their interval is centred on that estimate and wider
         # (the estimate comes from the nominal model, off by the very errors being identified)
         frame = np.nonzero(start.identify_mask)[0] >= 5 * start.n_joints

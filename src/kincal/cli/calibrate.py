@@ -99,6 +99,12 @@ def calibrate(
     robust: bool = typer.Option(
         False, "--robust", help="Robust refit; reports down-weighted rows."
     ),
+    opt1_span_mm: float = typer.Option(
+        10.0, "--opt1-span-mm", help="OPT1 interval: nominal +- this for lengths [mm]."
+    ),
+    opt1_span_deg: float = typer.Option(
+        10.0, "--opt1-span-deg", help="OPT1 interval: nominal +- this for angles [deg]."
+    ),
     identify_names: str | None = typer.Option(
         None,
         "--identify",
@@ -112,6 +118,8 @@ def calibrate(
         fail(f"--method: expected ols, opt1, opt2 or all, got {method!r}")
     if not (sigma_pos_mm > 0 and sigma_rot_deg > 0):
         fail("--sigma-pos-mm and --sigma-rot-deg must be > 0")
+    if not (opt1_span_mm > 0 and opt1_span_deg > 0):
+        fail("--opt1-span-mm and --opt1-span-deg must be > 0")
     if identify_names:
         try:
             model = model.with_identify([s.strip() for s in identify_names.split(",") if s.strip()])
@@ -122,7 +130,8 @@ def calibrate(
     for m in methods:
         try:
             res = identify(model, ds, m, sigma_pos=sigma_pos_mm * 1e-3, sigma_rot=sigma_rot_deg / _DEG,  # type: ignore[arg-type]
-                           drop_unidentifiable=drop_unidentifiable, robust=robust)  # fmt: skip
+                           drop_unidentifiable=drop_unidentifiable, robust=robust,
+                           span_length=opt1_span_mm * 1e-3, span_angle=opt1_span_deg / _DEG)  # fmt: skip
         except IdentifiabilityError as exc:
             fail(f"{exc}\nhint: pass --drop-unidentifiable to fix these at their nominal values, "
                  "or remove them from the model's identify list", EXIT_UNIDENTIFIABLE)  # fmt: skip
