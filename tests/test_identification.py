@@ -251,6 +251,9 @@ def test_noisy_estimates_are_efficient_and_standard_errors_honest() -> None:
     report = ", ".join(
         f"{n} {a:.3f}/{b:.3f}" for n, a, b in zip(names, se_ratio, crb_ratio, strict=True)
     )
+    print(
+        f"SE ratio {se_ratio.min():.3f}-{se_ratio.max():.3f}, spread/CRB {crb_ratio.min():.3f}-{crb_ratio.max():.3f}"
+    )
     assert np.all(np.abs(se_ratio - 1) < 0.15), report
     assert np.all(np.abs(crb_ratio - 1) < 0.10), report
     bias = (X.mean(axis=0) - x_true) / (crb / np.sqrt(K))
