@@ -52,10 +52,15 @@ def parameter_names(n_joints: int) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str) -> Array:
+def _frozen(a: ArrayLike, shape: tuple[int | None, ...], name: str) -> Array:
+    """A read-only float64 copy of ``a`` with the given shape (``None``: any length), finite."""
     arr = np.array(a, dtype=np.float64)
-    if arr.shape != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if arr.ndim != len(shape) or any(
+        s is not None and s != t for s, t in zip(shape, arr.shape, strict=True)
+    ):
+        want = ", ".join("m" if s is None else str(s) for s in shape)
+        want = f"({want},)" if len(shape) == 1 else f"({want})"
+        raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: every value must be finite, got {arr.tolist()}")
     arr.setflags(write=False)
