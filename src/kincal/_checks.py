@@ -143,7 +143,7 @@ def integer(value: Any, name: str, *, low: int | None = None, high: int | None =
 def choice(value: T, name: str, options: Collection[T]) -> T:
     """``value`` if it is one of ``options``."""
     if value not in options:
-        shown = ", ".join(repr(o) for o in options)
+        shown = ", ".join(o if isinstance(o, str) else repr(o) for o in options)
         raise InputError(f"expected one of {shown}, got {value!r}", key=name)
     return value
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._files import write_text
 from kincal.errors import InputError
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
@@ -462,9 +463,17 @@ def dataset_to_csv_text(
 
 
 def write_csv(
-    path: str | os.PathLike[str], dataset: Dataset, robot: Robot | None = None, **kw: object
+    path: str | os.PathLike[str],
+    dataset: Dataset,
+    robot: Robot | None = None,
+    *,
+    degrees: bool = False,
+    mm: bool = False,
+    orientation: str = "rpy",
+    extra: Mapping[str, ArrayLike] | None = None,
 ) -> None:
-    """Write a dataset CSV atomically (``degrees=``, ``mm=``, ``orientation="rpy"|"quat"``)."""
-    from kincal.io.model_file import write_text_atomic
-
-    write_text_atomic(path, dataset_to_csv_text(dataset, robot, **kw))  # type: ignore[arg-type]
+    """Write a dataset CSV atomically; the options are those of :func:`dataset_to_csv_text`."""
+    text = dataset_to_csv_text(
+        dataset, robot, degrees=degrees, mm=mm, orientation=orientation, extra=extra
+    )
+    write_text(path, text)

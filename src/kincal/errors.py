@@ -7,6 +7,8 @@ Every kincal exception derives from :class:`KincalError`. Errors caused by bad i
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = ["IdentifiabilityError", "InputError", "KincalError"]
 
 
@@ -57,4 +59,17 @@ class InputError(KincalError, ValueError):
 
 
 class IdentifiabilityError(KincalError):
-    """The identification problem is structurally rank deficient."""
+    """The identification problem is structurally rank deficient.
+
+    Parameters
+    ----------
+    message : str
+        Names the parameters and the combination that is identifiable.
+    identifiability : optional
+        The :class:`kincal.identification.Identifiability` analysis behind the message (``None``
+        when the problem is deficient by counting alone: fewer residuals than parameters).
+    """
+
+    def __init__(self, message: str, *, identifiability: Any = None) -> None:
+        super().__init__(message)
+        self.identifiability = identifiability

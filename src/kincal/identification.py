@@ -23,21 +23,25 @@ identifiable, unless ``drop_unidentifiable=True``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
+from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
-from kincal.errors import IdentifiabilityError
+from kincal.errors import IdentifiabilityError, InputError
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.model import Robot
 from kincal.registration import register_points
 from kincal.spatial import pose_error, right_jacobian_inv_so3, rpy_zyx_from_matrix
+from kincal.units import SIGMA_POS, SIGMA_ROT
+from kincal.validation import error_summary
 
 __all__ = [
     "CONDITION_WARNING",
@@ -46,7 +50,6 @@ __all__ = [
     "CalibrationResult",
     "Identifiability",
     "analyze_identifiability",
-    "error_summary",
     "identify",
     "initial_frames",
 ]
@@ -187,23 +190,6 @@ class Identifiability:
             "weakest_direction": self.weakest_direction,
             "singular_values": [float(s) for s in self.singular_values],
         }
-
-
-def error_summary(errors: Array, has_orientation: bool = True) -> dict[str, Any]:
-    """Per-pose position [m] and orientation [rad] error norms: mean, RMS, P95, max."""
-    out: dict[str, Any] = {}
-    parts = [("position_m", errors[:, :3])]
-    if has_orientation:
-        parts.append(("orientation_rad", errors[:, 3:]))
-    for key, e in parts:
-        nrm = np.linalg.norm(e, axis=1)
-        out[key] = {
-            "mean": float(np.mean(nrm)),
-            "rms": float(np.sqrt(np.mean(nrm**2))),
-            "p95": float(np.percentile(nrm, 95)),
-            "max": float(np.max(nrm)),
-        }
-    return out
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -381,6 +367,11 @@ def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Ro
 
 # ----------------------------------------------------------------------------------------
 # result
+Status = Literal[
+    "converged", "max_iterations", "not_converged", "rank_deficient", "numerical_failure"
+]
+
+
 @dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """Result of :func:`identify` (like scipy's ``OptimizeResult``, frozen).
@@ -388,22 +379,24 @@ class CalibrationResult:
     Attributes
     ----------
     method : str
+        ``"ols"``, ``"opt1"`` or ``"opt2"``.
     success : bool
-        True only when the solver converged, the problem has full rank and the first-order
-        optimality check passed.
+        ``status == "converged"``: the solver converged, the first-order optimality check
+        passed and the Jacobian at the solution has full rank.
     status : str
         ``"converged"``, ``"max_iterations"``, ``"not_converged"``, ``"rank_deficient"`` or
         ``"numerical_failure"``.
     message : str
+        :data:`STATUS_MESSAGES` of the status.
     robot : Robot
         The calibrated model (the nominal one with the identified values).
     nominal : Robot
         The starting model.
     names : tuple of str
         Identified parameters.
-    x, x0 : ndarray
-        Identified and starting values [m, rad].
-    standard_errors : ndarray
+    x, x0 : ndarray, shape (P,)
+        Identified and nominal values [m, rad].
+    standard_errors : ndarray, shape (P,)
         From the residual variance and ``(J^T W J)^-1`` [m, rad].
     covariance, correlation : ndarray, shape (P, P)
     high_correlations : tuple of (str, str, float)
@@ -413,20 +406,39 @@ class CalibrationResult:
     cost_before, cost : float
         Eq. 19 in weighted units.
     variance_factor : float
-        ``cost / (m - P)``: about 1 when the declared sigmas are right.
+        ``cost / dof``: about 1 when the declared sigmas are right (NaN for ``dof = 0``).
+    dof : int
+        Degrees of freedom, residuals minus identified parameters.
+    iterations : int
+        Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2), robust refits
+        included.
     identifiability : Identifiability
+        Rank analysis at the start (what was dropped was decided here).
+    identifiability_at_solution : Identifiability
+        Rank analysis of the Jacobian at the solution: its ``rank``, ``singular_values`` and
+        ``condition_number`` are those of the fit reported.
     dropped : tuple of str
         Parameters removed from the mask as unidentifiable (``drop_unidentifiable=True``).
     outliers : tuple of int
-        Data rows whose residual is far beyond the noise (see :func:`identify`).
+        Data rows (0-based) whose residual is far beyond the noise (see :func:`identify`).
+    outlier_labels : tuple of str
+        The same rows as the dataset names them (CSV line and id).
     row_weights : ndarray, shape (N,)
         Robust weights (all 1 without ``robust=True``).
     warnings : tuple of str
+    sigma_pos, sigma_rot : float
+        The declared measurement standard deviations used as weights [m], [rad].
+    elapsed_s : float
+        Wall time of :func:`identify` [s].
+    has_orientation : bool
+        False for position-only data (3 residuals per pose).
+    residuals : ndarray, shape (M,)
+        Weighted residuals at the solution, ``M = 6 N`` (or ``3 N``), pose-major.
     """
 
     method: str
     success: bool
-    status: str
+    status: Status
     message: str
     robot: Robot
     nominal: Robot
@@ -454,6 +466,8 @@ class CalibrationResult:
     sigma_rot: float
     elapsed_s: float
     has_orientation: bool
+    residuals: Array
+    identifiability_at_solution: Identifiability
 
     def parameter_table(self) -> list[dict[str, Any]]:
         """One entry per identified parameter: name, nominal, identified, standard error (SI)."""
@@ -505,7 +519,9 @@ def _gn_step(r: Array, J: Array, scale: Array) -> Array:
     return np.asarray(dx_s / scale)
 
 
-def _solve_ols(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+def _solve_ols(
+    prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float
+) -> tuple[Array, str, int]:
     x = x0.copy()
     status = "max_iterations"
     it = 0
@@ -521,7 +537,14 @@ def _solve_ols(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: flo
     return x, status, it
 
 
-def _solve_opt1(prob: _Problem, x0: Array, scale: Array, bounds, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+def _solve_opt1(
+    prob: _Problem,
+    x0: Array,
+    scale: Array,
+    bounds: tuple[Array, Array],
+    max_iter: int,
+    xtol: float,
+) -> tuple[Array, str, int]:
     """Bounded trust-region reflective least squares: the role of the paper's ``fmincon``."""
     lo, hi = bounds
     if np.any(x0 < lo) or np.any(x0 > hi):
@@ -538,7 +561,7 @@ def _solve_opt1(prob: _Problem, x0: Array, scale: Array, bounds, max_iter: int, 
     return res.x / scale, status, int(res.nfev)
 
 
-def _cached(prob: _Problem, scale: Array):  # type: ignore[no-untyped-def]
+def _cached(prob: _Problem, scale: Array) -> Callable[[Array], tuple[Array, Array]]:
     """Residuals and Jacobian in scaled variables, evaluated once per point."""
     cache: dict[str, Any] = {}
 
@@ -552,7 +575,9 @@ def _cached(prob: _Problem, scale: Array):  # type: ignore[no-untyped-def]
     return evaluate
 
 
-def _solve_opt2(prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float):  # type: ignore[no-untyped-def]
+def _solve_opt2(
+    prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float
+) -> tuple[Array, str, int]:
     """Levenberg-Marquardt (MINPACK): the role of the paper's ``lsqnonlin``."""
     evaluate = _cached(prob, scale)
     m = prob.rows * len(prob.data)
@@ -627,13 +652,220 @@ def _outlier_rows(
     return np.array(sorted(flagged), dtype=np.intp), d_all
 
 
+# ----------------------------------------------------------------------------------------
+# the pipeline: check -> start -> solve -> analyse at the solution -> uncertainty -> outliers
+#: the message of each status (``rank_deficient`` gets the analysis appended)
+STATUS_MESSAGES: dict[str, str] = {
+    "converged": "converged",
+    "max_iterations": "iteration limit reached ({max_iter}) before convergence",
+    "not_converged": "stopped while the cost can still decrease (not converged)",
+    "numerical_failure": "NaN or inf in the residuals or Jacobian",
+    "rank_deficient": "the Jacobian at the solution is rank deficient: ",
+}
+
+Solver = Callable[[_Problem, Array], tuple[Array, str, int]]
+
+
+@dataclass(frozen=True)
+class _Start:
+    """The problem as solved: start model, identifiability at the start, what was dropped."""
+
+    model: Robot
+    problem: _Problem
+    x: Array
+    jacobian: Array
+    identifiability: Identifiability
+    dropped: tuple[str, ...]
+
+
+def _check_arguments(
+    method: str, sigma_pos: float, sigma_rot: float, max_iter: int, xtol: float
+) -> None:
+    choice(method, "method", METHODS)
+    number(sigma_pos, "sigma_pos", low=0.0, strict=True, unit="m")
+    number(sigma_rot, "sigma_rot", low=0.0, strict=True, unit="rad")
+    integer(max_iter, "max_iter", low=1)
+    number(xtol, "xtol", low=0.0, strict=True)
+
+
+def _start(
+    robot: Robot,
+    dataset: Dataset,
+    sigma_pos: float,
+    sigma_rot: float,
+    drop_unidentifiable: bool,
+) -> _Start:
+    """Closed-form frames, identifiability at the start, unidentifiable parameters dropped."""
+    start = initial_frames(robot, dataset)
+    prob = _Problem(start, dataset, sigma_pos, sigma_rot)
+    x_start = start.parameters[start.identify_mask]
+    _, J0 = prob.residuals_and_jacobian(x_start)
+    ident = _analyze_columns(J0, prob.names, order=_priority(start))
+    dropped: tuple[str, ...] = ()
+    if ident.deficient:
+        if not drop_unidentifiable:
+            raise IdentifiabilityError(ident.message(), identifiability=ident)
+        dropped = ident.unidentifiable
+        start = start.with_identify([n for n in start.identified_names if n not in dropped])
+        # a dropped link parameter stays at its nominal value
+        start = start.with_parameters(
+            {n: robot.parameter(n) for n in dropped if robot.index(n) < 5 * robot.n_joints}
+        )
+        prob = _Problem(start, dataset, sigma_pos, sigma_rot)
+        x_start = start.parameters[start.identify_mask]
+        _, J0 = prob.residuals_and_jacobian(x_start)
+        ident = _analyze_columns(J0, prob.names, order=_priority(start))
+    m_rows = prob.rows * len(dataset)
+    if m_rows < x_start.size:
+        raise IdentifiabilityError(
+            f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters"
+        )
+    return _Start(start, prob, x_start, J0, ident, dropped)
+
+
+def _opt1_bounds(
+    st: _Start,
+    nominal_x: Array,
+    bounds: tuple[ArrayLike, ArrayLike] | None,
+    span_length: float,
+    span_angle: float,
+) -> tuple[Array, Array]:
+    """OPT1's intervals: given, or nominal +- span (frames started in closed form: wider)."""
+    start, x_start = st.model, st.x
+    if bounds is not None:
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
+        if lo.shape != x_start.shape or hi.shape != x_start.shape:
+            raise InputError(f"expected two arrays of shape {x_start.shape}", key="bounds")
+        return lo, hi
+    number(span_length, "span_length", low=0.0, strict=True, unit="m")
+    number(span_angle, "span_angle", low=0.0, strict=True, unit="rad")
+    lo, hi = _default_bounds(start, nominal_x, span_length, span_angle)
+    # frames estimated in closed form: their interval is centred on that estimate and wider
+    # (the estimate comes from the nominal model, off by the very errors being identified)
+    frame = np.nonzero(start.identify_mask)[0] >= 5 * start.n_joints
+    moved = frame & (x_start != nominal_x)
+    is_len = start.is_length[start.identify_mask]
+    wide = np.where(is_len, FRAME_SPAN_M, np.deg2rad(FRAME_SPAN_DEG))
+    return np.where(moved, x_start - wide, lo), np.where(moved, x_start + wide, hi)
+
+
+def _solver(
+    method: str, scale: Array, bounds: tuple[Array, Array], max_iter: int, xtol: float
+) -> Solver:
+    """The solve step of ``method`` as ``solve(problem, x_start) -> (x, status, iterations)``."""
+    if method == "ols":
+        return lambda p, x0: _solve_ols(p, x0, scale, max_iter, xtol)
+    if method == "opt1":
+        return lambda p, x0: _solve_opt1(p, x0, scale, bounds, max_iter, xtol)
+    return lambda p, x0: _solve_opt2(p, x0, scale, max_iter, xtol)
+
+
+@dataclass(frozen=True)
+class _AtSolution:
+    """Residuals, Jacobian and rank where the solver stopped, and the status they give."""
+
+    residuals: Array
+    jacobian: Array
+    cost: float
+    status: Status
+    at_bound: NDArray[np.bool_]
+    identifiability: Identifiability
+    dof: int
+    variance_factor: float
+
+
+def _analyse_at_solution(
+    prob: _Problem,
+    x: Array,
+    status: str,
+    iterations: int,
+    method: str,
+    bounds: tuple[Array, Array],
+    scale: Array,
+    order: NDArray[np.intp],
+) -> _AtSolution:
+    """First-order optimality, the rank at the solution and the a-posteriori variance factor."""
+    # first-order optimality: one more Gauss-Newton step must not lower the cost noticeably
+    # (for OPT1, over the parameters not held at a bound)
+    r, J = prob.residuals_and_jacobian(x)
+    cost = float(r @ r)
+    at_bound = np.zeros(x.size, dtype=bool)
+    if method == "opt1":
+        lo, hi = bounds
+        tol = 1e-9 * (hi - lo)
+        at_bound = (x <= lo + tol) | (x >= hi - tol)
+    if status == "converged" and np.all(np.isfinite(r)):
+        free = ~at_bound
+        dx = _gn_step(r, J[:, free], scale[free])
+        pred = float(np.sum((J[:, free] @ dx) ** 2))
+        if pred > 1e-6 * max(cost, 1.0):
+            status = "not_converged"
+    # the rank is checked again where the solver stopped: a rank deficiency there is never a
+    # success, whatever the cost
+    ident_end = _analyze_columns(J, prob.names, order=order)
+    if status == "converged" and ident_end.deficient:
+        status = "rank_deficient"
+    dof = max(r.size - x.size, 0)
+    var_factor = cost / dof if dof > 0 else float("nan")
+    if status == "converged" and iterations <= 1 and dof > 0 and var_factor > 100.0:
+        status = "not_converged"
+    return _AtSolution(r, J, cost, cast(Status, status), at_bound, ident_end, dof, var_factor)
+
+
+def _uncertainty(
+    J: Array, names: tuple[str, ...], dof: int, var_factor: float
+) -> tuple[Array, Array, Array, tuple[tuple[str, str, float], ...]]:
+    """Covariance ``s^2 (J^T J)^-1``, standard errors, correlations and the high ones."""
+    P = J.shape[1]
+    try:
+        JtJ_inv = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        JtJ_inv = np.full((P, P), np.nan)
+    s2 = var_factor if dof > 0 else 1.0
+    cov = np.asarray(s2 * JtJ_inv, dtype=np.float64)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    high = tuple(
+        (names[i], names[j], float(corr[i, j]))
+        for i in range(P)
+        for j in range(i + 1, P)
+        if abs(corr[i, j]) > CORRELATION_WARNING
+    )
+    return cov, se, corr, high
+
+
+def _warnings(
+    names: tuple[str, ...], at: _AtSolution, ident: Identifiability, labels: tuple[str, ...],
+    robust: bool,
+) -> tuple[str, ...]:  # fmt: skip
+    warn: list[str] = []
+    if at.at_bound.any():
+        names_b = [n for n, b in zip(names, at.at_bound, strict=True) if b]
+        warn.append(f"held at an OPT1 bound: {', '.join(names_b)}")
+    if ident.poorly_conditioned:
+        warn.append(
+            f"poorly conditioned: condition number {ident.condition_number:.3g} > "
+            f"{CONDITION_WARNING:g}; weakest direction {ident.weakest_direction}"
+        )
+    if at.dof == 0:
+        warn.append("as many residuals as parameters: no residual variance, standard errors "
+                    "use the declared sigmas")  # fmt: skip
+    if labels:
+        warn.append(
+            ("down-weighted by the robust fit: " if robust else "outlier rows: ")
+            + "; ".join(labels)
+        )
+    return tuple(warn)
+
+
 def identify(
     robot: Robot,
     dataset: Dataset,
     method: Method = "ols",
     *,
-    sigma_pos: float = 1e-4,
-    sigma_rot: float = float(np.deg2rad(0.05)),
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     span_length: float = 0.010,
     span_angle: float = float(np.deg2rad(10.0)),
@@ -643,6 +875,11 @@ def identify(
     xtol: float = 1e-13,
 ) -> CalibrationResult:
     """Identify the parameters in ``robot``'s identify mask from measured poses.
+
+    A pipeline of named stages: check the arguments; start (closed-form base and tool frames,
+    identifiability at the start, unidentifiable parameters dropped on request); solve with
+    ``method``; optionally refit robustly; analyse at the solution (first-order optimality,
+    rank, variance factor); uncertainty; outliers.
 
     Parameters
     ----------
@@ -670,167 +907,77 @@ def identify(
     xtol : float
         Relative step tolerance in column-scaled units.
 
+    Returns
+    -------
+    CalibrationResult
+        ``success`` only when the solver converged at a full-rank, first-order optimal point.
+
     Raises
     ------
     IdentifiabilityError
         A parameter or combination is structurally unidentifiable from these data (message
-        names it), unless ``drop_unidentifiable``.
+        names it), unless ``drop_unidentifiable``; or fewer residuals than parameters.
+    InputError
+        A bad argument, named.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    _check_arguments(method, sigma_pos, sigma_rot, max_iter, xtol)
     t0 = time.perf_counter()
-    start = initial_frames(robot, dataset)
-    prob = _Problem(start, dataset, sigma_pos, sigma_rot)
-    x_start = start.parameters[start.identify_mask]
-    _, J0 = prob.residuals_and_jacobian(x_start)
-    ident = _analyze_columns(J0, prob.names, order=_priority(start))
-    dropped: tuple[str, ...] = ()
-    if ident.deficient:
-        if not drop_unidentifiable:
-            err = IdentifiabilityError(ident.message())
-            err.identifiability = ident  # type: ignore[attr-defined]
-            raise err
-        dropped = ident.unidentifiable
-        start = start.with_identify([n for n in start.identified_names if n not in dropped])
-        # a dropped link parameter stays at its nominal value
-        start = start.with_parameters(
-            {n: robot.parameter(n) for n in dropped if robot.index(n) < 5 * robot.n_joints}
-        )
-        prob = _Problem(start, dataset, sigma_pos, sigma_rot)
-        x_start = start.parameters[start.identify_mask]
-        _, J0 = prob.residuals_and_jacobian(x_start)
-        ident = _analyze_columns(J0, prob.names, order=_priority(start))
-    m_rows = prob.rows * len(dataset)
-    if m_rows < x_start.size:
-        raise IdentifiabilityError(
-            f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters"
-        )
+    st = _start(robot, dataset, sigma_pos, sigma_rot, drop_unidentifiable)
+    start, prob = st.model, st.problem
     # column scaling: z = x * scale has unit-norm Jacobian columns (metres vs radians)
-    scale = np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
+    scale = np.maximum(np.linalg.norm(st.jacobian, axis=0), 1e-300)
     nominal_x = robot.parameters[start.identify_mask]
-    if bounds is None:
-        if not (span_length > 0 and span_angle > 0):
-            raise ValueError(
-                f"span_length, span_angle: expected > 0, got {span_length}, {span_angle}"
-            )
-        lo, hi = _default_bounds(start, nominal_x, span_length, span_angle)
-        # frames estimated in closed form: their interval is centred on that estimate and wider
-        # (the estimate comes from the nominal model, off by the very errors being identified)
-        frame = np.nonzero(start.identify_mask)[0] >= 5 * start.n_joints
-        moved = frame & (x_start != nominal_x)
-        is_len = start.is_length[start.identify_mask]
-        wide = np.where(is_len, FRAME_SPAN_M, np.deg2rad(FRAME_SPAN_DEG))
-        lo = np.where(moved, x_start - wide, lo)
-        hi = np.where(moved, x_start + wide, hi)
-    else:
-        lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
-        if lo.shape != x_start.shape or hi.shape != x_start.shape:
-            raise ValueError(f"bounds: expected two arrays of shape {x_start.shape}")
-    errors_before = prob.errors(robot.parameters[robot.identify_mask]) if not dropped else None
-
-    def solve(p: _Problem, x_init: Array) -> tuple[Array, str, int]:
-        if method == "ols":
-            return _solve_ols(p, x_init, scale, max_iter, xtol)  # type: ignore[no-any-return]
-        if method == "opt1":
-            return _solve_opt1(p, x_init, scale, (lo, hi), max_iter, xtol)  # type: ignore[no-any-return]
-        return _solve_opt2(p, x_init, scale, max_iter, xtol)  # type: ignore[no-any-return]
-
-    x, status, iterations = solve(prob, x_start)
+    lo, hi = _opt1_bounds(st, nominal_x, bounds, span_length, span_angle)
+    errors_before = prob.errors(robot.parameters[robot.identify_mask]) if not st.dropped else None
+    solve = _solver(method, scale, (lo, hi), max_iter, xtol)
+    x, status, iterations = solve(prob, st.x)
     row_w = np.ones(len(dataset))
-    warn: list[str] = []
     if robust and status != "numerical_failure":
         x, status, row_w, extra_it = _irls(start, dataset, sigma_pos, sigma_rot, x, solve)
         iterations += extra_it
         prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
-    # first-order optimality: one more Gauss-Newton step must not lower the cost noticeably
-    # (for OPT1, over the parameters not held at a bound)
-    r, J = prob.residuals_and_jacobian(x)
-    cost = float(r @ r)
-    at_bound = np.zeros(x.size, dtype=bool)
-    if method == "opt1":
-        tol = 1e-9 * (hi - lo)
-        at_bound = (x <= lo + tol) | (x >= hi - tol)
-    if status == "converged" and np.all(np.isfinite(r)):
-        free = ~at_bound
-        dx = _gn_step(r, J[:, free], scale[free])
-        pred = float(np.sum((J[:, free] @ dx) ** 2))
-        if pred > 1e-6 * max(cost, 1.0):
-            status = "not_converged"
-    # the rank is checked again where the solver stopped: a rank deficiency there is never a
-    # success, whatever the cost
-    ident_end = _analyze_columns(J, prob.names, order=_priority(start))
-    if status == "converged" and ident_end.deficient:
-        status = "rank_deficient"
-    dof = max(m_rows - x.size, 0)
-    var_factor = cost / dof if dof > 0 else float("nan")
-    if status == "converged" and iterations <= 1 and dof > 0 and var_factor > 100.0:
-        status = "not_converged"
-    # uncertainty (full rank here)
-    try:
-        JtJ_inv = np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        JtJ_inv = np.full((x.size, x.size), np.nan)
-    s2 = var_factor if dof > 0 else 1.0
-    cov = np.asarray(s2 * JtJ_inv, dtype=np.float64)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se, se)
-    high = tuple(
-        (prob.names[i], prob.names[j], float(corr[i, j]))
-        for i in range(x.size)
-        for j in range(i + 1, x.size)
-        if abs(corr[i, j]) > CORRELATION_WARNING
+    at = _analyse_at_solution(
+        prob, x, status, iterations, method, (lo, hi), scale, _priority(start)
     )
-    if at_bound.any():
-        names_b = [n for n, b in zip(prob.names, at_bound, strict=True) if b]
-        warn.append(f"held at an OPT1 bound: {', '.join(names_b)}")
-    if ident.poorly_conditioned:
-        warn.append(
-            f"poorly conditioned: condition number {ident.condition_number:.3g} > "
-            f"{CONDITION_WARNING:g}; weakest direction {ident.weakest_direction}"
-        )
-    if dof == 0:
-        warn.append("as many residuals as parameters: no residual variance, standard errors "
-                    "use the declared sigmas")  # fmt: skip
-    # outliers
+    cov, se, corr, high = _uncertainty(at.jacobian, prob.names, at.dof, at.variance_factor)
     if robust:
-        out_rows: NDArray[Any] = np.nonzero(row_w < 0.5)[0]
+        out_rows: NDArray[np.intp] = np.nonzero(row_w < 0.5)[0]
     else:
-        out_rows = _outlier_rows(prob, x)[0] if dof > 0 else np.zeros(0, dtype=np.intp)
+        out_rows = _outlier_rows(prob, x)[0] if at.dof > 0 else np.zeros(0, dtype=np.intp)
     labels = tuple(dataset.row_label(int(k)) for k in out_rows)
-    if labels:
-        warn.append(
-            ("down-weighted by the robust fit: " if robust else "outlier rows: ")
-            + "; ".join(labels)
-        )
-    success = status == "converged"
-    message = {
-        "converged": "converged",
-        "max_iterations": f"iteration limit reached ({max_iter}) before convergence",
-        "not_converged": "stopped while the cost can still decrease (not converged)",
-        "numerical_failure": "NaN or inf in the residuals or Jacobian",
-        "rank_deficient": "the Jacobian at the solution is rank deficient: " + ident_end.message(),
-    }[status]
-    calibrated = prob.model(x)
+    message = STATUS_MESSAGES[at.status].format(max_iter=max_iter)
+    if at.status == "rank_deficient":
+        message += at.identifiability.message()
     eb = (
         errors_before
         if errors_before is not None
         else pose_error(dataset.T, forward_kinematics(robot, dataset.q))
     )
     return CalibrationResult(
-        method=method, success=success, status=status, message=message, robot=calibrated,
-        nominal=robot, names=prob.names, x=x, x0=nominal_x, standard_errors=se,
-        covariance=cov, correlation=corr, high_correlations=high, errors_before=eb,
-        errors=prob.errors(x), cost_before=float(np.sum((eb[:, : prob.rows] * prob.w) ** 2)),
-        cost=cost, variance_factor=var_factor, dof=dof, iterations=iterations,
-        identifiability=ident, dropped=dropped, outliers=tuple(int(k) for k in out_rows),
-        outlier_labels=labels, row_weights=row_w, warnings=tuple(warn), sigma_pos=sigma_pos,
-        sigma_rot=sigma_rot, elapsed_s=time.perf_counter() - t0,
-        has_orientation=dataset.has_orientation,
+        method=method, success=at.status == "converged", status=at.status, message=message,
+        robot=prob.model(x), nominal=robot, names=prob.names, x=x, x0=nominal_x,
+        standard_errors=se, covariance=cov, correlation=corr, high_correlations=high,
+        errors_before=eb, errors=prob.errors(x),
+        cost_before=float(np.sum((eb[:, : prob.rows] * prob.w) ** 2)), cost=at.cost,
+        variance_factor=at.variance_factor, dof=at.dof, iterations=iterations,
+        identifiability=st.identifiability, dropped=st.dropped,
+        outliers=tuple(int(k) for k in out_rows), outlier_labels=labels, row_weights=row_w,
+        warnings=_warnings(prob.names, at, st.identifiability, labels, robust),
+        sigma_pos=sigma_pos, sigma_rot=sigma_rot, elapsed_s=time.perf_counter() - t0,
+        has_orientation=dataset.has_orientation, residuals=at.residuals,
+        identifiability_at_solution=at.identifiability,
     )  # fmt: skip
 
 
-def _irls(start, dataset, sigma_pos, sigma_rot, x, solve, max_rounds: int = 20):  # type: ignore[no-untyped-def]
+def _irls(
+    start: Robot,
+    dataset: Dataset,
+    sigma_pos: float,
+    sigma_rot: float,
+    x: Array,
+    solve: Solver,
+    max_rounds: int = 20,
+) -> tuple[Array, str, Array, int]:
     """Iteratively reweighted least squares on per-pose residual norms (Huber, then Tukey)."""
     k = 6 if dataset.has_orientation else 3
     w = np.ones(len(dataset))

@@ -19,8 +19,11 @@ from kincal.spatial import pose_error, rot_x, rot_y
 
 __all__ = [
     "IKResult",
+    "KernelArguments",
     "forward_kinematics",
     "inverse_kinematics",
+    "joint_parameter_columns",
+    "kernel_arguments",
     "link_frames",
     "same_branch",
 ]
@@ -29,7 +32,9 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class _Prepared:
+class KernelArguments:
+    """A robot's constants laid out for the compiled kernels (link columns, ``Rx Ry`` products)."""
+
     theta: Array
     d: Array
     a: Array
@@ -42,21 +47,21 @@ class _Prepared:
     tool_rpy: Array
 
 
-_PREPARED: weakref.WeakKeyDictionary[Robot, _Prepared] = weakref.WeakKeyDictionary()
+_ARGUMENTS: weakref.WeakKeyDictionary[Robot, KernelArguments] = weakref.WeakKeyDictionary()
 
 
-def _prepare(robot: Robot) -> _Prepared:
+def kernel_arguments(robot: Robot) -> KernelArguments:
     """Kernel arguments of a robot, computed once per (immutable) Robot object."""
-    pr = _PREPARED.get(robot)
+    pr = _ARGUMENTS.get(robot)
     if pr is None:
-        pr = _PREPARED[robot] = _compute_prepared(robot)
+        pr = _ARGUMENTS[robot] = _compute_arguments(robot)
     return pr
 
 
-def _compute_prepared(robot: Robot) -> _Prepared:
+def _compute_arguments(robot: Robot) -> KernelArguments:
     L = robot.links
     Kr = np.ascontiguousarray(rot_x(L[:, 3]) @ rot_y(L[:, 4]))
-    return _Prepared(
+    return KernelArguments(
         theta=np.ascontiguousarray(L[:, 0]),
         d=np.ascontiguousarray(L[:, 1]),
         a=np.ascontiguousarray(L[:, 2]),
@@ -103,7 +108,7 @@ def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) 
         Tool frame in the base frame [m].
     """
     qa = robot.check_joints(q)
-    pr = _prepare(robot)
+    pr = kernel_arguments(robot)
     out = _check_out(out, (qa.shape[0], 4, 4))
     _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
     return out
@@ -116,25 +121,26 @@ def link_frames(robot: Robot, q: ArrayLike) -> Array:
     ``link_frames(...)[:, -1] @ robot.T_n_tool``.
     """
     qa = robot.check_joints(q)
-    pr = _prepare(robot)
+    pr = kernel_arguments(robot)
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
     _kernels.frames_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, out)
     return out
 
 
-def _joint_columns(robot: Robot) -> NDArray[np.int64]:
+def joint_parameter_columns(robot: Robot) -> NDArray[np.int64]:
+    """Parameter index each joint value adds to: ``theta_i`` (revolute) or ``d_i`` (prismatic)."""
     return np.array(
         [5 * i + (0 if rev else 1) for i, rev in enumerate(robot.revolute)], dtype=np.int64
     )
 
 
-def _fk_and_joint_jacobian(robot: Robot, pr: _Prepared, q: Array) -> tuple[Array, Array]:
+def _fk_and_joint_jacobian(robot: Robot, pr: KernelArguments, q: Array) -> tuple[Array, Array]:
     T = np.empty((q.shape[0], 4, 4))
     _kernels.fk_kernel(q, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, T)
     J = np.empty((q.shape[0], 6, robot.n_joints))
     _kernels.jacobian_kernel(
         q, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, _joint_columns(robot), J,
+        pr.tool_rpy, joint_parameter_columns(robot), J,
     )  # fmt: skip
     return T, J
 
@@ -173,7 +179,7 @@ class IKResult:
 
 def _solve_batch(
     robot: Robot,
-    pr: _Prepared,
+    pr: KernelArguments,
     T_target: Array,
     q0: Array,
     *,
@@ -283,7 +289,7 @@ def inverse_kinematics(
         raise ValueError(f"q_seed: expected 1 or {N} rows, got {seeds.shape[0]}")
     gen = np.random.default_rng(rng)
     kw = dict(tol_pos=tol_pos, tol_rot=tol_rot, max_iter=max_iter, length_scale=1.0)
-    pr = _prepare(robot)
+    pr = kernel_arguments(robot)
     if sequential:
         parts = []
         prev = seeds[0]
@@ -301,7 +307,7 @@ _IK_FIELDS = ("q", "success", "position_error", "rotation_error", "iterations", 
 
 def _ik_with_restarts(
     robot: Robot,
-    pr: _Prepared,
+    pr: KernelArguments,
     T_arr: Array,
     seeds: Array,
     gen: np.random.Generator,
@@ -359,6 +365,6 @@ def same_branch(robot: Robot, q_a: ArrayLike, q_b: ArrayLike, *, steps: int = 64
         raise ValueError(f"same_branch: needs a 6-joint arm, got {robot.n_joints} joints")
     t = np.linspace(0.0, 1.0, steps + 1)[:, None]
     path = qa[None] + t * (qb - qa)[None]
-    _, J = _fk_and_joint_jacobian(robot, _prepare(robot), np.ascontiguousarray(path))
+    _, J = _fk_and_joint_jacobian(robot, kernel_arguments(robot), np.ascontiguousarray(path))
     det = np.linalg.det(J)
     return bool(np.all(det > 0) or np.all(det < 0))

@@ -13,6 +13,7 @@ All functions take arrays with any leading batch shape and return float64 arrays
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -25,12 +26,14 @@ __all__ = [
     "log_so3",
     "matrix_from_quat_wxyz",
     "matrix_from_rpy_zyx",
+    "matrix_z_to_vector",
     "pose_error",
     "quat_wxyz_from_matrix",
     "right_jacobian_inv_so3",
     "rot_x",
     "rot_y",
     "rot_z",
+    "rotation_angle",
     "rpy_zyx_from_matrix",
     "skew",
     "transform_from_rotation_translation",
@@ -232,3 +235,27 @@ def pose_error(
     else:
         raise ValueError(f"method: expected 'log' or 'skew', got {method!r}")
     return np.concatenate([dp, dphi], axis=-1)
+
+
+def matrix_z_to_vector(u: ArrayLike) -> Array:
+    """The smallest rotation taking z to the unit vector ``u`` (``Rx(pi)`` for -z); (3, 3)."""
+    u = np.asarray(u, dtype=np.float64)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ u)
+    v = np.cross(z, u)
+    s = float(np.linalg.norm(v))
+    if s < 1e-15:
+        return np.eye(3) if c > 0 else rot_x(np.pi)
+    k = v / s
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    angle = math.atan2(s, c)
+    return np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
+
+
+def rotation_angle(R: ArrayLike) -> float:
+    """Angle [rad] of one rotation matrix, in [0, pi], accurate near 0 and pi (atan2)."""
+    R = np.asarray(R, dtype=np.float64)
+    return math.atan2(
+        0.5 * float(np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])),
+        0.5 * (float(np.trace(R)) - 1.0),
+    )

@@ -30,6 +30,7 @@ __all__ = [
     "PoseAccuracyRepeatability",
     "allowed_orientation_error",
     "error_statistics",
+    "error_summary",
     "pose_accuracy_repeatability",
 ]
 
@@ -111,6 +112,32 @@ class ErrorStatistics:
         return out
 
 
+def _norm_summary(v: Array) -> tuple[float, float, float, float]:
+    """Mean, RMS, 95th percentile (linear interpolation) and maximum of per-pose norms."""
+    return (float(np.mean(v)), float(np.sqrt(np.mean(v**2))),
+            float(np.percentile(v, 95.0)), float(np.max(v)))  # fmt: skip
+
+
+def error_summary(errors: Array, has_orientation: bool = True) -> dict[str, Any]:
+    """JSON summary of pose errors: per-pose position [m] and orientation [rad] norms.
+
+    ``{"position_m": {"mean", "rms", "p95", "max"}, "orientation_rad": {...}}`` (orientation
+    only with ``has_orientation``), the statistics of :func:`error_statistics`; a non-finite
+    value (a failed fit) is ``None``.
+    """
+    out: dict[str, Any] = {}
+    parts = [("position_m", errors[:, :3])]
+    if has_orientation:
+        parts.append(("orientation_rad", errors[:, 3:]))
+    for key, e in parts:
+        values = _norm_summary(np.linalg.norm(e, axis=1))
+        out[key] = {
+            k: (v if np.isfinite(v) else None)
+            for k, v in zip(("mean", "rms", "p95", "max"), values, strict=True)
+        }
+    return out
+
+
 def error_statistics(errors: ArrayLike) -> ErrorStatistics:
     """Statistics of pose errors, as :func:`kincal.spatial.pose_error` returns them.
 
@@ -126,12 +153,7 @@ def error_statistics(errors: ArrayLike) -> ErrorStatistics:
     e = _finite_array(errors, "errors", (6,))
     pn = np.linalg.norm(e[:, :3], axis=1)
     on = np.linalg.norm(e[:, 3:], axis=1)
-
-    def summary(v: Array) -> tuple[float, float, float, float]:
-        return (float(np.mean(v)), float(np.sqrt(np.mean(v**2))),
-                float(np.percentile(v, 95.0)), float(np.max(v)))  # fmt: skip
-
-    p, o = summary(pn), summary(on)
+    p, o = _norm_summary(pn), _norm_summary(on)
     return ErrorStatistics(
         n=int(e.shape[0]), position_norm=pn, orientation_norm=on,
         position_mean=p[0], position_rms=p[1], position_p95=p[2], position_max=p[3],

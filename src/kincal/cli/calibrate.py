@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from kincal import __version__
+from kincal._files import write_files
 from kincal.cli import app
 from kincal.cli._common import (
     EXIT_NOT_CONVERGED,
@@ -25,11 +26,12 @@ from kincal.cli._common import (
 )
 from kincal.dataset import Dataset, DatasetWarning, read_csv
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.identification import METHODS, CalibrationResult, error_summary, identify
-from kincal.io.model_file import dumps_robot, write_texts_atomic
+from kincal.identification import METHODS, CalibrationResult, identify
+from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
 from kincal.spatial import pose_error
+from kincal.validation import error_summary
 
 _DEG = 180.0 / math.pi
 
@@ -169,7 +171,7 @@ def calibrate(
     try:
         out.mkdir(parents=True, exist_ok=True)
         # model.yaml first, the record that says which model it is last
-        write_texts_atomic([
+        write_files([
             (out / "model.yaml", dumps_robot(calibrated)),
             (out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"),
         ])  # fmt: skip

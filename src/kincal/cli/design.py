@@ -294,13 +294,13 @@ def evaluate(
         w = ev.summary[meth]["workspace"]
         console.print(f"{meth.upper()}: whole workspace median position error "
                       f"{w['position_median'] / r['position_median']:.1f}x the working region's")  # fmt: skip
+    from kincal._files import write_text
     from kincal.fixture.figure import design_figure, evaluation_figure
-    from kincal.io.model_file import write_text_atomic
 
     out_dir.mkdir(parents=True, exist_ok=True)
     record = ev.to_dict()
     record["design_file"] = str(design_csv)
-    write_text_atomic(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
+    write_text(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
     evaluation_figure(ev, out_dir / "errors.png")
     design_figure(design, out_dir / "design.png")
     console.print(f"wrote {out_dir / 'evaluation.json'}, {out_dir / 'errors.png'}, "

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import typer
 
+from kincal._files import write_text
 from kincal.cli._common import console, fail, load_robot_or_fail
 from kincal.errors import InputError
 from kincal.io.export import EXPORT_FORMATS, export_robot, provenance_record
-from kincal.io.model_file import write_text_atomic
 
 __all__ = ["export"]
 
@@ -55,7 +55,7 @@ def export(
         typer.echo(text, nl=False)
         return
     try:
-        write_text_atomic(out, text)
+        write_text(out, text)
     except OSError as exc:
         fail(f"cannot write {out}: {exc}")
     console.print(f"wrote {out}")

@@ -100,10 +100,10 @@ def bag(
             clock_offset_s=clock_offset_s, tolerance_s=tolerance_ms * 1e-3,
         )  # fmt: skip
         extra = res.csv_columns()
+        from kincal._files import write_text
         from kincal.dataset import dataset_to_csv_text
-        from kincal.io.model_file import write_text_atomic
 
-        write_text_atomic(out, dataset_to_csv_text(res.dataset, model, extra=extra))
+        write_text(out, dataset_to_csv_text(res.dataset, model, extra=extra))
     except ImportError as exc:
         fail(f"reading bags needs the 'bag' extra (pip install 'kincal[bag]'): {exc}")
     except (InputError, ValueError) as exc:

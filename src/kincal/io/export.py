@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from collections.abc import Mapping
-from datetime import UTC, datetime
+from datetime import datetime
 from typing import Any, Literal
 
 import numpy as np
 import yaml
 
-import kincal
 from kincal.io.model_file import robot_to_dict
+from kincal.io.provenance import provenance_record
 from kincal.io.urdf import urdf_from_robot
 from kincal.model import Robot
 
@@ -37,68 +36,6 @@ __all__ = [
 ExportFormat = Literal["urdf", "yaml", "json", "table"]
 #: the formats :func:`export_robot` writes
 EXPORT_FORMATS: tuple[str, ...] = ("urdf", "yaml", "json", "table")
-
-_SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
-
-
-def _metadata_value(robot: Robot | None, key: str) -> Any:
-    if robot is None:
-        return None
-    meta = robot.metadata
-    if key in meta:
-        return meta[key]
-    prov = meta.get("provenance")
-    if isinstance(prov, Mapping):
-        return prov.get(key)
-    return None
-
-
-def provenance_record(
-    robot: Robot | None = None,
-    *,
-    source: str | None = None,
-    calibration_sha256: str | None = None,
-    date: datetime | str | None = None,
-) -> dict[str, str | None]:
-    """The provenance written with every export.
-
-    Parameters
-    ----------
-    robot : Robot, optional
-        Missing values are taken from its metadata (``source_model``,
-        ``calibration_input_sha256``, directly or under ``provenance``).
-    source : str, optional
-        The source model (file path or built-in name).
-    calibration_sha256 : str, optional
-        sha256 (64 hex digits) of the calibration input file.
-    date : datetime or str, optional
-        Default now; a datetime is written in UTC as ``YYYY-MM-DDTHH:MM:SSZ``.
-
-    Returns
-    -------
-    dict
-        ``kincal_version``, ``source_model``, ``calibration_input_sha256``, ``date``.
-    """
-    src = source if source is not None else _metadata_value(robot, "source_model")
-    sha = calibration_sha256
-    if sha is None:
-        sha = _metadata_value(robot, "calibration_input_sha256")
-    if sha is not None:
-        sha = str(sha).lower()
-        if not _SHA256_RE.match(sha):
-            raise ValueError(f"calibration_sha256: expected 64 hex digits, got {sha!r}")
-    if date is None:
-        date = datetime.now(UTC)
-    if isinstance(date, datetime):
-        if date.tzinfo is None:
-            raise ValueError("date: expected a timezone-aware datetime (UTC)")
-        date = date.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    return {
-        "kincal_version": kincal.__version__,
-        "source_model": None if src is None else str(src),
-        "calibration_input_sha256": sha,
-        "date": str(date),
-    }
 
 
 def _with_provenance(robot: Robot, prov: Mapping[str, Any]) -> dict[str, Any]:

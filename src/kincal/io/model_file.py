@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from kincal._files import write_text
 from kincal.errors import InputError
 from kincal.model import LINK_PARAMETERS, Robot, default_identify_mask
 
@@ -27,8 +27,6 @@ __all__ = [
     "robot_from_dict",
     "robot_to_dict",
     "save_robot",
-    "write_text_atomic",
-    "write_texts_atomic",
 ]
 
 _FLOAT_RE = re.compile(
@@ -65,76 +63,6 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _LINK_LENGTHS = {"d": True, "a": True, "theta": False, "alpha": False, "beta": False}
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _write_temporary(path: Path, text: str) -> str:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # as an ordinary open() would create it
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:  # text as given
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return tmp
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    write_texts_atomic([(path, text)])
-
-
-def write_texts_atomic(items: list[tuple[str | os.PathLike[str], str]]) -> None:
-    """Write several files as a set: all new, or (after an exception) all as they were.
-
-    Every temporary file is written and synced first; then they are moved into place in the
-    order given. If a move fails (or is interrupted by an exception), the files already moved
-    are rolled back from hard-link backups of their previous versions. Each file on its own is
-    always either complete old or complete new, even if the process is killed.
-    """
-    temps: list[tuple[str, Path]] = []
-    backups: list[tuple[Path, str | None]] = []
-    try:
-        for path, text in items:
-            p = Path(path)
-            temps.append((_write_temporary(p, text), p))
-        for _tmp, p in temps:
-            bak = None
-            if p.exists():
-                fd, bak = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".old", dir=p.parent)
-                os.close(fd)
-                os.unlink(bak)
-                os.link(p, bak)
-            backups.append((p, bak))
-        moved: list[int] = []
-        try:
-            for i, (tmp, p) in enumerate(temps):
-                os.replace(tmp, p)
-                moved.append(i)
-        except BaseException:
-            for i in reversed(moved):
-                p, bak = backups[i]
-                if bak is not None:
-                    os.replace(bak, p)
-                elif p.exists():
-                    p.unlink()
-            raise
-    finally:
-        for tmp, _ in temps:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        for _, bak in backups:
-            if bak is not None and os.path.exists(bak):
-                os.unlink(bak)
 
 
 class _Reader:
@@ -322,7 +250,7 @@ def _dump(data: Any) -> str:
 
 def save_robot(robot: Robot, path: str | os.PathLike[str], **kw: bool) -> None:
     """Write the robot as a model file, atomically (``degrees=``, ``mm=`` choose the units)."""
-    write_text_atomic(path, _dump(robot_to_dict(robot, **kw)))
+    write_text(path, _dump(robot_to_dict(robot, **kw)))
 
 
 def dumps_robot(robot: Robot, **kw: bool) -> str:

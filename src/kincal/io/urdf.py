@@ -34,10 +34,19 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._files import write_text
 from kincal.errors import InputError
-from kincal.io.model_file import write_text_atomic
+from kincal.io.provenance import provenance_record
 from kincal.model import Robot
-from kincal.spatial import invert_transform, rot_x, rot_y, rot_z
+from kincal.spatial import (
+    invert_transform,
+    matrix_z_to_vector,
+    rot_x,
+    rot_y,
+    rot_z,
+    rotation_angle,
+    transform_from_xyz_rpy,
+)
 
 __all__ = [
     "UrdfJointUpdate",
@@ -126,8 +135,6 @@ def _provenance_comment(provenance: Mapping[str, Any], indent: str = "") -> str:
 
 
 def _default_provenance(robot: Robot) -> dict[str, Any]:
-    from kincal.io.export import provenance_record  # export builds on this module
-
     return provenance_record(robot)
 
 
@@ -148,7 +155,7 @@ def urdf_from_robot(robot: Robot, *, provenance: Mapping[str, Any] | None = None
     robot : Robot
     provenance : mapping, optional
         Written as the ``<!-- kincal provenance -->`` comment; default
-        :func:`kincal.io.export.provenance_record` of the robot.
+        :func:`kincal.io.provenance.provenance_record` of the robot.
 
     Returns
     -------
@@ -226,13 +233,6 @@ def _parse_floats(text: str | None, default: str, size: int, where: str) -> Arra
     return vals
 
 
-def _transform_from_xyz_rpy(xyz: Array, rpy: Array) -> Array:
-    T = np.eye(4)
-    T[:3, :3] = rot_z(rpy[2]) @ rot_y(rpy[1]) @ rot_x(rpy[0])
-    T[:3, 3] = xyz
-    return T
-
-
 def _read_joints(urdf_text: str, file: str | None) -> dict[str, _UrdfJoint]:
     try:
         root = ET.fromstring(urdf_text.encode("utf-8"))
@@ -265,30 +265,9 @@ def _read_joints(urdf_text: str, file: str | None) -> dict[str, _UrdfJoint]:
             raise InputError(f"axis must be non-zero, got {axis.tolist()}", file=file, key=where)
         joints[name] = _UrdfJoint(
             name=name, type=jtype, parent=parent.attrib["link"], child=child.attrib["link"],
-            origin=_transform_from_xyz_rpy(xyz, rpy), axis=axis / norm if norm > 0 else axis,
+            origin=transform_from_xyz_rpy(xyz, rpy), axis=axis / norm if norm > 0 else axis,
         )  # fmt: skip
     return joints
-
-
-def _rotation_z_to(u: Array) -> Array:
-    """A rotation taking z to the unit vector ``u`` (the smallest one; ``Rx(pi)`` for -z)."""
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(z @ u)
-    v = np.cross(z, u)
-    s = float(np.linalg.norm(v))
-    if s < 1e-15:
-        return np.eye(3) if c > 0 else rot_x(np.pi)
-    k = v / s
-    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    angle = math.atan2(s, c)
-    return np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
-
-
-def _rotation_angle(R: Array) -> float:
-    return math.atan2(
-        0.5 * float(np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])),
-        0.5 * (float(np.trace(R)) - 1.0),
-    )
 
 
 # -- planning the rewrite -------------------------------------------------------------------
@@ -446,7 +425,7 @@ def plan_urdf_update(
         # the wanted C_k: the original link frame, seen from reference frame k, carried to this
         # robot's frame k and expressed relative to its frame k-1 turned by joint k (K_k)
         Y = K[k] @ invert_transform(T_P_frame_ref) @ T_P_L_orig[k]
-        M = _rotation_z_to(j.axis)
+        M = matrix_z_to_vector(j.axis)
         W = Y[:3, :3] @ M
         g = math.atan2(W[1, 0] - W[0, 1], W[0, 0] + W[1, 1])
         C = np.eye(4)
@@ -455,7 +434,7 @@ def plan_urdf_update(
             C[2, 3] = Y[2, 3]
         else:
             C[:3, 3] = Y[:3, 3]
-        angle = _rotation_angle(C[:3, :3].T @ Y[:3, :3])
+        angle = rotation_angle(C[:3, :3].T @ Y[:3, :3])
         if angle > 0.5 * np.pi:
             raise InputError(
                 f"URDF joint {j.name!r} turns about {j.axis.tolist()} in its frame, which points "
@@ -563,7 +542,7 @@ def update_urdf_joints(
     T_parent_0, reference, file
         As in :func:`plan_urdf_update`.
     provenance : mapping, optional
-        Default :func:`kincal.io.export.provenance_record` of the robot.
+        Default :func:`kincal.io.provenance.provenance_record` of the robot.
 
     Returns
     -------
@@ -630,13 +609,13 @@ def update_urdf_file(
                              provenance=provenance, file=str(src))  # fmt: skip
     dst = src if out is None else Path(out)
     if dst.resolve() != src.resolve():
-        write_text_atomic(dst, new)
+        write_text(dst, new)
         return None
     backup = src.with_name(src.name + ".bak")
     k = 0
     while backup.exists():
         k += 1
         backup = src.with_name(f"{src.name}.bak.{k}")
-    write_text_atomic(backup, text)
-    write_text_atomic(src, new)
+    write_text(backup, text)
+    write_text(src, new)
     return backup
