@@ -37,7 +37,7 @@ from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, link_frames
-from kincal.model import Robot
+from kincal.model import Robot, default_identify_mask
 from kincal.registration import register_points
 from kincal.spatial import pose_error, right_jacobian_inv_so3, rpy_zyx_from_matrix
 from kincal.units import SIGMA_POS, SIGMA_ROT
@@ -107,7 +107,8 @@ class _Problem:
 
     def residuals(self, x: Array) -> Array:
         e = self.errors(x)[:, : self.rows]
-        return (e * self.w * np.sqrt(self.row_w)[:, None]).ravel()
+        r: Array = (e * self.w * np.sqrt(self.row_w)[:, None]).ravel()
+        return r
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
         robot = self.model(x)
@@ -293,8 +294,6 @@ def _priority(robot: Robot) -> NDArray[np.intp]:
     e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
     order inside each group. The dropped parameters stay at their nominal values.
     """
-    from kincal.model import default_identify_mask
-
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
@@ -324,7 +323,7 @@ def analyze_identifiability(
 # ----------------------------------------------------------------------------------------
 # closed-form start of unknown base and tool frames
 def _params_from_T(T: Array) -> Array:
-    return np.r_[T[:3, 3], rpy_zyx_from_matrix(T[:3, :3])]
+    return np.concatenate([T[:3, 3], rpy_zyx_from_matrix(T[:3, :3])])
 
 
 def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Robot:

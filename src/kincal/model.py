@@ -270,7 +270,8 @@ class Robot:
         """Boolean (N,): True where every joint is inside its limits (with ``tol``)."""
         arr = self.check_joints(q)
         lo, hi = self.limits[:, 0] - tol, self.limits[:, 1] + tol
-        return np.all((arr >= lo) & (arr <= hi), axis=1)
+        inside: NDArray[np.bool_] = np.all((arr >= lo) & (arr <= hi), axis=1)
+        return inside
 
     def __repr__(self) -> str:
         return (

@@ -113,14 +113,16 @@ def exp_so3(phi: ArrayLike) -> Array:
     """Rotation matrices ``exp(S(phi))`` of rotation vectors ``phi`` [rad]; shape (..., 3, 3)."""
     phi = _as_vectors(phi, "phi")
     flat = phi.reshape(-1, 3)
-    return Rotation.from_rotvec(flat).as_matrix().reshape(*phi.shape[:-1], 3, 3)
+    out: Array = Rotation.from_rotvec(flat).as_matrix().reshape(*phi.shape[:-1], 3, 3)
+    return out
 
 
 def log_so3(R: ArrayLike) -> Array:
     """Rotation vectors [rad] of rotation matrices, exact for angles up to pi; shape (..., 3)."""
     R = _as_matrices(R, "R", 3)
     flat = R.reshape(-1, 3, 3)
-    return Rotation.from_matrix(flat).as_rotvec().reshape(*R.shape[:-2], 3)
+    out: Array = Rotation.from_matrix(flat).as_rotvec().reshape(*R.shape[:-2], 3)
+    return out
 
 
 def right_jacobian_inv_so3(phi: ArrayLike) -> Array:
@@ -171,7 +173,8 @@ def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> Array:
     q = _as_vectors(quat_wxyz, "quat_wxyz", 4)
     flat = q.reshape(-1, 4)
     xyzw = flat[:, [1, 2, 3, 0]]
-    return Rotation.from_quat(xyzw).as_matrix().reshape(*q.shape[:-1], 3, 3)
+    out: Array = Rotation.from_quat(xyzw).as_matrix().reshape(*q.shape[:-1], 3, 3)
+    return out
 
 
 def quat_wxyz_from_matrix(R: ArrayLike) -> Array:
@@ -180,7 +183,8 @@ def quat_wxyz_from_matrix(R: ArrayLike) -> Array:
     xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
     wxyz = xyzw[:, [3, 0, 1, 2]]
     wxyz *= np.where(wxyz[:, :1] < 0.0, -1.0, 1.0)
-    return wxyz.reshape(*R.shape[:-2], 4)
+    out: Array = wxyz.reshape(*R.shape[:-2], 4)
+    return out
 
 
 def transform_from_rotation_translation(R: ArrayLike, p: ArrayLike) -> Array:
@@ -249,7 +253,8 @@ def matrix_z_to_vector(u: ArrayLike) -> Array:
     k = v / s
     Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     angle = math.atan2(s, c)
-    return np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
+    out: Array = np.eye(3) + math.sin(angle) * Kx + (1.0 - math.cos(angle)) * (Kx @ Kx)
+    return out
 
 
 def rotation_angle(R: ArrayLike) -> float:

@@ -6,6 +6,7 @@ import os
 from importlib import resources
 from pathlib import Path
 
+from kincal.io.model_file import load_robot, loads_robot
 from kincal.model import Robot
 
 __all__ = ["BUILTIN", "aria", "builtin", "resolve_robot"]
@@ -16,8 +17,6 @@ BUILTIN = ("aria",)
 
 def builtin(name: str) -> Robot:
     """A built-in model by name (``"aria"``)."""
-    from kincal.io.model_file import loads_robot
-
     key = name.lower()
     if key not in BUILTIN:
         raise ValueError(f"unknown built-in robot {name!r}; expected one of {', '.join(BUILTIN)}")
@@ -34,6 +33,4 @@ def resolve_robot(spec: str | os.PathLike[str]) -> Robot:
     """A built-in name (``aria``) or the path of a model file."""
     if isinstance(spec, str) and spec.lower() in BUILTIN:
         return builtin(spec)
-    from kincal.io.model_file import load_robot
-
     return load_robot(Path(spec))
