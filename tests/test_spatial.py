@@ -90,3 +90,19 @@ def test_invert_transform_and_shape_errors() -> None:
         sp.pose_error(np.eye(3), np.eye(4))
     with pytest.raises(ValueError, match="method"):
         sp.pose_error(np.eye(4), np.eye(4), method="euler")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("pitch0", [np.pi / 2, -np.pi / 2])
+@pytest.mark.parametrize("delta", [-1e-7, -1e-8, -1e-10, 0.0, 1e-10, 1e-8, 1e-7])
+def test_rpy_exact_next_to_gimbal_lock(pitch0: float, delta: float) -> None:
+    """rpy_zyx_from_matrix reproduces R to rounding within 1e-7 of pitch = +-pi/2.
+
+    pytransform3d's ``test_euler_near_gimbal_lock`` probes the same band. The former arcsin
+    version was off by 9.6e-9 rad in pitch at pi/2 - 1e-8.
+    """
+    rpy = np.array([0.3, pitch0 + delta, -1.2])
+    R = sp.matrix_from_rpy_zyx(rpy)
+    back = sp.rpy_zyx_from_matrix(R)
+    assert np.abs(sp.matrix_from_rpy_zyx(back) - R).max() < 5e-16
+    if abs(delta) >= 1e-10 and abs(rpy[1]) < np.pi / 2:  # inside the range: the same angles
+        assert back == pytest.approx(rpy, abs=2e-15)

@@ -153,17 +153,23 @@ def matrix_from_rpy_zyx(rpy: ArrayLike) -> Array:
 def rpy_zyx_from_matrix(R: ArrayLike) -> Array:
     """``(roll, pitch, yaw)`` [rad] with ``R = Rz(yaw) Ry(pitch) Rx(roll)``, pitch in [-pi/2, pi/2].
 
-    At pitch = +-pi/2 (gimbal lock) roll is set to 0 and yaw carries the rotation.
+    Accurate to rounding everywhere, also next to gimbal lock: yaw is taken first, then pitch
+    and roll are read off ``Rz(-yaw) R`` with ``atan2``, so the three angles always reproduce
+    ``R`` (an ``arcsin`` of ``R[2, 0]`` loses half the digits of pitch near +-pi/2). At
+    pitch = +-pi/2 exactly, roll and yaw are not separable and yaw carries the rotation.
     """
     R = _as_matrices(R, "R", 3)
-    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
-    cp = np.sqrt(R[..., 2, 1] ** 2 + R[..., 2, 2] ** 2)
-    locked = cp < 1e-12
-    roll = np.where(locked, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
+    cp = np.hypot(R[..., 0, 0], R[..., 1, 0])
+    locked = cp < 1e-15
     yaw = np.where(
+        locked, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    )
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    pitch = np.arctan2(-R[..., 2, 0], cy * R[..., 0, 0] + sy * R[..., 1, 0])
+    roll = np.where(
         locked,
-        np.arctan2(-R[..., 0, 1], R[..., 1, 1]),
-        np.arctan2(R[..., 1, 0], R[..., 0, 0]),
+        0.0,
+        np.arctan2(sy * R[..., 0, 2] - cy * R[..., 1, 2], cy * R[..., 1, 1] - sy * R[..., 0, 1]),
     )
     return np.stack([roll, pitch, yaw], axis=-1)
 

@@ -45,6 +45,7 @@ from kincal.spatial import (
     rot_y,
     rot_z,
     rotation_angle,
+    rpy_zyx_from_matrix,
     transform_from_xyz_rpy,
 )
 
@@ -95,12 +96,7 @@ def xyz_rpy_exact_from_transform(T: ArrayLike) -> tuple[Array, Array]:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4):
         raise ValueError(f"T: expected shape (4, 4), got {T.shape}")
-    R = T[:3, :3]
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    pitch = math.atan2(-R[2, 0], cy * R[0, 0] + sy * R[1, 0])
-    roll = math.atan2(sy * R[0, 2] - cy * R[1, 2], cy * R[1, 1] - sy * R[0, 1])
-    return T[:3, 3].copy(), np.array([roll, pitch, yaw])
+    return T[:3, 3].copy(), rpy_zyx_from_matrix(T[:3, :3])
 
 
 def _num(v: float) -> str:
