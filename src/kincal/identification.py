@@ -412,10 +412,11 @@ class CalibrationResult:
         Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2), robust refits
         included.
     identifiability : Identifiability
-        Rank analysis at the start (what was dropped was decided here).
-    identifiability_at_solution : Identifiability
-        Rank analysis of the Jacobian at the solution: its ``rank``, ``singular_values`` and
-        ``condition_number`` are those of the fit reported.
+        Rank analysis of the weighted Jacobian at the solution: its ``rank``,
+        ``singular_values`` and ``condition_number`` are those of the fit reported.
+    identifiability_start : Identifiability
+        The same at the starting point, where unidentifiable parameters were found (and
+        dropped with ``drop_unidentifiable``).
     dropped : tuple of str
         Parameters removed from the mask as unidentifiable (``drop_unidentifiable=True``).
     outliers : tuple of int
@@ -466,7 +467,7 @@ class CalibrationResult:
     elapsed_s: float
     has_orientation: bool
     residuals: Array
-    identifiability_at_solution: Identifiability
+    identifiability_start: Identifiability
 
     def parameter_table(self) -> list[dict[str, Any]]:
         """One entry per identified parameter: name, nominal, identified, standard error (SI)."""
@@ -485,6 +486,7 @@ class CalibrationResult:
             "parameters": self.parameter_table(),
             "dropped": list(self.dropped),
             "identifiability": self.identifiability.to_dict(),
+            "identifiability_start": self.identifiability_start.to_dict(),
             "high_correlations": [list(h) for h in self.high_correlations],
             "residuals_before": error_summary(self.errors_before, self.has_orientation),
             "residuals_after": error_summary(self.errors, self.has_orientation),
@@ -835,10 +837,10 @@ def _uncertainty(
 
 
 def _warnings(
-    names: tuple[str, ...], at: _AtSolution, ident: Identifiability, labels: tuple[str, ...],
-    robust: bool,
-) -> tuple[str, ...]:  # fmt: skip
+    names: tuple[str, ...], at: _AtSolution, labels: tuple[str, ...], robust: bool
+) -> tuple[str, ...]:
     warn: list[str] = []
+    ident = at.identifiability
     if at.at_bound.any():
         names_b = [n for n, b in zip(names, at.at_bound, strict=True) if b]
         warn.append(f"held at an OPT1 bound: {', '.join(names_b)}")
@@ -959,12 +961,12 @@ def identify(
         errors_before=eb, errors=prob.errors(x),
         cost_before=float(np.sum((eb[:, : prob.rows] * prob.w) ** 2)), cost=at.cost,
         variance_factor=at.variance_factor, dof=at.dof, iterations=iterations,
-        identifiability=st.identifiability, dropped=st.dropped,
+        identifiability=at.identifiability, dropped=st.dropped,
         outliers=tuple(int(k) for k in out_rows), outlier_labels=labels, row_weights=row_w,
-        warnings=_warnings(prob.names, at, st.identifiability, labels, robust),
+        warnings=_warnings(prob.names, at, labels, robust),
         sigma_pos=sigma_pos, sigma_rot=sigma_rot, elapsed_s=time.perf_counter() - t0,
         has_orientation=dataset.has_orientation, residuals=at.residuals,
-        identifiability_at_solution=at.identifiability,
+        identifiability_start=st.identifiability,
     )  # fmt: skip
 
 
