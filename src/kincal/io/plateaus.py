@@ -29,13 +29,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
+from kincal._checks import float_array
 from kincal.errors import InputError
 
 __all__ = [
     "JOINT_SPEED_MAX",
     "MAX_GAP_S",
     "MIN_DURATION_S",
+    "PROBE_LEVER_M",
     "PROBE_SPEED_MAX",
     "WINDOW_S",
     "PlateauPoses",
@@ -52,6 +55,8 @@ IntArray = NDArray[np.int64]
 JOINT_SPEED_MAX = 1e-3
 #: Largest probe speed of a static sample [m/s] (0.5 mm/s).
 PROBE_SPEED_MAX = 5e-4
+#: Lever [m] of the points along the probe axes whose speed also counts (rotation is motion).
+PROBE_LEVER_M = 0.1
 #: Shortest plateau kept [s], first to last static sample.
 MIN_DURATION_S = 0.5
 #: Length of the centred window over which speeds are estimated [s].
@@ -119,12 +124,7 @@ class Plateaus:
 
 
 def _as_time(t: ArrayLike) -> Array:
-    try:
-        arr = np.asarray(t, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("must be numeric, shape (F,)", key="t") from None
-    if arr.ndim != 1:
-        raise InputError(f"expected shape (F,), received {arr.shape}", key="t")
+    arr = float_array(t, "t", (None,), finite="any", letters="F")
     if arr.shape[0] < 2:
         raise InputError(f"need at least 2 samples, received {arr.shape[0]}", key="t")
     if not np.all(np.isfinite(arr)) or np.any(np.diff(arr) <= 0):
@@ -137,10 +137,7 @@ def _as_signals(signals: Sequence[ArrayLike], n: int) -> list[Array]:
         raise InputError("give at least one signal array, shape (F,) or (F, k)", key="signals")
     out = []
     for i, s in enumerate(signals):
-        try:
-            arr = np.asarray(s, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InputError("must be numeric", key=f"signals[{i}]") from None
+        arr = float_array(s, f"signals[{i}]", finite="any")
         if arr.ndim == 1:
             arr = arr[:, None]
         if arr.ndim != 2 or arr.shape[0] != n or arr.shape[1] < 1:
@@ -431,21 +428,10 @@ def mean_pose(T: ArrayLike) -> PlateauPoses:
 
 
 def _as_pose_series(T: ArrayLike, n: int | None) -> Array:
-    try:
-        arr = np.asarray(T, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("must be numeric, shape (F, 4, 4)", key="T") from None
-    if n is None:
-        if arr.ndim != 3 or arr.shape[1:] != (4, 4):
-            raise InputError(f"expected shape (F, 4, 4), received {arr.shape}", key="T")
-    elif arr.shape != (n, 4, 4):
-        raise InputError(f"expected shape ({n}, 4, 4), received {arr.shape}", key="T")
-    return arr
+    return float_array(T, "T", (n, 4, 4), finite="any", letters="F")
 
 
 def _average(arr: Array, groups: Sequence[IntArray]) -> PlateauPoses:
-    from scipy.spatial.transform import Rotation
-
     P = len(groups)
     T_mean = np.full((P, 4, 4), np.nan)
     T_mean[:, 3] = [0.0, 0.0, 0.0, 1.0]
