@@ -9,6 +9,9 @@ import typer
 
 from kincal.cli._common import EXIT_OK, console, fail, load_robot_or_fail
 from kincal.errors import KincalError
+from kincal.io.ros_topics import JOINTS_TOPIC, PROBE_POSE_TOPIC
+from kincal.ros.acquire import run_acquire
+from kincal.ros.recorder import AcquireSettings
 
 __all__ = ["acquire"]
 
@@ -20,10 +23,8 @@ def acquire(
     fixture: str = typer.Option(
         "aria-table2", "--fixture", help="aria-table2 or a fixture design CSV."
     ),
-    joints: str = typer.Option("/out/joint_states", "--joints", help="JointState topic."),
-    pose: str = typer.Option(
-        "/mocap_node/probe/pose", "--pose", help="PoseStamped topic of the probe."
-    ),
+    joints: str = typer.Option(JOINTS_TOPIC, "--joints", help="JointState topic."),
+    pose: str = typer.Option(PROBE_POSE_TOPIC, "--pose", help="PoseStamped topic of the probe."),
     base_pose: str | None = typer.Option(
         None, "--base-pose", help="PoseStamped topic of the base body."
     ),
@@ -31,7 +32,9 @@ def acquire(
         None, "--joint-map", help="YAML: driver joint name -> model joint."
     ),
     robot: str = typer.Option("aria", "--robot", help="Built-in name or model YAML."),
-    window_s: float = typer.Option(0.5, "--window-s", help="Averaging and stillness window [s]."),
+    window_s: float = typer.Option(
+        AcquireSettings.window_s, "--window-s", help="Averaging and stillness window [s]."
+    ),
     resume: bool = typer.Option(False, "--resume", help="Append to an existing dataset CSV."),
     target_pose: bool = typer.Option(
         False,
@@ -42,12 +45,6 @@ def acquire(
 ) -> None:
     """Record fixture poses on a key press or a ROS service call (std_srvs/Trigger)."""
     model = load_robot_or_fail(robot)
-    try:
-        from kincal.ros.acquire import run_acquire
-        from kincal.ros.recorder import AcquireSettings
-    except ImportError as exc:
-        fail(f"kincal acquire needs ROS 1 (rospy): apt-get install ros-core python3-rospy "
-             f"python3-sensor-msgs python3-geometry-msgs python3-std-srvs ({exc})")  # fmt: skip
     try:
         rows = run_acquire(
             out, fixture=fixture, joints_topic=joints, pose_topic=pose, base_pose_topic=base_pose,

@@ -25,21 +25,27 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import select
 import sys
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
+from rich.console import Group
+from rich.live import Live
+from rich.table import Table
+from rich.text import Text
 
 from kincal.errors import InputError, KincalError
-from kincal.io.rosbag import JOINTS_TOPIC, load_joint_map, mocap_pose_topic
+from kincal.fixture import FixtureDesign, aria_table2, read_design_csv
+from kincal.io.ros_topics import JOINTS_TOPIC, PROBE_POSE_TOPIC, load_joint_map
+from kincal.model import Robot
+from kincal.robots import aria, resolve_robot
 from kincal.ros.recorder import AcquireSettings, NotReady, Recorder, Status
-
-if TYPE_CHECKING:
-    from kincal.fixture import FixtureDesign
-    from kincal.model import Robot
+from kincal.ros.runtime import ROS_INSTALL_HINT, import_ros, node_args
+from kincal.spatial import matrix_from_quat_wxyz, xyz_rpy_from_transform
 
 __all__ = [
     "POSE_TOPIC",
@@ -52,32 +58,14 @@ __all__ = [
 ]
 
 #: Default probe pose topic.
-POSE_TOPIC = mocap_pose_topic("probe")
-#: How to install ROS 1 on Debian.
-ROS_INSTALL_HINT = (
-    "apt-get install ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs "
-    "python3-std-srvs (Debian 12+), then use a virtualenv made with --system-site-packages"
-)
+POSE_TOPIC = PROBE_POSE_TOPIC
 
 
 def load_fixture(spec: str, robot: Robot | None = None) -> FixtureDesign:
     """A fixture design: ``aria-table2`` (paper Table 2) or a design CSV file."""
-    from kincal.fixture import aria_table2, read_design_csv
-
     if spec.lower() in ("aria-table2", "table2"):
         return aria_table2()
     return read_design_csv(spec, n_joints=None if robot is None else robot.n_joints)
-
-
-def _import_ros() -> Any:
-    try:
-        import rospy
-        from geometry_msgs.msg import PoseStamped
-        from sensor_msgs.msg import JointState
-        from std_srvs.srv import Trigger, TriggerResponse
-    except ImportError as exc:
-        raise KincalError(f"the acquire node needs ROS 1 (rospy): {ROS_INSTALL_HINT}") from exc
-    return rospy, JointState, PoseStamped, Trigger, TriggerResponse
 
 
 def _stamp(msg: Any) -> float:
@@ -85,8 +73,6 @@ def _stamp(msg: Any) -> float:
 
 
 def _pose_matrix(msg: Any) -> np.ndarray:
-    from kincal.spatial import matrix_from_quat_wxyz
-
     p, o = msg.pose.position, msg.pose.orientation
     wxyz = np.array([o.w, o.x, o.y, o.z], dtype=np.float64)
     T = np.full((4, 4), np.nan)
@@ -111,7 +97,7 @@ class AcquireNode:
         base_pose_topic: str | None = None,
         on_event: Any = None,
     ) -> None:
-        rospy, JointState, PoseStamped, Trigger, TriggerResponse = _import_ros()
+        rospy, JointState, PoseStamped, Trigger, TriggerResponse = import_ros()
         self.recorder = recorder
         self._response = TriggerResponse
         self._on_event = on_event
@@ -174,12 +160,6 @@ class AcquireNode:
 
 def render_status(status: Status, out_path: str | os.PathLike[str] = "") -> Any:
     """A rich renderable of the status: target beside current pose, error, stillness."""
-    from rich.console import Group
-    from rich.table import Table
-    from rich.text import Text
-
-    from kincal.spatial import xyz_rpy_from_transform
-
     xyz_t, rpy_t = xyz_rpy_from_transform(status.T_target)
     table = Table(title=f"slot {status.slot} / {status.n_slots}", expand=False)
     for col in ("", "x [mm]", "y [mm]", "z [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]"):
@@ -215,8 +195,7 @@ def render_status(status: Status, out_path: str | os.PathLike[str] = "") -> Any:
 
 
 def _keys(stop: threading.Event, handle: Any) -> None:  # pragma: no cover - needs a terminal
-    import select
-    import termios
+    import termios  # POSIX only: imported when the terminal display starts
     import tty
 
     fd = sys.stdin.fileno()
@@ -289,8 +268,6 @@ def run_acquire(
         ROS 1 is not installed.
     """
     if robot is None:
-        from kincal.robots import aria
-
         design0 = load_fixture(fixture)
         robot = aria() if design0.seed.size == 6 else None
         design = design0
@@ -309,7 +286,7 @@ def run_acquire(
         resume=resume,
         pose_source=pose_source,
     )
-    rospy = _import_ros()[0]
+    rospy = import_ros()[0]
     if ui is None:
         ui = sys.stdin.isatty() and sys.stdout.isatty()
     rospy.init_node(node_name, argv=list(sys.argv if argv is None else argv),
@@ -344,8 +321,6 @@ def run_acquire(
 
 
 def _run_ui(rospy: Any, node: AcquireNode, out: str | os.PathLike[str]) -> None:  # pragma: no cover
-    from rich.live import Live
-
     stop = threading.Event()
 
     def handle(ch: str) -> None:
@@ -376,12 +351,7 @@ def _run_ui(rospy: Any, node: AcquireNode, out: str | os.PathLike[str]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m kincal.ros.acquire --out DATASET.csv [options]`` (ROS remappings allowed)."""
     raw = list(sys.argv if argv is None else [sys.argv[0], *argv])
-    try:
-        import rospy
-
-        args_in = rospy.myargv(raw)[1:]
-    except ImportError:
-        args_in = [a for a in raw[1:] if ":=" not in a]
+    args_in = node_args(raw)
     p = argparse.ArgumentParser(prog="python -m kincal.ros.acquire", description=__doc__.split(
         "\n")[0])  # fmt: skip
     p.add_argument("--out", required=True, help="dataset CSV to write")
@@ -398,8 +368,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-ui", action="store_true", help="no live display, one line per event")
     p.add_argument("--name", default="acquire", help="node name")
     a = p.parse_args(args_in)
-    from kincal.robots import resolve_robot
-
     try:
         n = run_acquire(
             Path(a.out),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import threading
 import time
 import warnings
@@ -28,19 +29,19 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal.dataset import Dataset, DatasetWarning, read_csv, write_csv
 from kincal.errors import InputError, KincalError
-from kincal.io.plateaus import JOINT_SPEED_MAX, PROBE_SPEED_MAX, mean_pose
-
-if TYPE_CHECKING:
-    import os
-
-    from kincal.fixture import FixtureDesign
-    from kincal.model import Robot
+from kincal.fixture import FixtureDesign
+from kincal.io.plateaus import JOINT_SPEED_MAX, PROBE_LEVER_M, PROBE_SPEED_MAX, mean_pose
+from kincal.io.ros_topics import check_joint_map, default_joint_map
+from kincal.model import Robot
+from kincal.robots import aria
+from kincal.spatial import invert_transform, pose_error
 
 __all__ = [
     "PROVENANCE_COLUMNS",
@@ -52,9 +53,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-
-#: Lever [m] of the points along the probe axes whose speed also counts (rotation is motion).
-PROBE_LEVER_M = 0.1
 
 #: Extra columns of the acquisition CSV, SI units in the names.
 PROVENANCE_COLUMNS = (
@@ -256,7 +254,7 @@ class Recorder:
         default all revolute.
     joint_map : mapping, optional
         Driver joint name to model joint number (1-based) or None (ignored); default
-        :func:`kincal.io.rosbag.default_joint_map` with the design's joint count.
+        :func:`kincal.io.ros_topics.default_joint_map` with the design's joint count.
     settings : AcquireSettings, optional
     base : bool
         Whether base-body poses come (:meth:`on_base`); then ``T_base_ee = inv(T_mocap_base)
@@ -285,8 +283,6 @@ class Recorder:
         pose_source: Literal["measured", "target"] = "measured",
         clock: Callable[[], float] | None = None,
     ) -> None:
-        from kincal.io.rosbag import check_joint_map, default_joint_map
-
         self.design = design
         self.out_path = Path(out_path)
         self.settings = AcquireSettings() if settings is None else settings
@@ -437,8 +433,6 @@ class Recorder:
 
     def _evaluate(self, now: float) -> _Evaluation:
         s = self.settings
-        from kincal.spatial import invert_transform, pose_error
-
         T_target = self.design.poses[self.slot - 1]
         reasons: list[str] = []
         if self._problem:
@@ -522,8 +516,6 @@ class Recorder:
             The arm or probe moves, a stream is silent or sparse, or the base moves; nothing
             is recorded.
         """
-        from kincal.spatial import invert_transform, pose_error
-
         with self._lock:
             ev = self._evaluate(self._now(now))
             if ev.reasons:
@@ -564,10 +556,8 @@ class Recorder:
             return row
 
     # -- file -----------------------------------------------------------------------------
-    def dataset(self) -> object:
+    def dataset(self) -> Dataset:
         """The rows as a :class:`kincal.dataset.Dataset`."""
-        from kincal.dataset import Dataset
-
         if not self.rows:
             raise NotReady("no rows recorded")
         return Dataset(
@@ -578,21 +568,13 @@ class Recorder:
         )
 
     def _write(self) -> None:
-        from kincal.dataset import Dataset, write_csv
-
         ds = self.dataset()
-        assert isinstance(ds, Dataset)
         extra = {c: np.array([float(getattr(r, c)) for r in self.rows]) for c in PROVENANCE_COLUMNS}
         write_csv(self.out_path, ds, self.robot, extra=extra)
 
     def _read_rows(self) -> list[RecordedRow]:
-        from kincal.dataset import DatasetWarning, read_csv
-        from kincal.model import Robot
-
         robot = self.robot
         if robot is None:
-            from kincal.robots import aria
-
             robot = aria() if self.n_joints == 6 else None
         if robot is None:
             raise InputError("resuming needs the robot model", key="robot")

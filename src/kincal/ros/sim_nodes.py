@@ -34,28 +34,30 @@ from typing import Any
 
 import numpy as np
 
+from kincal.fixture import ARIA_TABLE2_SEED
+from kincal.io.ros_topics import JOINTS_TOPIC, default_joint_map, mocap_pose_topic
+from kincal.kinematics import forward_kinematics, inverse_kinematics
+from kincal.robots import aria
+from kincal.ros.acquire import load_fixture
+from kincal.ros.runtime import import_ros, node_args
 from kincal.ros.simulate import Move, move_duration
+from kincal.simulation import SimulationConfig, VirtualRobot, perturb_poses, virtual_robot
+from kincal.spatial import quat_wxyz_from_matrix, transform_from_xyz_rpy
 
 __all__ = ["TRUE_JOINTS_TOPIC", "main", "run_driver", "run_mocap", "virtual_aria"]
 
 #: Noise-free link angles of the virtual robot, from the driver to the mocap node.
 TRUE_JOINTS_TOPIC = "/sim/joint_states_true"
-_NAMES = [f"arm_joint_{i}" for i in range(1, 7)]
+_NAMES = [name for name, j in default_joint_map(6).items() if j is not None]
 
 
-def virtual_aria(seed: int) -> Any:
+def virtual_aria(seed: int) -> VirtualRobot:
     """The virtual ARIA both simulated nodes share: geometric errors drawn from ``seed``."""
-    from kincal.robots import aria
-    from kincal.simulation import SimulationConfig, virtual_robot
-
     return virtual_robot(aria(), SimulationConfig.geometric(), rng=seed)
 
 
 def slot_configurations(seed: int, fixture: str = "aria-table2") -> np.ndarray:
     """Link angles (m, 6) [rad] at which the virtual robot's tool sits in each fixture slot."""
-    from kincal.kinematics import inverse_kinematics
-    from kincal.ros.acquire import load_fixture
-
     vr = virtual_aria(seed)
     design = load_fixture(fixture, vr.true)
     ik = inverse_kinematics(vr.true, design.poses, design.seed, sequential=True, rng=seed)
@@ -63,12 +65,6 @@ def slot_configurations(seed: int, fixture: str = "aria-table2") -> np.ndarray:
         bad = [int(k) + 1 for k in np.flatnonzero(~ik.success)]
         raise RuntimeError(f"the virtual robot cannot reach slot(s) {bad}")
     return np.asarray(ik.q, dtype=np.float64)
-
-
-def _ros() -> Any:
-    from kincal.ros.acquire import _import_ros
-
-    return _import_ros()
 
 
 def run_driver(
@@ -79,12 +75,11 @@ def run_driver(
     joint_speed: float = 0.8,
     min_move_s: float = 0.6,
     joint_noise_rad: float = 1e-5,
-    joints_topic: str = "/out/joint_states",
+    joints_topic: str = JOINTS_TOPIC,
     argv: Sequence[str] | None = None,
 ) -> None:
     """Run the simulated ARIA driver until shutdown (see the module docstring)."""
-    rospy, JointState, _PoseStamped, Trigger, TriggerResponse = _ros()
-    from kincal.fixture import ARIA_TABLE2_SEED
+    rospy, JointState, _PoseStamped, Trigger, TriggerResponse = import_ros()
 
     slots = slot_configurations(seed, fixture)
     rospy.init_node("sim_driver", argv=list(sys.argv if argv is None else argv))
@@ -164,11 +159,7 @@ def run_mocap(
     argv: Sequence[str] | None = None,
 ) -> None:
     """Run the simulated motion-capture node until shutdown (see the module docstring)."""
-    rospy, JointState, PoseStamped, _Trigger, _TriggerResponse = _ros()
-    from kincal.io.rosbag import mocap_pose_topic
-    from kincal.kinematics import forward_kinematics
-    from kincal.simulation import perturb_poses
-    from kincal.spatial import quat_wxyz_from_matrix, transform_from_xyz_rpy
+    rospy, JointState, PoseStamped, _Trigger, _TriggerResponse = import_ros()
 
     vr = virtual_aria(seed)
     T_mb = transform_from_xyz_rpy(np.asarray(base_xyz, dtype=np.float64),
@@ -223,12 +214,7 @@ def run_mocap(
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m kincal.ros.sim_nodes driver|mocap [options]`` (ROS remappings allowed)."""
     raw = list(sys.argv if argv is None else [sys.argv[0], *argv])
-    try:
-        import rospy
-
-        args_in = rospy.myargv(raw)[1:]
-    except ImportError:
-        args_in = [a for a in raw[1:] if ":=" not in a]
+    args_in = node_args(raw)
     p = argparse.ArgumentParser(prog="python -m kincal.ros.sim_nodes")
     sub = p.add_subparsers(dest="node", required=True)
     d = sub.add_parser("driver", help="simulated ARIA driver")
