@@ -5,11 +5,10 @@ Exit codes: 0 ok, 2 bad input, 3 not converged, 4 unidentifiable.
 
 from __future__ import annotations
 
-import importlib
-
 import typer
 
-from kincal import __version__
+from kincal._version import __version__
+from kincal.cli import acquire, calibrate, design, export, importers, study
 
 __all__ = ["app", "main"]
 
@@ -38,38 +37,16 @@ def _root(
     """kincal: identify a robot's real kinematic parameters from measured poses."""
 
 
-# Commands live in their own modules. A module either registers its commands on ``app`` when
-# imported (calibrate), or exposes a sub-application ``app`` (design, import) or plain command
-# functions (study, requirement, export, acquire) that are registered here.
-_SUBAPPS = {"design": "kincal.cli.design", "import": "kincal.cli.importers"}
-_COMMANDS = {
-    "study": ("kincal.cli.study", "study"),
-    "requirement": ("kincal.cli.study", "requirement"),
-    "export": ("kincal.cli.export", "export"),
-    "acquire": ("kincal.cli.acquire", "acquire"),
-}
-
-
-def _optional(module: str) -> object | None:
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:  # a command module not written yet
-        if exc.name != module:
-            raise
-        return None
-
-
-importlib.import_module("kincal.cli.calibrate")
-for _name, _module in _SUBAPPS.items():
-    _mod = _optional(_module)
-    _sub = getattr(_mod, "app", None)
-    if isinstance(_sub, typer.Typer) and _sub is not app:
-        app.add_typer(_sub, name=_name)
-for _name, (_module, _func) in _COMMANDS.items():
-    _mod = _optional(_module)
-    _fn = getattr(_mod, _func, None)
-    if callable(_fn) and not getattr(_fn, "_kincal_registered", False):
-        app.command(name=_name)(_fn)
+# Every command lives in its own module, as a plain function or a sub-application; they are
+# registered here, in one place and one way.
+app.command(name="study")(study.study)
+app.command(name="calibrate")(calibrate.calibrate)
+app.command(name="validate")(calibrate.validate)
+app.add_typer(design.app, name="design")
+app.command(name="export")(export.export)
+app.add_typer(importers.app, name="import")
+app.command(name="acquire")(acquire.acquire)
+app.command(name="requirement")(study.requirement)
 
 
 def main() -> None:

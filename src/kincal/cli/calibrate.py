@@ -15,7 +15,6 @@ from rich.table import Table
 
 from kincal import __version__
 from kincal._files import write_files
-from kincal.cli import app
 from kincal.cli._common import (
     EXIT_NOT_CONVERGED,
     EXIT_UNIDENTIFIABLE,
@@ -83,7 +82,6 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
         console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False)
 
 
-@app.command()
 def calibrate(
     data: Path = typer.Argument(..., help="Dataset CSV (see README, 'Dataset CSV')."),
     robot: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
@@ -182,7 +180,6 @@ def calibrate(
     )
 
 
-@app.command()
 def validate(
     data: Path = typer.Argument(..., help="Dataset CSV the calibration did not see."),
     robot: str = typer.Option(
