@@ -160,3 +160,11 @@ def test_import_kincal_pulls_no_scipy_or_numba() -> None:
     code = "import sys, kincal; print('scipy' in sys.modules, 'numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_readme_library_example_runs() -> None:
+    """The README's "Library" example runs as printed and recovers the changed parameters."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Library", 1)[1].split("\n## ", 1)[0]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    exec(compile(code, "README.md", "exec"), {})
