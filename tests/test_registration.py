@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from kincal.errors import InputError, KincalError
 from kincal.registration import (
     Registration,
-    _register_batch,
+    register_batch,
     register_points,
     transform_from_registration,
 )
@@ -203,7 +203,7 @@ def test_batch_equals_single_and_handles_occlusion() -> None:
     valid[1, 3] = False
     valid[4, :3] = False  # only two markers visible
     P_to[~valid] = np.nan
-    R, t, res = _register_batch(layout, P_to, valid)
+    R, t, res = register_batch(layout, P_to, valid)
     for b in range(nb):
         if b == 4:
             assert np.all(np.isnan(R[b])) and np.all(np.isnan(t[b]))

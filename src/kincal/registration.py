@@ -20,9 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._checks import float_array
 from kincal.errors import InputError
 
-__all__ = ["Registration", "register_points", "transform_from_registration"]
+__all__ = ["Registration", "register_batch", "register_points", "transform_from_registration"]
 
 Array = NDArray[np.float64]
 
@@ -54,19 +55,6 @@ class Registration:
     scale: float
     residuals: Array
     rms: float
-
-
-def _as_points(P: ArrayLike, name: str) -> Array:
-    try:
-        arr = np.asarray(P, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"must be numeric, shape (N, 3); {exc}", key=name) from None
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"expected shape (N, 3), received {arr.shape}", key=name)
-    if not np.all(np.isfinite(arr)):
-        bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
-        raise InputError(f"must be finite; non-finite values in rows {bad[:10].tolist()}", key=name)
-    return arr
 
 
 def _umeyama(
@@ -168,8 +156,8 @@ def register_points(
     >>> np.round(reg.t, 12).tolist(), float(reg.rms) < 1e-12
     ([0.1, 0.2, 0.3], True)
     """
-    A = _as_points(P_from, "P_from")
-    B = _as_points(P_to, "P_to")
+    A = float_array(P_from, "P_from", (None, 3))
+    B = float_array(P_to, "P_to", (None, 3))
     if A.shape != B.shape:
         raise InputError(
             f"P_from and P_to must have the same shape; received {A.shape} and {B.shape}",
@@ -179,12 +167,7 @@ def register_points(
     if weights is None:
         w = np.ones(n)
     else:
-        try:
-            w = np.asarray(weights, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"must be numeric, shape ({n},); {exc}", key="weights") from None
-        if w.shape != (n,):
-            raise InputError(f"expected shape ({n},), received {w.shape}", key="weights")
+        w = float_array(weights, "weights", (n,), finite="any")
         if not np.all(np.isfinite(w)) or np.any(w < 0):
             raise InputError("must be finite and non-negative", key="weights")
     n_used = int(np.count_nonzero(w > 0))
@@ -229,40 +212,66 @@ def transform_from_registration(registration: Registration) -> Array:
     return T
 
 
-def _register_batch(
-    P_from: Array, P_to: Array, valid: NDArray[np.bool_]
+def register_batch(
+    P_from: ArrayLike, P_to: ArrayLike, valid: ArrayLike
 ) -> tuple[Array, Array, Array]:
-    """Rigid registration of many point sets with per-point validity (occlusions).
+    """Rigid registrations of one point set onto many, each with its own visible points.
+
+    For every batch ``b`` the rigid transform (``scale = 1``) best mapping the points
+    ``P_from[valid[b]]`` onto ``P_to[b, valid[b]]``, as :func:`register_points` would give it
+    (unit weights), computed for all batches at once: the poses of a rigid body over the frames
+    of a take, from its marker layout and the markers visible in each frame.
 
     Parameters
     ----------
-    P_from : ndarray, shape (N, 3)
-        Common source points [m] (a marker layout).
-    P_to : ndarray, shape (B, N, 3)
-        Target points per batch [m]; invalid entries may be NaN.
-    valid : ndarray of bool, shape (B, N)
+    P_from : array_like, shape (N, 3)
+        Common source points [m] (a marker layout); finite.
+    P_to : array_like, shape (B, N, 3)
+        Target points per batch [m]; entries not ``valid`` may hold anything, NaN included
+        (occlusions). Valid entries must be finite.
+    valid : array_like of bool, shape (B, N)
         Which points take part in each batch.
 
     Returns
     -------
     R : ndarray, shape (B, 3, 3)
+        Proper rotations; NaN for batches with fewer than 3 valid points, or whose valid
+        points are coincident or collinear in either set (relative extent
+        :data:`COLLINEAR_RTOL`).
     t : ndarray, shape (B, 3)
-        NaN for batches with fewer than 3 valid or collinear points.
+        Translations [m]; NaN where ``R`` is.
     residuals : ndarray, shape (B, N)
-        Distances [m]; NaN for invalid points and failed batches.
+        Distance of each transformed ``P_from`` point to its ``P_to`` point [m]; NaN for
+        invalid points and failed batches.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, a non-finite ``P_from``, non-boolean ``valid``, or a valid point that is
+        not finite.
     """
-    nb = P_to.shape[0]
-    w = valid.astype(np.float64)
-    ok = valid.sum(axis=1) >= 3
+    A0 = float_array(P_from, "P_from", (None, 3))
+    n = A0.shape[0]
+    P = float_array(P_to, "P_to", (None, n, 3), finite="any", letters="BN")
+    mask = np.asarray(valid)
+    if mask.dtype != np.bool_:
+        raise InputError(f"must be boolean, received dtype {mask.dtype}", key="valid")
+    if mask.shape != P.shape[:2]:
+        raise InputError(f"expected shape {P.shape[:2]}, received {mask.shape}", key="valid")
+    if not np.all(np.isfinite(P[mask])):
+        raise InputError("valid points must be finite", key="P_to")
+    nb = P.shape[0]
+    w = mask.astype(np.float64)
+    ok = mask.sum(axis=1) >= 3
     w[~ok] = 1.0  # placeholder weights for failed batches, overwritten with NaN below
-    A = np.broadcast_to(P_from, P_to.shape)
-    B = np.where(valid[:, :, None], P_to, 0.0)
+    A = np.broadcast_to(A0, P.shape)
+    B = np.where(mask[:, :, None], P, 0.0)
     B = np.where(ok[:, None, None], B, A)
     R, t, _, ext_from, ext_to = _umeyama(A, B, w, with_scale=False)
     ok &= ~_degenerate(ext_from) & ~_degenerate(ext_to)
     R[~ok] = np.nan
     t[~ok] = np.nan
-    pred = np.einsum("bij,nj->bni", R, P_from) + t[:, None, :]
-    residuals = np.linalg.norm(P_to - pred, axis=2)
-    residuals[~valid] = np.nan
+    pred = np.einsum("bij,nj->bni", R, A0) + t[:, None, :]
+    residuals = np.linalg.norm(P - pred, axis=2)
+    residuals[~mask] = np.nan
     return R.reshape(nb, 3, 3), t, residuals
