@@ -215,3 +215,26 @@ def test_batch_equals_single_and_handles_occlusion() -> None:
         np.testing.assert_allclose(t[b], single.t, atol=1e-12)
         np.testing.assert_allclose(res[b, v], single.residuals, atol=1e-12)
         assert np.all(np.isnan(res[b, ~v]))
+
+
+def test_batch_rejects_bad_arguments() -> None:
+    """register_batch checks its arguments: shapes, a boolean mask, finite valid points."""
+    layout = np.eye(4, 3)
+    P_to = np.tile(layout, (2, 1, 1))
+    valid = np.ones((2, 4), dtype=bool)
+    with pytest.raises(InputError, match="P_from"):
+        register_batch(layout[:, :2], P_to, valid)
+    with pytest.raises(InputError, match=r"P_to.*\(B, 4, 3\)"):
+        register_batch(layout, P_to[:, :3], valid)
+    with pytest.raises(InputError, match=r"valid.*boolean"):
+        register_batch(layout, P_to, valid.astype(int))
+    with pytest.raises(InputError, match=r"valid.*shape"):
+        register_batch(layout, P_to, valid[:, :3])
+    P_to[0, 1] = np.nan
+    with pytest.raises(InputError, match=r"P_to.*finite"):
+        register_batch(layout, P_to, valid)
+    valid[0, 1] = False  # an occluded point may hold NaN
+    R, t, res = register_batch(layout, P_to, valid)
+    np.testing.assert_allclose(R, np.tile(np.eye(3), (2, 1, 1)), atol=1e-12)
+    np.testing.assert_allclose(t, 0.0, atol=1e-12)
+    assert np.isnan(res[0, 1]) and np.all(np.isfinite(res[1]))

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from kincal.errors import InputError
 from kincal.io.motive import (
     R_ZUP_YUP,
     MotiveRigidBody,
     MotiveTake,
+    import_motive,
     pose_from_markers,
     probe_pose_in_base,
     read_motive_csv,
@@ -351,6 +354,32 @@ def test_parent_row_and_marker_types(tmp_path: Path) -> None:
     assert np.all(np.isnan(body.mean_marker_error))
 
 
+def test_transforms_match_scipy_and_keep_occlusions_nan() -> None:
+    """Rigid-body transforms equal scipy's matrices for random, unnormalised, negative-w and
+    (near) 180-degree quaternions; NaN and zero quaternions (occlusions) give NaN frames."""
+    rng = np.random.default_rng(18)
+    q = rng.normal(size=(12, 4))
+    q[1] *= 7.3  # not normalised
+    q[2] = -np.abs(q[2])  # w < 0: the same rotation as -q
+    q[3, 0] = 0.0  # exactly 180 degrees
+    q[4, 0] = 1e-9  # almost 180 degrees
+    q[5] = [0.0, 0.0, 0.0, 1.0]  # 180 degrees about z
+    q[6] = np.nan  # occluded
+    q[7, 2] = np.nan  # one empty cell
+    q[8] = 0.0  # no rotation at all
+    body = MotiveRigidBody(name="b", positions=rng.normal(size=(12, 3)), quat_wxyz=q)
+    T = body.transforms()
+    gone = np.zeros(12, dtype=bool)
+    gone[6:9] = True
+    assert np.all(np.isnan(T[gone, :3, :3]))
+    np.testing.assert_array_equal(T[gone, 3], np.tile([0.0, 0.0, 0.0, 1.0], (3, 1)))
+    want = Rotation.from_quat(q[~gone][:, [1, 2, 3, 0]]).as_matrix()
+    np.testing.assert_allclose(T[~gone, :3, :3], want, atol=1e-14)
+    minus = MotiveRigidBody(name="b", positions=np.zeros((1, 3)), quat_wxyz=-q[2:3])
+    np.testing.assert_allclose(minus.transforms()[0, :3, :3], T[2, :3, :3], atol=1e-15)
+    np.testing.assert_allclose(T[5, :3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-15)
+
+
 def test_rigid_body_unknown_name_lists_available() -> None:
     """Asking for a missing rigid body names the ones that exist."""
     take = _random_take(np.random.default_rng(15))
@@ -465,6 +494,9 @@ def test_write_is_atomic_and_validates(tmp_path: Path) -> None:
     write_motive_csv(path, take)
     assert path.read_text().startswith("Format Version,1.23,")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["take.csv"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # as an ordinary open() gives
     with pytest.raises(InputError, match="length_units"):
         write_motive_csv(tmp_path / "other.csv", take, length_units="Inches")
     assert not (tmp_path / "other.csv").exists()
@@ -613,8 +645,6 @@ def _simulated_session(
     rng: np.random.Generator, tmp_path: Path, n_holds: int = 5, base_drift_m: float = 0.0
 ) -> dict[str, object]:
     """A step-and-hold run: static base body, probe following T_base_ee, written Y-up."""
-    from scipy.spatial.transform import Slerp
-
     rate = 100.0
     T_base_hold = _random_T(rng, n_holds)
     T_base_hold[:, :3, 3] *= 0.5
@@ -706,8 +736,6 @@ def test_import_motive_with_ordered_joints(tmp_path: Path) -> None:
     """One joints row per commanded pose (degrees): every hold becomes a dataset row with
     the commanded q and the mean probe pose in the base, within the mocap noise; the
     dataset CSV is written."""
-    from kincal.io.motive import import_motive
-
     rng = np.random.default_rng(41)
     sim = _simulated_session(rng, tmp_path)
     q_hold = np.asarray(sim["q_hold"])
@@ -748,8 +776,6 @@ def test_import_motive_with_ordered_joints(tmp_path: Path) -> None:
 def test_import_motive_with_timed_joints_and_offset(tmp_path: Path) -> None:
     """A continuous joint recording on another clock (t_s, radians) is matched by time
     overlap after time_offset_s; q is the mean over the joint plateau."""
-    from kincal.io.motive import import_motive
-
     rng = np.random.default_rng(42)
     sim = _simulated_session(rng, tmp_path)
     t = np.asarray(sim["t"])
@@ -785,8 +811,6 @@ def test_import_motive_with_timed_joints_and_offset(tmp_path: Path) -> None:
 def test_import_motive_reports_mismatch_moving_base_and_names(tmp_path: Path) -> None:
     """Too few joint rows, a base that moves, or unknown body names are InputErrors that
     say what was found."""
-    from kincal.io.motive import import_motive
-
     rng = np.random.default_rng(43)
     sim = _simulated_session(rng, tmp_path, base_drift_m=5e-3)
     q_hold = np.asarray(sim["q_hold"])
