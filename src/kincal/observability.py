@@ -42,15 +42,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from kincal.jacobian import identification_jacobian, parameter_columns
 from kincal.model import Robot
+from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH
 
 __all__ = [
     "INDICES",
     "IndexName",
+    "check_index",
     "column_scales",
     "index_from_singular_values",
     "observability",
     "observability_index",
     "pose_indices",
+    "resolve_scaling",
     "stack_jacobian",
 ]
 
@@ -61,11 +64,12 @@ Scaling = Literal["range"] | ArrayLike | None
 #: the index names, in order
 INDICES: tuple[str, ...] = ("O1", "O2", "O3", "O4", "O5")
 #: default expected error ranges of column scaling (paper sec. 2.4): 5 mm, 5 deg
-DEFAULT_LENGTH_RANGE = 5e-3
-DEFAULT_ANGLE_RANGE = float(np.deg2rad(5.0))
+DEFAULT_LENGTH_RANGE = MANUFACTURING_LENGTH
+DEFAULT_ANGLE_RANGE = MANUFACTURING_ANGLE
 
 
-def _check_index(index: str) -> str:
+def check_index(index: str) -> str:
+    """``index`` if it is one of :data:`INDICES`, else ValueError."""
     if index not in INDICES:
         raise ValueError(f"index: expected one of {', '.join(INDICES)}, got {index!r}")
     return index
@@ -87,7 +91,7 @@ def index_from_singular_values(s: ArrayLike, m: int | ArrayLike, index: str = "O
     value : ndarray, shape (...)
         The index; 0 where the smallest singular value is 0.
     """
-    _check_index(index)
+    check_index(index)
     sv = np.sort(np.asarray(s, dtype=np.float64), axis=-1)[..., ::-1]
     if sv.ndim == 0 or sv.shape[-1] < 1:
         raise ValueError(f"s: expected shape (..., P) with P >= 1, got {np.shape(s)}")
@@ -135,7 +139,13 @@ def column_scales(
     return np.where(robot.is_length[cols], float(length_range), float(angle_range))
 
 
-def _scales(robot: Robot, parameters: str | Sequence[str], scaling: Scaling, P: int) -> Array:
+def resolve_scaling(
+    robot: Robot, parameters: str | Sequence[str], scaling: Scaling, P: int
+) -> Array:
+    """The column factors (P,) a ``scaling`` argument stands for.
+
+    None: ones; ``"range"``: :func:`column_scales`; an array: checked, as given.
+    """
     if scaling is None:
         return np.ones(P)
     if isinstance(scaling, str):
@@ -169,7 +179,7 @@ def observability_index(
     scales : array_like, shape (P,), optional
         Column factors (see :func:`column_scales`).
     """
-    _check_index(index)
+    check_index(index)
     arr = np.asarray(J, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[0] < 1:
         raise ValueError(f"J: expected shape (m, 6, P) with m >= 1, got {arr.shape}")
@@ -213,7 +223,9 @@ def observability(
     value : float
     """
     J = identification_jacobian(robot, q, parameters)
-    return observability_index(J, index, scales=_scales(robot, parameters, scaling, J.shape[2]))
+    return observability_index(
+        J, index, scales=resolve_scaling(robot, parameters, scaling, J.shape[2])
+    )
 
 
 def pose_indices(
@@ -231,10 +243,10 @@ def pose_indices(
     is every index (a single pose cannot observe more than 6 parameter combinations). With
     ``nonzero=True`` only the first ``min(6, P)`` singular values are used (``m = 1``).
     """
-    _check_index(index)
+    check_index(index)
     J = identification_jacobian(robot, q, parameters)
     P = J.shape[2]
-    J = J * _scales(robot, parameters, scaling, P)[None, None, :]
+    J = J * resolve_scaling(robot, parameters, scaling, P)[None, None, :]
     s = np.linalg.svd(J, compute_uv=False)  # (N, min(6, P))
     if not nonzero and s.shape[1] < P:
         s = np.concatenate([s, np.zeros((s.shape[0], P - s.shape[1]))], axis=1)

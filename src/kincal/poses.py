@@ -31,7 +31,7 @@ from scipy.optimize import minimize
 
 from kincal.jacobian import identification_jacobian
 from kincal.model import Robot
-from kincal.observability import _check_index, _scales, index_from_singular_values
+from kincal.observability import check_index, index_from_singular_values, resolve_scaling
 
 __all__ = [
     "PoseSelection",
@@ -232,13 +232,13 @@ def optimize_poses(
     PoseSelection
     """
     t0 = time.perf_counter()
-    _check_index(index)
+    check_index(index)
     m = _check_m(robot, m, parameters)
     if starts < 1 and q0 is None:
         raise ValueError(f"starts: expected >= 1 (or give q0), got {starts}")
     gen = _rng(rng)
     P = identification_jacobian(robot, np.zeros((1, robot.n_joints)), parameters).shape[2]
-    sc = _scales(robot, parameters, scaling, P)
+    sc = resolve_scaling(robot, parameters, scaling, P)
     lo, hi = robot.limits[:, 0], robot.limits[:, 1]
     bounds = list(zip(np.tile(lo, m), np.tile(hi, m), strict=True))
     inits = [] if q0 is None else [np.clip(robot.check_joints(q0, "q0"), lo, hi)]
@@ -345,7 +345,7 @@ def exchange_poses(
         ``candidates`` holds the pool indices of the selection.
     """
     t0 = time.perf_counter()
-    _check_index(index)
+    check_index(index)
     m = _check_m(robot, m, parameters)
     gen = _rng(rng)
     pool = (
@@ -367,7 +367,7 @@ def exchange_poses(
         raise ValueError(f"starts: expected >= 1, got {starts}")
     J = identification_jacobian(robot, pool, parameters)
     P = J.shape[2]
-    J *= _scales(robot, parameters, scaling, P)[None, None, :]
+    J *= resolve_scaling(robot, parameters, scaling, P)[None, None, :]
     G = np.einsum("kri,krj->kij", J, J)
     best_sel: NDArray[np.int64] | None = None
     best_val = -np.inf
@@ -417,7 +417,7 @@ def exchange_poses(
     q_labels = lab[best_sel] if group_fn is None else np.asarray(group_fn(q))
     refine = refine_sweeps > 0 and (groups is None or group_fn is not None)
     if refine:
-        sc = _scales(robot, parameters, scaling, P)
+        sc = resolve_scaling(robot, parameters, scaling, P)
         Gsel = G[best_sel].copy()
         A = Gsel.sum(axis=0)
         cur = best_val
@@ -445,7 +445,7 @@ def exchange_poses(
                     if group_fn is not None:
                         q_labels[i] = tl[b]
                     history.append(cur)
-    value = _index_of(robot, q, index, parameters, _scales(robot, parameters, scaling, P))
+    value = _index_of(robot, q, index, parameters, resolve_scaling(robot, parameters, scaling, P))
     return PoseSelection(
         q=q, value=value, index=index, method="exchange",
         history=np.maximum.accumulate(np.array(history)), evaluations=evaluations,

@@ -34,7 +34,13 @@ from numpy.typing import ArrayLike, NDArray
 from kincal.dataset import Dataset
 from kincal.kinematics import forward_kinematics, inverse_kinematics, link_frames
 from kincal.model import Robot
-from kincal.spatial import exp_so3, invert_transform, transform_from_rotation_translation
+from kincal.spatial import (
+    exp_so3,
+    invert_transform,
+    pose_error,
+    transform_from_rotation_translation,
+)
+from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH
 
 __all__ = [
     "Compliance",
@@ -79,8 +85,8 @@ class ManufacturingErrors:
         Half-width for every identified angle parameter [rad] (default 5 deg).
     """
 
-    length: float = 5e-3
-    angle: float = float(np.deg2rad(5.0))
+    length: float = MANUFACTURING_LENGTH
+    angle: float = MANUFACTURING_ANGLE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "length", _nonneg(self.length, "length", "m"))
@@ -506,8 +512,6 @@ class VirtualRobot:
 
     def deflection_displacement(self, q: ArrayLike) -> Array:
         """Tool displacement (N, 6) caused by compliance, ``(dp [m], dphi [rad])``."""
-        from kincal.spatial import pose_error
-
         qa = self.true.check_joints(q)
         return pose_error(self.true_pose(qa), forward_kinematics(self.true, qa))
 
