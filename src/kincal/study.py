@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kincal._parallel import parallel_map
 from kincal.dataset import Dataset
 from kincal.errors import KincalError
 from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
@@ -851,43 +852,9 @@ def _experiment(
 # the study
 
 
-#: environment of the worker processes: one BLAS thread each. The study's matrices are small
-#: (60 x 24), and multithreaded BLAS on them is several times slower on a loaded machine.
-_WORKER_ENV = {
-    "OPENBLAS_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "NUMBA_NUM_THREADS": "1",
-}
-
-
-def _run_tasks(
-    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]],
-    jobs: int,
-    on_done: Callable[[int], None] | None = None,
-) -> list[Any]:
-    """Run ``fn(*args)`` for each task, in this process (jobs = 1) or in ``jobs`` workers.
-
-    Results come back in task order whatever order they finish in, so the study does not
-    depend on scheduling.
-    """
-    if jobs <= 1:
-        out = []
-        for fn, args in tasks:
-            out.append(fn(*args))
-            if on_done is not None:
-                on_done(len(out))
-        return out
-    from concurrent.futures import as_completed
-
-    from joblib.externals.loky import get_reusable_executor
-
-    ex = get_reusable_executor(max_workers=jobs, env=_WORKER_ENV, timeout=30)
-    futures = [ex.submit(fn, *args) for fn, args in tasks]
-    for k, _ in enumerate(as_completed(futures), 1):
-        if on_done is not None:
-            on_done(k)
-    return [f.result() for f in futures]
+def _call(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``: lets one parallel map run the study's different tasks."""
+    return fn(*args)
 
 
 def _prepare(
@@ -964,26 +931,32 @@ def run_study(
             progress(stage, done, n_steps)
 
     report("designing poses (eq. 18, workspace clustering)", 0)
-    [(designs, q_val)] = _run_tasks([(_prepare, (nominal, cfg, s_design, s_val))], cfg.jobs)
+    [(designs, q_val)] = parallel_map(
+        _call, [(_prepare, nominal, cfg, s_design, s_val)], jobs=cfg.jobs, chunk=1
+    )
     report("designs and validation poses ready", 1)
     true = perturb_parameters(nominal, cfg.simulation.manufacturing, np.random.default_rng(s_robot))
-    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]] = [
-        (_scenario, (nominal, true, cfg, scen, designs, q_val, s))
+    # one parallel map over different tasks: _call(fn, *args), one task per worker call
+    tasks: list[tuple[Any, ...]] = [
+        (_scenario, nominal, true, cfg, scen, designs, q_val, s)
         for scen, s in zip(cfg.scenarios, s_acq.spawn(len(cfg.scenarios)), strict=True)
     ]
     if cfg.experiment.enabled:
-        tasks.append((_experiment, (nominal, true, cfg, designs, q_val["region"], s_exp)))
+        tasks.append((_experiment, nominal, true, cfg, designs, q_val["region"], s_exp))
     q_mc = {
         "region": q_val["region"][: cfg.mc_region],
         "workspace": q_val["workspace"][: cfg.mc_workspace],
     }
     sim_mc = cfg.scenario_simulation(cfg.scenarios[-1])
     tasks += [
-        (_mc_robot, (nominal, sim_mc, designs, q_mc, cfg.methods, s))
-        for s in s_mc.spawn(cfg.robots)
+        (_mc_robot, nominal, sim_mc, designs, q_mc, cfg.methods, s) for s in s_mc.spawn(cfg.robots)
     ]
-    results = _run_tasks(
-        tasks, cfg.jobs, lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k)
+    results = parallel_map(
+        _call,
+        tasks,
+        jobs=cfg.jobs,
+        chunk=1,
+        on_done=lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k),
     )
     n_scen = len(cfg.scenarios)
     scenarios = {so.scenario: so for so in results[:n_scen]}

@@ -1,0 +1,117 @@
+"""Writing the study report folder: data sets, the true model, figures, ``study.json``, HTML.
+
+Every file is written atomically (:mod:`kincal._files`); figures are rendered in ``jobs``
+worker processes through :func:`kincal._parallel.parallel_map`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kincal._files import write_bytes, write_text
+from kincal._parallel import parallel_map
+from kincal.dataset import Dataset, write_csv
+from kincal.io.model_file import dumps_robot
+from kincal.report.data import figure_names
+from kincal.report.document import json_text, study_document
+from kincal.report.figures import render_figures
+from kincal.report.html import render_html
+from kincal.report.labels import dataset_file, validation_file
+from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
+
+__all__ = ["write_report"]
+
+Array = NDArray[np.float64]
+
+
+def _validation_dataset(q: Array, T: Array, prefix: str) -> Dataset:
+    ids = tuple(f"{prefix}{k + 1}" for k in range(q.shape[0]))
+    return Dataset(q=q, T=T, ids=ids)
+
+
+def write_report(
+    result: StudyResult,
+    out_dir: str | os.PathLike[str],
+    *,
+    progress: Callable[[str, int, int], None] | None = None,
+    dpi: int = 80,
+    jobs: int = 1,
+) -> dict[str, Path]:
+    """Write the report directory (see :mod:`kincal.report`); returns the main paths.
+
+    Parameters
+    ----------
+    result : StudyResult
+    out_dir : path
+        Created if missing; existing files of the same names are replaced atomically.
+    progress : callable, optional
+        ``progress(stage, done, total)`` per file group.
+    dpi : int
+        Resolution of the PNG figures.
+    jobs : int
+        Worker processes rendering the figures (1: in this process).
+
+    Returns
+    -------
+    dict
+        ``report``, ``json``, ``figures``, ``datasets`` and ``models`` paths.
+    """
+    out = Path(out_dir)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "datasets").mkdir(exist_ok=True)
+    (out / "models").mkdir(exist_ok=True)
+    names = figure_names(result)
+    n_chunks = max(1, min(int(jobs), len(names)))
+    total = n_chunks + 3
+    done = 0
+
+    def tick(stage: str) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(stage, done, total)
+
+    nominal = result.nominal
+    for scen, so in result.scenarios.items():
+        for acq in ACQUISITIONS:
+            write_csv(out / dataset_file(scen, acq), so.acquisitions[acq].dataset, nominal)
+        for vs in VALIDATION_SETS:
+            q = so.q_validation[vs]
+            ds = _validation_dataset(q, so.robot.true_pose(q), f"{vs}")
+            write_csv(out / validation_file(scen, vs), ds, nominal)
+    if result.experiment is not None:
+        write_csv(out / "datasets/experiment_calibration.csv", result.experiment.dataset, nominal)
+        write_csv(out / "datasets/experiment_validation.csv", result.experiment.validation, nominal)
+    write_text(out / "models" / "true.yaml", dumps_robot(result.true))
+    tick("datasets written")
+    doc = study_document(result)
+    tick("study.json assembled")
+    chunks = [names[k::n_chunks] for k in range(n_chunks)]
+    rendered = parallel_map(
+        render_figures,
+        [(result, chunk, dpi) for chunk in chunks],
+        jobs=n_chunks,
+        chunk=1,
+        on_done=lambda k: tick(f"figures: {k}/{n_chunks} batches rendered"),
+    )
+    images: dict[str, bytes] = {}
+    for chunk, pngs in zip(chunks, rendered, strict=True):
+        images.update(zip(chunk, pngs, strict=True))
+    images = {name: images[name] for name in names}
+    for name, png in images.items():
+        write_bytes(out / "figures" / f"{name}.png", png)
+    write_text(out / "study.json", json_text(doc))
+    write_text(out / "report.html", render_html(doc, images))
+    tick("report.html written")
+    return {
+        "report": out / "report.html",
+        "json": out / "study.json",
+        "figures": out / "figures",
+        "datasets": out / "datasets",
+        "models": out / "models",
+    }
