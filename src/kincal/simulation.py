@@ -258,7 +258,8 @@ def gravity_torques(robot: Robot, compliance: Compliance, q_link: ArrayLike) -> 
     moment = np.cross(Mc - M[None, :, None] * o, g)
     tau_rev = np.einsum("nki,nki->nk", z, moment)
     force_pri = z @ g * M[None, :]
-    return np.where(robot.revolute[None, :], tau_rev, force_pri)
+    out: Array = np.where(robot.revolute[None, :], tau_rev, force_pri)
+    return out
 
 
 # ----------------------------------------------------------------------------------------
@@ -481,7 +482,8 @@ class VirtualRobot:
         if self.compliance is None:
             return np.zeros_like(q_link)
         k = np.asarray(self.compliance.stiffness)
-        return gravity_torques(self.true, self.compliance, q_link) / k[None, :]
+        out: Array = gravity_torques(self.true, self.compliance, q_link) / k[None, :]
+        return out
 
     def link_angles(self, q: ArrayLike, *, tol: float = 1e-15, max_iter: int = 50) -> Array:
         """Link-side joint angles (N, n): the fixed point ``q_link = q + tau(q_link) / k``.

@@ -60,6 +60,8 @@ from kincal.spatial import (
     transform_from_rotation_translation,
     transform_from_xyz_rpy,
 )
+from kincal.units import DEG, REQUIREMENT_POSITION
+from kincal.validation import allowed_orientation_error
 
 __all__ = [
     "ACQUISITIONS",
@@ -99,7 +101,6 @@ COLUMNS: tuple[str, ...] = ("nom", "ols", "opt1", "opt2")
 #: where the models are validated
 VALIDATION_SETS: tuple[str, ...] = ("region", "workspace")
 
-_DEG = np.pi / 180.0
 #: commanded configurations stay this far inside the joint limits [rad]
 LIMIT_MARGIN = 1e-3
 
@@ -130,8 +131,8 @@ class WorkingRegion:
 
     center: tuple[float, float, float] = (0.316, 0.354, 0.235)
     half_extent: tuple[float, float, float] = (0.25, 0.25, 0.05)
-    rpy_center: tuple[float, float, float] = (-155.0 * _DEG, 0.0, 0.0)
-    rpy_half_range: tuple[float, float, float] = (10.0 * _DEG, 10.0 * _DEG, 10.0 * _DEG)
+    rpy_center: tuple[float, float, float] = (-155.0 * DEG, 0.0, 0.0)
+    rpy_half_range: tuple[float, float, float] = (10.0 * DEG, 10.0 * DEG, 10.0 * DEG)
 
     def __post_init__(self) -> None:
         for name in ("center", "half_extent", "rpy_center", "rpy_half_range"):
@@ -161,7 +162,8 @@ class WorkingRegion:
         """True (N,) where a pose's position is inside the box."""
         p = np.asarray(T)[..., :3, 3]
         d = np.abs(p - np.asarray(self.center))
-        return np.all(d <= np.asarray(self.half_extent) + margin, axis=-1)
+        inside: NDArray[np.bool_] = np.all(d <= np.asarray(self.half_extent) + margin, axis=-1)
+        return inside
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (SI)."""
@@ -189,7 +191,11 @@ class Requirement:
 
     tumor_radius: float = 5e-3
     needle_length: float = 0.2
-    position_error_xyz: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
+    position_error_xyz: tuple[float, float, float] = (
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+    )
 
     @property
     def position_limit(self) -> float:
@@ -199,8 +205,6 @@ class Requirement:
     @property
     def orientation_limit(self) -> float:
         """Orientation limit from eq. 3 [rad]."""
-        from kincal.validation import allowed_orientation_error
-
         return float(
             allowed_orientation_error(
                 self.tumor_radius, self.needle_length, np.asarray(self.position_error_xyz)

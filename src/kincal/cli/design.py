@@ -17,6 +17,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from kincal._files import write_text
 from kincal.cli._common import console, err_console, fail, load_robot_or_fail
 from kincal.errors import InputError
 from kincal.fixture import (
@@ -28,6 +29,7 @@ from kincal.fixture import (
     read_design_csv,
     write_design_csv,
 )
+from kincal.fixture.figure import design_figure, evaluation_figure
 from kincal.model import Robot
 from kincal.observability import observability
 from kincal.spatial import xyz_rpy_from_transform
@@ -41,8 +43,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-_DEG = 180.0 / math.pi
 
 
 def _progress() -> Progress:
@@ -69,7 +69,7 @@ def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
         t.add_row(
             str(k + 1),
             *(f"{v * 1e3:.1f}" for v in xyz[k]),
-            *(f"{a * _DEG + 0.0:.2f}" for a in rpy[k]),
+            *(f"{math.degrees(a) + 0.0:.2f}" for a in rpy[k]),
         )
     console.print(t)
     o2 = observability(robot, q, "O2")
@@ -94,8 +94,6 @@ def _finish(design: FixtureDesign, robot: Robot, out: Path, figure: Path | None,
     write_design_csv(out, design)
     console.print(f"wrote {out}")
     if figure is not None:
-        from kincal.fixture.figure import design_figure
-
         design_figure(design, figure)
         console.print(f"wrote {figure}")
 
@@ -209,7 +207,7 @@ def _comparison_table(ev: Any) -> Table:
             t.add_row(
                 meth.upper(), s,
                 " / ".join(f"{st[f'position_{k}'] * 1e3:.3g}" for k in ("median", "p95", "max")),
-                " / ".join(f"{st[f'rotation_{k}'] * _DEG:.3g}" for k in ("median", "p95", "max")),
+                " / ".join(f"{math.degrees(st[f'rotation_{k}']):.3g}" for k in ("median", "p95", "max")),
                 f"{100 * st['fraction_poses_meeting']:.1f}%",
                 f"{100 * st['fraction_robots_meeting']:.1f}%",
             )  # fmt: skip
@@ -294,13 +292,10 @@ def evaluate(
         w = ev.summary[meth]["workspace"]
         console.print(f"{meth.upper()}: whole workspace median position error "
                       f"{w['position_median'] / r['position_median']:.1f}x the working region's")  # fmt: skip
-    from kincal.fixture.figure import design_figure, evaluation_figure
-    from kincal.io.model_file import write_text_atomic
-
     out_dir.mkdir(parents=True, exist_ok=True)
     record = ev.to_dict()
     record["design_file"] = str(design_csv)
-    write_text_atomic(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
+    write_text(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
     evaluation_figure(ev, out_dir / "errors.png")
     design_figure(design, out_dir / "design.png")
     console.print(f"wrote {out_dir / 'evaluation.json'}, {out_dir / 'errors.png'}, "

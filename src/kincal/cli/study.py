@@ -6,6 +6,7 @@ Plain command functions; :mod:`kincal.cli` registers them on the application.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -18,10 +19,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from kincal.cli._common import console, fail
+from kincal.errors import InputError
+from kincal.report import write_report
+from kincal.study import ExperimentConfig, StudyConfig, run_study
+from kincal.validation import allowed_orientation_error
 
 __all__ = ["requirement", "study"]
-
-_DEG = 180.0 / math.pi
 
 
 def study(
@@ -50,11 +53,6 @@ def study(
     dpi: int = typer.Option(80, "--dpi", help="Resolution of the PNG figures."),
 ) -> None:
     """Simulate the paper's calibration study on a virtual ARIA and write an HTML report."""
-    import dataclasses
-
-    from kincal.report import write_report
-    from kincal.study import ExperimentConfig, StudyConfig, run_study
-
     mlist = tuple(m.strip().lower() for m in methods.split(",") if m.strip())
     try:
         cfg = StudyConfig(
@@ -180,9 +178,6 @@ def requirement(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """The orientation error a biopsy tolerates (paper eq. 3, sec. 2.4)."""
-    from kincal.errors import InputError
-    from kincal.validation import allowed_orientation_error
-
     try:
         phi = float(
             allowed_orientation_error(
@@ -207,7 +202,7 @@ def requirement(
                     "needle_length_mm": needle_length_mm,
                     "position_error_mm": list(position_error_mm),
                     "position_error_norm_mm": d,
-                    "allowed_orientation_error_deg": phi * _DEG,
+                    "allowed_orientation_error_deg": math.degrees(phi),
                     "allowed_orientation_error_rad": phi,
                 }
             )
@@ -218,5 +213,5 @@ def requirement(
         f"d = |({', '.join(f'{x:g}' for x in position_error_mm)})| = {d:.4g} mm"
     )
     console.print(
-        f"allowed orientation error about Y and Z: [bold]{phi * _DEG:.4g} deg[/] ({phi:.4g} rad)"
+        f"allowed orientation error about Y and Z: [bold]{math.degrees(phi):.4g} deg[/] ({phi:.4g} rad)"
     )

@@ -443,7 +443,8 @@ def study_document(result: StudyResult) -> dict[str, Any]:
         "config_si": plain(cfg.to_dict()),
         "figures": figures,
     }
-    return plain(doc)  # type: ignore[no-any-return]
+    out: dict[str, Any] = plain(doc)
+    return out
 
 
 def json_text(doc: Mapping[str, Any]) -> str:
