@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kincal._parallel import parallel_map
 from kincal.dataset import Dataset
 from kincal.errors import KincalError
 from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
@@ -59,6 +60,8 @@ from kincal.spatial import (
     transform_from_rotation_translation,
     transform_from_xyz_rpy,
 )
+from kincal.units import DEG, REQUIREMENT_POSITION
+from kincal.validation import allowed_orientation_error
 
 __all__ = [
     "ACQUISITIONS",
@@ -98,7 +101,6 @@ COLUMNS: tuple[str, ...] = ("nom", "ols", "opt1", "opt2")
 #: where the models are validated
 VALIDATION_SETS: tuple[str, ...] = ("region", "workspace")
 
-_DEG = np.pi / 180.0
 #: commanded configurations stay this far inside the joint limits [rad]
 LIMIT_MARGIN = 1e-3
 
@@ -129,8 +131,8 @@ class WorkingRegion:
 
     center: tuple[float, float, float] = (0.316, 0.354, 0.235)
     half_extent: tuple[float, float, float] = (0.25, 0.25, 0.05)
-    rpy_center: tuple[float, float, float] = (-155.0 * _DEG, 0.0, 0.0)
-    rpy_half_range: tuple[float, float, float] = (10.0 * _DEG, 10.0 * _DEG, 10.0 * _DEG)
+    rpy_center: tuple[float, float, float] = (-155.0 * DEG, 0.0, 0.0)
+    rpy_half_range: tuple[float, float, float] = (10.0 * DEG, 10.0 * DEG, 10.0 * DEG)
 
     def __post_init__(self) -> None:
         for name in ("center", "half_extent", "rpy_center", "rpy_half_range"):
@@ -160,7 +162,8 @@ class WorkingRegion:
         """True (N,) where a pose's position is inside the box."""
         p = np.asarray(T)[..., :3, 3]
         d = np.abs(p - np.asarray(self.center))
-        return np.all(d <= np.asarray(self.half_extent) + margin, axis=-1)
+        inside: NDArray[np.bool_] = np.all(d <= np.asarray(self.half_extent) + margin, axis=-1)
+        return inside
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (SI)."""
@@ -188,7 +191,11 @@ class Requirement:
 
     tumor_radius: float = 5e-3
     needle_length: float = 0.2
-    position_error_xyz: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
+    position_error_xyz: tuple[float, float, float] = (
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+    )
 
     @property
     def position_limit(self) -> float:
@@ -198,8 +205,6 @@ class Requirement:
     @property
     def orientation_limit(self) -> float:
         """Orientation limit from eq. 3 [rad]."""
-        from kincal.validation import allowed_orientation_error
-
         return float(
             allowed_orientation_error(
                 self.tumor_radius, self.needle_length, np.asarray(self.position_error_xyz)
@@ -851,43 +856,9 @@ def _experiment(
 # the study
 
 
-#: environment of the worker processes: one BLAS thread each. The study's matrices are small
-#: (60 x 24), and multithreaded BLAS on them is several times slower on a loaded machine.
-_WORKER_ENV = {
-    "OPENBLAS_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "NUMBA_NUM_THREADS": "1",
-}
-
-
-def _run_tasks(
-    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]],
-    jobs: int,
-    on_done: Callable[[int], None] | None = None,
-) -> list[Any]:
-    """Run ``fn(*args)`` for each task, in this process (jobs = 1) or in ``jobs`` workers.
-
-    Results come back in task order whatever order they finish in, so the study does not
-    depend on scheduling.
-    """
-    if jobs <= 1:
-        out = []
-        for fn, args in tasks:
-            out.append(fn(*args))
-            if on_done is not None:
-                on_done(len(out))
-        return out
-    from concurrent.futures import as_completed
-
-    from joblib.externals.loky import get_reusable_executor
-
-    ex = get_reusable_executor(max_workers=jobs, env=_WORKER_ENV, timeout=30)
-    futures = [ex.submit(fn, *args) for fn, args in tasks]
-    for k, _ in enumerate(as_completed(futures), 1):
-        if on_done is not None:
-            on_done(k)
-    return [f.result() for f in futures]
+def _call(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``: lets one parallel map run the study's different tasks."""
+    return fn(*args)
 
 
 def _prepare(
@@ -964,26 +935,32 @@ def run_study(
             progress(stage, done, n_steps)
 
     report("designing poses (eq. 18, workspace clustering)", 0)
-    [(designs, q_val)] = _run_tasks([(_prepare, (nominal, cfg, s_design, s_val))], cfg.jobs)
+    [(designs, q_val)] = parallel_map(
+        _call, [(_prepare, nominal, cfg, s_design, s_val)], jobs=cfg.jobs, chunk=1
+    )
     report("designs and validation poses ready", 1)
     true = perturb_parameters(nominal, cfg.simulation.manufacturing, np.random.default_rng(s_robot))
-    tasks: list[tuple[Callable[..., Any], tuple[Any, ...]]] = [
-        (_scenario, (nominal, true, cfg, scen, designs, q_val, s))
+    # one parallel map over different tasks: _call(fn, *args), one task per worker call
+    tasks: list[tuple[Any, ...]] = [
+        (_scenario, nominal, true, cfg, scen, designs, q_val, s)
         for scen, s in zip(cfg.scenarios, s_acq.spawn(len(cfg.scenarios)), strict=True)
     ]
     if cfg.experiment.enabled:
-        tasks.append((_experiment, (nominal, true, cfg, designs, q_val["region"], s_exp)))
+        tasks.append((_experiment, nominal, true, cfg, designs, q_val["region"], s_exp))
     q_mc = {
         "region": q_val["region"][: cfg.mc_region],
         "workspace": q_val["workspace"][: cfg.mc_workspace],
     }
     sim_mc = cfg.scenario_simulation(cfg.scenarios[-1])
     tasks += [
-        (_mc_robot, (nominal, sim_mc, designs, q_mc, cfg.methods, s))
-        for s in s_mc.spawn(cfg.robots)
+        (_mc_robot, nominal, sim_mc, designs, q_mc, cfg.methods, s) for s in s_mc.spawn(cfg.robots)
     ]
-    results = _run_tasks(
-        tasks, cfg.jobs, lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k)
+    results = parallel_map(
+        _call,
+        tasks,
+        jobs=cfg.jobs,
+        chunk=1,
+        on_done=lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k),
     )
     n_scen = len(cfg.scenarios)
     scenarios = {so.scenario: so for so in results[:n_scen]}
