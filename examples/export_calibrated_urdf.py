@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from kincal.io.export import export_robot
-from kincal.io.model_file import write_text_atomic
 from kincal.robots import aria
 from kincal.simulation import perturb_parameters
 
@@ -22,7 +21,7 @@ def main(out_dir: Path) -> list[Path]:
     written = []
     for fmt, name in (("urdf", "aria_calibrated.urdf"), ("table", "aria_calibrated.txt")):
         path = out_dir / name
-        write_text_atomic(path, export_robot(calibrated, fmt, source="example"))  # type: ignore[arg-type]
+        path.write_text(export_robot(calibrated, fmt, source="example"), encoding="utf-8")
         written.append(path)
     print((out_dir / "aria_calibrated.txt").read_text())
     return written
