@@ -66,7 +66,7 @@ class IdentifiabilityError(KincalError):
     message : str
         Names the parameters and the combination that is identifiable.
     identifiability : optional
-        The :class:`kincal.identification.Identifiability` analysis behind the message (``None``
+        The :class:`kincal.observability.Identifiability` analysis behind the message (``None``
         when the problem is deficient by counting alone: fewer residuals than parameters).
     """
 

@@ -30,26 +30,39 @@ so every per-pose index over all P singular values is 0 and says nothing. With
 ``nonzero=True`` it is computed from the first ``min(6, P)`` singular values instead, a
 measure of how evenly one pose excites its six task directions, used to find configurations
 of near-equal observability (workspace clustering, sec. 4.2).
+
+Identifiability (:func:`analyze_columns`, :class:`Identifiability`) is the structural side of
+the same Jacobian: its rank after column normalisation, the parameters a greedy rank-revealing
+pass drops (in :func:`keep_order`) and, for each, the combination the data do determine.
+:func:`kincal.identification.analyze_identifiability` applies it to the weighted Jacobian of a
+dataset.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kincal.jacobian import identification_jacobian, parameter_columns
-from kincal.model import Robot
+from kincal.model import Robot, default_identify_mask
 from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH
 
 __all__ = [
+    "CONDITION_WARNING",
     "INDICES",
+    "RANK_RTOL",
+    "Identifiability",
     "IndexName",
+    "analyze_columns",
     "check_index",
     "column_scales",
+    "finite_or_none",
     "index_from_singular_values",
+    "keep_order",
     "observability",
     "observability_index",
     "pose_indices",
@@ -251,3 +264,194 @@ def pose_indices(
     if not nonzero and s.shape[1] < P:
         s = np.concatenate([s, np.zeros((s.shape[0], P - s.shape[1]))], axis=1)
     return index_from_singular_values(s, 1, index)
+
+
+# ----------------------------------------------------------------------------------------
+# identifiability: rank, named combinations, conditioning
+#: relative singular value (column-normalised Jacobian) below which a direction is unidentifiable
+RANK_RTOL = 1e-8
+#: column-normalised condition number above which the result carries a conditioning warning
+CONDITION_WARNING = 1e3
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Rank analysis of the column-normalised, weighted identification Jacobian.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameters analysed.
+    singular_values : ndarray
+        Of the column-normalised Jacobian, descending.
+    rank : int
+    condition_number : float
+        ``s_max / s_min`` of the column-normalised Jacobian (inf when rank deficient).
+    unidentifiable : tuple of str
+        Parameters to drop for a full-rank problem (a greedy choice in vector order: the later
+        parameter of a redundant group is dropped).
+    combinations : tuple of str
+        For each dropped parameter, what the data do determine, e.g. ``only d2 + d3 is
+        identifiable``.
+    weakest_direction : str
+        The parameter combination of the smallest singular value.
+    """
+
+    names: tuple[str, ...]
+    singular_values: Array
+    rank: int
+    condition_number: float
+    unidentifiable: tuple[str, ...]
+    combinations: tuple[str, ...]
+    weakest_direction: str
+    null_vectors: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def deficient(self) -> bool:
+        """True when some parameter (combination) is structurally unidentifiable."""
+        return bool(self.unidentifiable)
+
+    @property
+    def poorly_conditioned(self) -> bool:
+        """True when the condition number exceeds :data:`CONDITION_WARNING`."""
+        return bool(self.condition_number > CONDITION_WARNING)
+
+    def message(self) -> str:
+        """Human-readable summary."""
+        if self.deficient:
+            return (
+                f"{len(self.unidentifiable)} parameter(s) not identifiable from these data "
+                f"(rank {self.rank} of {len(self.names)}): " + "; ".join(self.combinations)
+            )
+        return (
+            f"all {len(self.names)} parameters identifiable; condition number "
+            f"{self.condition_number:.3g}; weakest direction {self.weakest_direction}"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "rank": self.rank,
+            "n_parameters": len(self.names),
+            "condition_number": finite_or_none(self.condition_number),
+            "unidentifiable": list(self.unidentifiable),
+            "combinations": list(self.combinations),
+            "weakest_direction": self.weakest_direction,
+            "singular_values": [float(s) for s in self.singular_values],
+        }
+
+
+def finite_or_none(v: float) -> float | None:
+    """``v`` as a float, or ``None`` when it is not finite (for JSON)."""
+    return float(v) if np.isfinite(v) else None
+
+
+def _format_combination(terms: dict[str, float], digits: int = 3, *, by_size: bool = True) -> str:
+    parts = []
+    items = sorted(terms.items(), key=lambda t: -abs(t[1])) if by_size else list(terms.items())
+    for k, (name, c) in enumerate(items):
+        sign = "-" if c < 0 else "+"
+        mag = abs(c)
+        coef = "" if abs(mag - 1.0) < 1e-6 else f"{mag:.{digits}g} "
+        if k == 0:
+            parts.append(f"{'-' if c < 0 else ''}{coef}{name}")
+        else:
+            parts.append(f"{sign} {coef}{name}")
+    return " ".join(parts)
+
+
+def _in_order(terms: dict[str, float], names: tuple[str, ...]) -> dict[str, float]:
+    return dict(sorted(terms.items(), key=lambda t: names.index(t[0])))
+
+
+def analyze_columns(
+    J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL, order: ArrayLike | None = None
+) -> Identifiability:
+    """Rank analysis of the columns of ``J`` (named ``names``), kept in ``order`` of priority.
+
+    The columns are normalised (metres and radians do not matter), then a greedy
+    rank-revealing orthogonalisation in ``order`` (:func:`keep_order`) drops each column that
+    adds nothing to the span of those before it, and names what the data determine instead.
+    """
+    if J.shape[0] > 2 * J.shape[1]:
+        # same column geometry (J^T J = R^T R), far fewer rows to orthogonalise
+        J = np.asarray(np.linalg.qr(J, mode="r"), dtype=np.float64)
+    norms = np.linalg.norm(J, axis=0)
+    zero = norms <= rtol * (norms.max() if norms.size else 1.0)
+    scale = np.where(zero, 1.0, norms)
+    Js = np.where(zero[None, :], 0.0, J / scale)
+    s = np.linalg.svd(Js, compute_uv=False)
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    # greedy rank-revealing pass in priority order: a column that adds nothing to the span of
+    # the columns before it is dropped (the later, lower-priority member of a redundant group)
+    kept: list[int] = []
+    dropped: list[int] = []
+    Q = np.zeros((Js.shape[0], 0))
+    seq = range(Js.shape[1]) if order is None else [int(i) for i in np.asarray(order)]
+    for j in seq:
+        if zero[j]:
+            dropped.append(j)
+            continue
+        col = Js[:, j]
+        res = col - Q @ (Q.T @ col)
+        res = res - Q @ (Q.T @ res)
+        if np.linalg.norm(res) <= max(rtol * smax, 1e-12) * 10:
+            dropped.append(j)
+        else:
+            kept.append(j)
+            Q = np.column_stack([Q, res / np.linalg.norm(res)])
+    kept.sort()
+    dropped.sort()
+    combos: list[str] = []
+    nulls: dict[str, dict[str, float]] = {}
+    for d in dropped:
+        if zero[d]:
+            combos.append(f"{names[d]} has no effect on any measurement")
+            nulls[names[d]] = {names[d]: 1.0}
+            continue
+        coef, *_ = np.linalg.lstsq(J[:, kept], J[:, d], rcond=None)
+        partners = {
+            names[kept[i]]: float(c)
+            for i, c in enumerate(coef)
+            if abs(c) * norms[kept[i]] > 1e-6 * norms[d]
+        }
+        nulls[names[d]] = {names[d]: 1.0, **{k: -v for k, v in partners.items()}}
+        if len(partners) == 1:
+            ((pj, cj),) = partners.items()
+            combos.append(
+                f"{names[d]} and {pj} cannot be separated: only "
+                f"{_format_combination(_in_order({pj: 1.0, names[d]: cj}, names), by_size=False)} "
+                "is identifiable"
+            )
+        else:
+            combos.append(
+                f"{names[d]} is not identifiable: its effect equals that of "
+                f"{_format_combination(partners)}"
+            )
+    rank = len(kept)
+    cond = float(s[0] / s[-1]) if s.size and s[-1] > rtol * smax else float("inf")
+    _, _, Vt = np.linalg.svd(Js, full_matrices=False)
+    v = Vt[-1]
+    top = np.argsort(-np.abs(v))[:4]
+    weakest = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+    return Identifiability(
+        names=names, singular_values=np.asarray(s, dtype=np.float64), rank=rank, condition_number=cond,
+        unidentifiable=tuple(names[d] for d in dropped), combinations=tuple(combos),
+        weakest_direction=f"{weakest} (scaled)", null_vectors=nulls,
+    )  # fmt: skip
+
+
+def keep_order(robot: Robot) -> NDArray[np.intp]:
+    """Order in which identified parameters are kept when some are redundant.
+
+    Base and tool frames first (an unknown measurement frame is better estimated than frozen
+    at a rough value), then the parameters of the default mask (:func:`default_identify_mask`,
+    e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
+    order inside each group. The dropped parameters stay at their nominal values.
+    """
+    mask = robot.identify_mask
+    full = np.nonzero(mask)[0]
+    n5 = 5 * robot.n_joints
+    default = default_identify_mask(robot.links, robot.joint_types)
+    rank = np.where(full >= n5, 0, np.where(default[full], 1, 2))
+    return np.lexsort((np.arange(full.size), rank)).astype(np.intp)
