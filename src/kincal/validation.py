@@ -15,7 +15,7 @@ Everything is SI: metres and radians (:mod:`kincal.io.export` has the mm/deg dis
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -23,11 +23,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from kincal.errors import InputError
 from kincal.spatial import pose_error
+from kincal.units import REQUIREMENT_POSITION
 
 __all__ = [
     "ISO9283_LABEL",
     "ErrorStatistics",
     "PoseAccuracyRepeatability",
+    "Requirement",
     "allowed_orientation_error",
     "error_statistics",
     "error_summary",
@@ -401,3 +403,58 @@ def allowed_orientation_error(
             key="needle_length",
         )
     return np.asarray(2.0 * np.arcsin(x))
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """The biopsy accuracy requirement of sec. 2.4 and eq. 3.
+
+    The position limit is ``max(position_error_xyz)`` (1 mm, the paper's ``d_x = d_y = d_z``)
+    and the orientation limit is eq. 3 at that position error (0.66 deg). Both are checked
+    on the *norms* of the position and orientation errors, which is stricter than the
+    paper's per-axis reading.
+
+    Attributes
+    ----------
+    tumor_radius : float
+        ``r_t`` [m] (0.5 mL tumour: 5 mm).
+    needle_length : float
+        ``l_max`` [m] (0.2 m).
+    position_error_xyz : tuple of 3 float
+        ``(d_x, d_y, d_z)`` [m] (1 mm each).
+    """
+
+    tumor_radius: float = 5e-3
+    needle_length: float = 0.2
+    position_error_xyz: tuple[float, float, float] = (
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+        REQUIREMENT_POSITION,
+    )
+
+    @property
+    def position_limit(self) -> float:
+        """Position limit [m]."""
+        return float(max(self.position_error_xyz))
+
+    @property
+    def orientation_limit(self) -> float:
+        """Orientation limit from eq. 3 [rad]."""
+        return float(
+            allowed_orientation_error(
+                self.tumor_radius, self.needle_length, np.asarray(self.position_error_xyz)
+            )
+        )
+
+    def met(self, position_max: float, orientation_max: float) -> bool:
+        """True when both maxima are within the limits."""
+        return bool(
+            position_max <= self.position_limit and orientation_max <= self.orientation_limit
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (SI), with the derived limits."""
+        d = asdict(self)
+        d["position_limit"] = self.position_limit
+        d["orientation_limit"] = self.orientation_limit
+        return d
