@@ -52,8 +52,10 @@ from kincal.validation import error_summary
 
 __all__ = [
     "METHODS",
+    "Bootstrap",
     "CalibrationResult",
     "analyze_identifiability",
+    "bootstrap",
     "identify",
     "initial_frames",
 ]
@@ -220,7 +222,12 @@ class CalibrationResult:
     x, x0 : ndarray, shape (P,)
         Identified and nominal values [m, rad].
     standard_errors : ndarray, shape (P,)
-        From the residual variance and ``(J^T W J)^-1`` [m, rad].
+        Scaled by the a-posteriori variance factor: ``sqrt(diag(s^2 (J^T W J)^-1))`` with
+        ``s^2 = variance_factor`` [m, rad]. These are the ones written to ``model.yaml`` and
+        shown first: they follow the residuals actually seen, model errors included.
+    standard_errors_formal : ndarray, shape (P,)
+        From the declared sigmas alone, ``sqrt(diag((J^T W J)^-1))`` [m, rad]; smaller than the
+        scaled ones when the residuals exceed the declared noise.
     covariance, correlation : ndarray, shape (P, P)
     high_correlations : tuple of (str, str, float)
         Pairs with ``|rho| > 0.95``.
@@ -270,6 +277,7 @@ class CalibrationResult:
     x: Array
     x0: Array
     standard_errors: Array
+    standard_errors_formal: Array
     covariance: Array
     correlation: Array
     high_correlations: tuple[tuple[str, str, float], ...]
@@ -294,11 +302,17 @@ class CalibrationResult:
     identifiability_start: Identifiability
 
     def parameter_table(self) -> list[dict[str, Any]]:
-        """One entry per identified parameter: name, nominal, identified, standard error (SI)."""
+        """One entry per identified parameter (SI): nominal, identified, both standard errors.
+
+        ``standard_error`` is scaled by the variance factor (the one carried to ``model.yaml``);
+        ``standard_error_formal`` uses the declared sigmas alone.
+        """
         return [
-            {"name": n, "nominal": float(a), "identified": float(b), "standard_error": float(c)}
-            for n, a, b, c in zip(self.names, self.x0, self.x, self.standard_errors, strict=True)
-        ]
+            {"name": n, "nominal": float(a), "identified": float(b), "standard_error": float(c),
+             "standard_error_formal": float(f)}
+            for n, a, b, c, f in zip(self.names, self.x0, self.x, self.standard_errors,
+                                     self.standard_errors_formal, strict=True)
+        ]  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record (SI units)."""
@@ -527,9 +541,15 @@ def _start(
     _, J0 = prob.residuals_and_jacobian(x_start)
     ident = analyze_columns(J0, prob.names, order=keep_order(start))
     dropped: tuple[str, ...] = ()
+    m_rows = prob.rows * len(dataset)
     if ident.deficient:
         if not drop_unidentifiable:
-            raise IdentifiabilityError(ident.message(), identifiability=ident)
+            counts = (
+                f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters; "
+                if m_rows <= x_start.size
+                else ""
+            )
+            raise IdentifiabilityError(counts + ident.message(), identifiability=ident)
         dropped = ident.unidentifiable
         start = start.with_identify([n for n in start.identified_names if n not in dropped])
         # a dropped link parameter stays at its nominal value
@@ -541,9 +561,12 @@ def _start(
         _, J0 = prob.residuals_and_jacobian(x_start)
         ident = analyze_columns(J0, prob.names, order=keep_order(start))
     m_rows = prob.rows * len(dataset)
-    if m_rows < x_start.size:
+    if m_rows <= x_start.size:
         raise IdentifiabilityError(
-            f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters"
+            f"{len(dataset)} poses give {m_rows} residuals for {x_start.size} parameters: "
+            f"{m_rows - x_start.size} degrees of freedom, none left to check the fit "
+            f"(at least {x_start.size // prob.rows + 1} poses are needed)",
+            identifiability=ident,
         )
     return _Start(start, prob, x_start, J0, ident, dropped)
 
@@ -639,8 +662,13 @@ def _analyse_at_solution(
 
 def _uncertainty(
     J: Array, names: tuple[str, ...], dof: int, var_factor: float
-) -> tuple[Array, Array, Array, tuple[tuple[str, str, float], ...]]:
-    """Covariance ``s^2 (J^T J)^-1``, standard errors, correlations and the high ones."""
+) -> tuple[Array, Array, Array, Array, tuple[tuple[str, str, float], ...]]:
+    """Scaled covariance ``s^2 (J^T J)^-1``, its and the formal standard errors, correlations.
+
+    ``J`` is weighted by the declared sigmas, so ``(J^T J)^-1`` is the formal covariance (right
+    if the sigmas are); ``s^2``, the a-posteriori variance factor, scales it to the residuals
+    actually seen (model errors, wrong sigmas).
+    """
     P = J.shape[1]
     try:
         JtJ_inv = np.linalg.inv(J.T @ J)
@@ -648,6 +676,7 @@ def _uncertainty(
         JtJ_inv = np.full((P, P), np.nan)
     s2 = var_factor if dof > 0 else 1.0
     cov = np.asarray(s2 * JtJ_inv, dtype=np.float64)
+    se_formal = np.sqrt(np.clip(np.diag(JtJ_inv), 0.0, None))
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
@@ -657,7 +686,7 @@ def _uncertainty(
         for j in range(i + 1, P)
         if abs(corr[i, j]) > CORRELATION_WARNING
     )
-    return cov, se, corr, high
+    return cov, se, se_formal, corr, high
 
 
 def _warnings(
@@ -687,7 +716,7 @@ def _warnings(
 def identify(
     robot: Robot,
     dataset: Dataset,
-    method: Method = "ols",
+    method: str = "ols",
     *,
     sigma_pos: float = SIGMA_POS,
     sigma_rot: float = SIGMA_ROT,
@@ -696,6 +725,7 @@ def identify(
     span_angle: float = float(np.deg2rad(10.0)),
     drop_unidentifiable: bool = False,
     robust: bool = False,
+    detect_outliers: bool = True,
     max_iter: int = 100,
     xtol: float = 1e-13,
 ) -> CalibrationResult:
@@ -727,6 +757,9 @@ def identify(
     robust : bool
         Refit with iteratively reweighted least squares (Huber, then Tukey's bisquare on the
         per-pose residual); down-weighted rows are listed in ``outliers``.
+    detect_outliers : bool
+        Name the rows whose deleted residual is far beyond the noise (``outliers``); off for
+        resampling loops (:func:`bootstrap`), where it only costs time.
     max_iter : int
         Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2) at most.
     xtol : float
@@ -764,11 +797,17 @@ def identify(
     at = _analyse_at_solution(
         prob, x, status, iterations, method, (lo, hi), scale, keep_order(start)
     )
-    cov, se, corr, high = _uncertainty(at.jacobian, prob.names, at.dof, at.variance_factor)
+    cov, se, se_formal, corr, high = _uncertainty(
+        at.jacobian, prob.names, at.dof, at.variance_factor
+    )
     if robust:
         out_rows: NDArray[np.intp] = np.nonzero(row_w < 0.5)[0]
     else:
-        out_rows = _outlier_rows(prob, x)[0] if at.dof > 0 else np.zeros(0, dtype=np.intp)
+        out_rows = (
+            _outlier_rows(prob, x)[0]
+            if at.dof > 0 and detect_outliers
+            else np.zeros(0, dtype=np.intp)
+        )
     labels = tuple(dataset.row_label(int(k)) for k in out_rows)
     message = STATUS_MESSAGES[at.status].format(max_iter=max_iter)
     if at.status == "rank_deficient":
@@ -781,7 +820,7 @@ def identify(
     return CalibrationResult(
         method=method, success=at.status == "converged", status=at.status, message=message,
         robot=prob.model(x), nominal=robot, names=prob.names, x=x, x0=nominal_x,
-        standard_errors=se, covariance=cov, correlation=corr, high_correlations=high,
+        standard_errors=se, standard_errors_formal=se_formal, covariance=cov, correlation=corr, high_correlations=high,
         errors_before=eb, errors=prob.errors(x),
         cost_before=float(np.sum((eb[:, : prob.rows] * prob.w) ** 2)), cost=at.cost,
         variance_factor=at.variance_factor, dof=at.dof, iterations=iterations,
@@ -828,3 +867,74 @@ def _irls(
         if rnd >= 3 and changed < 1e-6:
             break
     return x, status, w, total
+
+
+# ----------------------------------------------------------------------------------------
+# uncertainty by resampling
+@dataclass(frozen=True)
+class Bootstrap:
+    """Spread of the identified parameters over pose resamples (:func:`bootstrap`).
+
+    Attributes
+    ----------
+    names : tuple of str
+    standard_errors : ndarray, shape (P,)
+        Sample standard deviation (ddof = 1) of each parameter over the resamples [m, rad].
+    samples : ndarray, shape (K_ok, P)
+        The identified values of the resamples whose fit converged.
+    resamples, failed : int
+        Resamples drawn, and those that did not converge (or were not identifiable).
+    """
+
+    names: tuple[str, ...]
+    standard_errors: Array
+    samples: Array
+    resamples: int
+    failed: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record (SI)."""
+        return {
+            "resamples": self.resamples,
+            "failed": self.failed,
+            "standard_errors": dict(zip(self.names, map(float, self.standard_errors), strict=True)),
+        }
+
+
+def bootstrap(
+    robot: Robot,
+    dataset: Dataset,
+    method: str = "ols",
+    *,
+    resamples: int = 200,
+    rng: np.random.Generator | int | None = None,
+    **identify_options: Any,
+) -> Bootstrap:
+    """Pose bootstrap: identify on ``resamples`` draws of the poses with replacement.
+
+    Its spread is the parameter uncertainty the data themselves show, model errors included,
+    without trusting the declared sigmas; compare it with the scaled and formal standard errors
+    of :func:`identify`. ``identify_options`` go to :func:`identify` (``sigma_pos``, ...).
+    """
+    integer(resamples, "resamples", low=2)
+    gen = np.random.default_rng(rng)
+    names = robot.identified_names
+    n = len(dataset)
+    xs: list[Array] = []
+    failed = 0
+    for _ in range(resamples):
+        rows = gen.integers(0, n, n)
+        try:
+            res = identify(
+                robot, dataset.subset(rows), method, detect_outliers=False, **identify_options
+            )
+        except IdentifiabilityError:
+            failed += 1
+            continue
+        if not res.success or res.names != names:
+            failed += 1
+            continue
+        xs.append(res.x)
+    samples = np.array(xs).reshape(-1, len(names))
+    se = samples.std(axis=0, ddof=1) if len(xs) > 1 else np.full(len(names), np.nan)
+    return Bootstrap(names, se, samples, resamples, failed)

@@ -518,7 +518,7 @@ def _calibrate(
             got_names = names
         else:
             try:
-                res = identify(nominal, dataset, col)  # type: ignore[arg-type]
+                res = identify(nominal, dataset, col)
             except (KincalError, ValueError, np.linalg.LinAlgError) as exc:
                 out[col] = Calibration(
                     method=col,

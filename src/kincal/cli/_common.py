@@ -17,6 +17,8 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_NOT_CONVERGED = 3
 EXIT_UNIDENTIFIABLE = 4
+EXIT_POOR_FIT = 5
+EXIT_REQUIREMENT = 6
 
 console = Console()
 err_console = Console(stderr=True)

@@ -17,6 +17,8 @@ from kincal import __version__
 from kincal._files import write_files
 from kincal.cli._common import (
     EXIT_NOT_CONVERGED,
+    EXIT_POOR_FIT,
+    EXIT_REQUIREMENT,
     EXIT_UNIDENTIFIABLE,
     console,
     err_console,
@@ -25,10 +27,11 @@ from kincal.cli._common import (
 )
 from kincal.dataset import Dataset, DatasetWarning, read_csv
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.identification import METHODS, CalibrationResult, identify
+from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
+from kincal.quality import FitQuality, assess_fit, diagnose_data, frame_hint
 from kincal.spatial import pose_error
 from kincal.validation import error_summary
 
@@ -55,11 +58,12 @@ def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
 
 def _print_result(robot: Robot, res: CalibrationResult) -> None:
     t = Table(title=f"{res.method.upper()}: {res.message}", show_lines=False)
-    for col in ("parameter", "nominal", "identified", "std. error", "change"):
+    for col in ("parameter", "nominal", "identified", "std. error", "formal s.e.", "change"):
         t.add_column(col, justify="right" if col != "parameter" else "left")
-    for n, a, b, s in zip(res.names, res.x0, res.x, res.standard_errors, strict=True):
+    for n, a, b, s, f in zip(res.names, res.x0, res.x, res.standard_errors,
+                             res.standard_errors_formal, strict=True):  # fmt: skip
         t.add_row(n, _display(robot, n, a), _display(robot, n, b), _display(robot, n, s, ".3g"),
-                  _display(robot, n, b - a))  # fmt: skip
+                  _display(robot, n, f, ".3g"), _display(robot, n, b - a))  # fmt: skip
     console.print(t)
     before = error_summary(res.errors_before, res.has_orientation)
     after = error_summary(res.errors, res.has_orientation)
@@ -110,28 +114,56 @@ def calibrate(
         "--identify",
         help="Comma-separated parameter names to identify (overrides the model).",
     ),
+    accept: str | None = typer.Option(
+        None,
+        "--accept",
+        help="Write model.yaml even when the fit-quality gate fails; the reason is recorded.",
+    ),
+    n_bootstrap: int = typer.Option(
+        0, "--bootstrap", help="Pose-bootstrap resamples for the chosen method (0: none)."
+    ),
 ) -> None:
-    """Identify the model's parameters from measured poses; writes calibration.json and model.yaml."""
+    """Identify the model's parameters from measured poses; writes calibration.json and model.yaml.
+
+    The data are checked against the nominal model first (units, quaternion order, joint signs,
+    measurement frame: exit 2 with the diagnosis), and every converged fit goes through the
+    fit-quality gate (kincal.quality: poor_fit, implausible_parameters, ill_conditioned). The
+    chosen method is the converged one that passes the gate with the lowest cost (eq. 19);
+    without one nothing is written and the exit code is 3 (nothing converged) or 5 (the gate
+    failed; --accept REASON writes the model and records the reason).
+    """
     model = load_robot_or_fail(robot)
-    methods = list(METHODS) if method == "all" else [method]
+    methods = list(METHODS) if method.lower() == "all" else [method.lower()]
     if any(m not in METHODS for m in methods):
         fail(f"--method: expected ols, opt1, opt2 or all, got {method!r}")
     if not (sigma_pos_mm > 0 and sigma_rot_deg > 0):
         fail("--sigma-pos-mm and --sigma-rot-deg must be > 0")
     if not (opt1_span_mm > 0 and opt1_span_deg > 0):
         fail("--opt1-span-mm and --opt1-span-deg must be > 0")
+    if n_bootstrap < 0 or n_bootstrap == 1:
+        fail(f"--bootstrap: expected 0 or at least 2 resamples, got {n_bootstrap}")
+    if accept is not None and not accept.strip():
+        fail("--accept: give the reason the result is accepted")
     if identify_names:
         try:
             model = model.with_identify([s.strip() for s in identify_names.split(",") if s.strip()])
         except ValueError as exc:
             fail(f"--identify: {exc}")
     ds = _read(data, model)
+    diagnoses = diagnose_data(model, ds)
+    if diagnoses:
+        fail(f"{data}: the data do not fit the model {model.name!r} as given:\n"
+             + "\n".join(f"- {d.message}" for d in diagnoses))  # fmt: skip
+    options: dict[str, Any] = {
+        "sigma_pos": sigma_pos_mm * 1e-3, "sigma_rot": sigma_rot_deg / _DEG,
+    }  # fmt: skip
     results: list[CalibrationResult] = []
+    quality: dict[str, FitQuality] = {}
     for m in methods:
         try:
-            res = identify(model, ds, m, sigma_pos=sigma_pos_mm * 1e-3, sigma_rot=sigma_rot_deg / _DEG,  # type: ignore[arg-type]
-                           drop_unidentifiable=drop_unidentifiable, robust=robust,
-                           span_length=opt1_span_mm * 1e-3, span_angle=opt1_span_deg / _DEG)  # fmt: skip
+            res = identify(model, ds, m, drop_unidentifiable=drop_unidentifiable, robust=robust,
+                           span_length=opt1_span_mm * 1e-3, span_angle=opt1_span_deg / _DEG,
+                           **options)  # fmt: skip
         except IdentifiabilityError as exc:
             fail(f"{exc}\nhint: pass --drop-unidentifiable to fix these at their nominal values, "
                  "or remove them from the model's identify list", EXIT_UNIDENTIFIABLE)  # fmt: skip
@@ -139,11 +171,23 @@ def calibrate(
             fail(str(exc))
         _print_result(model, res)
         results.append(res)
-    failed = [r for r in results if not r.success]
-    if failed:
-        fail("; ".join(f"{r.method}: {r.message}" for r in failed)
-             + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
-    best = min(results, key=lambda r: r.cost)
+        if res.success:
+            quality[m] = assess_fit(res)
+    hints: list[str] = []
+    if any(q.status == "poor_fit" for q in quality.values()):
+        first = next(r for r in results if r.method in quality)
+        hint = frame_hint(model, ds, first, **options)
+        if hint:
+            hints.append(hint)
+    good = [r for r in results if r.method in quality and quality[r.method].ok]
+    converged = [r for r in results if r.success]
+    pool = good or (converged if accept is not None else [])
+    best = min(pool, key=lambda r: r.cost) if pool else None
+    _print_summary(results, quality, best)
+    boot = None
+    if best is not None and n_bootstrap:
+        boot = bootstrap(model, ds, best.method, resamples=n_bootstrap, rng=0,
+                         drop_unidentifiable=drop_unidentifiable, **options)  # fmt: skip
     record: dict[str, Any] = {
         "kincal_version": __version__,
         "input": {
@@ -154,9 +198,31 @@ def calibrate(
         },
         "robot": model.name,
         "units": "SI: metres, radians",
-        "best_method": best.method,
+        "best_method": None if best is None else best.method,
+        "choice": "the converged method that passes the fit-quality gate with the lowest cost "
+        "(eq. 19); with --accept, the converged one with the lowest cost",
+        "standard_errors": "standard_error is scaled by the a-posteriori variance factor (the "
+        "one written to model.yaml); standard_error_formal uses the declared sigmas",
         "results": {r.method: r.to_dict() for r in results},
+        "quality": {m: q.to_dict() for m, q in quality.items()},
+        "hints": hints,
+        "bootstrap": None if boot is None else boot.to_dict(),
+        "accepted": None,
     }
+    if best is None:
+        if not converged:
+            fail("; ".join(f"{r.method}: {r.message}" for r in results)
+                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
+        fail("the fit-quality gate failed for every converged method: "
+             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
+             + "".join(f"\nhint: {h}" for h in hints)
+             + "\nnothing written; --accept REASON writes the model anyway and records the "
+             "reason in calibration.json and model.yaml", EXIT_POOR_FIT)  # fmt: skip
+    best_quality = quality[best.method]
+    if not best_quality.ok:
+        record["accepted"] = {"status": best_quality.status, "reason": accept}
+        err_console.print(f"[yellow]warning:[/] accepted despite {best_quality.status}: "
+                          f"{escape(str(accept))}", highlight=False)  # fmt: skip
     calibrated = best.robot
     calibrated = type(calibrated)(
         links=calibrated.links, joint_types=calibrated.joint_types, limits=calibrated.limits,
@@ -164,7 +230,11 @@ def calibrate(
         name=calibrated.name, joint_names=calibrated.joint_names,
         metadata={**calibrated.metadata, "calibration": {
             "method": best.method, "input_sha256": ds.sha256, "input_file": str(data),
-            "kincal_version": __version__, "dropped": list(best.dropped)}},
+            "kincal_version": __version__, "dropped": list(best.dropped),
+            "quality": best_quality.status, "accepted_reason": record["accepted"] and accept,
+            "standard_errors": {n: float(v) for n, v in
+                                zip(best.names, best.standard_errors, strict=True)},
+        }},
     )  # fmt: skip
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -176,8 +246,26 @@ def calibrate(
     except OSError as exc:
         fail(f"cannot write into {out}: {exc}")
     console.print(
-        f"best: {best.method.upper()}; wrote {out / 'calibration.json'} and {out / 'model.yaml'}"
+        f"best: {best.method.upper()} (converged, quality {best_quality.status}, lowest cost); wrote "
+        f"{out / 'calibration.json'} and {out / 'model.yaml'}"
     )
+
+
+def _print_summary(
+    results: list[CalibrationResult], quality: dict[str, FitQuality], best: CalibrationResult | None
+) -> None:
+    t = Table(title="methods (best: converged, passes the fit-quality gate, lowest cost)")
+    for col in ("method", "status", "quality", "fit RMS [mm]", "fit max [mm]", "chi2/dof", ""):
+        t.add_column(
+            escape(col), justify="left" if col in ("method", "status", "quality") else "right"
+        )
+    for r in results:
+        p = np.linalg.norm(r.errors[:, :3], axis=1)
+        q = quality.get(r.method)
+        t.add_row(r.method.upper(), r.status, "-" if q is None else q.status,
+                  f"{np.sqrt(np.mean(p**2)) * 1e3:.4g}", f"{p.max() * 1e3:.4g}",
+                  f"{r.variance_factor:.3g}", "best" if r is best else "")  # fmt: skip
+    console.print(t)
 
 
 def validate(
@@ -189,14 +277,30 @@ def validate(
     iso9283: bool = typer.Option(
         False, "--iso9283", help="ISO 9283-style AP/RP from repeated ids."
     ),
+    requirement_mm: float | None = typer.Option(
+        None, "--requirement-mm", help="Position requirement on the maximum error [mm]."
+    ),
+    requirement_deg: float | None = typer.Option(
+        None, "--requirement-deg", help="Orientation requirement on the maximum error [deg]."
+    ),
 ) -> None:
-    """Per-pose errors of a model on a data set (held-out validation)."""
+    """Per-pose errors of a model on a data set (held-out validation).
+
+    With --requirement-mm / --requirement-deg: a pass/fail verdict on the maximum error over
+    the poses (the 95th percentile is stated beside it); exit 6 when it fails.
+    """
     model = load_robot_or_fail(robot)
+    for name, v in (("--requirement-mm", requirement_mm), ("--requirement-deg", requirement_deg)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
     err = pose_error(ds.T, forward_kinematics(model, ds.q))
     stats = error_summary(err, ds.has_orientation)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
                            "statistics": stats, "per_pose": []}  # fmt: skip
+    verdict = _requirement_verdict(stats, requirement_mm, requirement_deg)
+    if verdict is not None:
+        out["requirement"] = verdict
     for k in range(len(ds)):
         row = {"line": ds.lines[k] if ds.lines else None, "id": ds.ids[k] if ds.ids else None,
                "position_error_m": float(np.linalg.norm(err[k, :3]))}  # fmt: skip
@@ -224,6 +328,7 @@ def validate(
         }
     if as_json:
         typer.echo(json.dumps(out, indent=2))
+        _exit_on_verdict(verdict)
         return
     t = Table(title=f"validation of {model.name} on {data.name} ({len(ds)} poses)")
     t.add_column("", no_wrap=True)
@@ -251,3 +356,36 @@ def validate(
                 *(f"{r[k]:.4f}" for k in ("AP_P_mm", "RP_l_mm", "AP_a_deg", "AP_b_deg", "AP_c_deg")),
             )  # fmt: skip
         console.print(it)
+    if verdict is not None:
+        for line in verdict["lines"]:
+            console.print(escape(line), highlight=False)
+    _exit_on_verdict(verdict)
+
+
+def _requirement_verdict(
+    stats: dict[str, Any], requirement_mm: float | None, requirement_deg: float | None
+) -> dict[str, Any] | None:
+    """Pass/fail on the maximum error (the 95th percentile stated), or None without limits."""
+    if requirement_mm is None and requirement_deg is None:
+        return None
+    lines: list[str] = []
+    passed = True
+    parts = (("position", "position_m", requirement_mm, 1e3, "mm"),
+             ("orientation", "orientation_rad", requirement_deg, _DEG, "deg"))  # fmt: skip
+    for label, key, limit, scale, unit in parts:
+        if limit is None:
+            continue
+        if key not in stats:
+            fail(f"--requirement-{unit}: the data have no {label}s")
+        mx, p95 = stats[key]["max"] * scale, stats[key]["p95"] * scale
+        ok = mx <= limit
+        passed = passed and ok
+        lines.append(f"requirement {label}: max {mx:.4g} {unit} {'<=' if ok else '>'} "
+                     f"{limit:g} {unit}: {'PASS' if ok else 'FAIL'} (P95 {p95:.4g} {unit})")  # fmt: skip
+    return {"passed": passed, "metric": "maximum over the poses", "lines": lines,
+            "position_mm": requirement_mm, "orientation_deg": requirement_deg}  # fmt: skip
+
+
+def _exit_on_verdict(verdict: dict[str, Any] | None) -> None:
+    if verdict is not None and not verdict["passed"]:
+        raise typer.Exit(EXIT_REQUIREMENT)
