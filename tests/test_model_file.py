@@ -262,13 +262,16 @@ def test_description_is_kept_in_metadata() -> None:
     assert loads_robot(dumps_robot(r)).metadata == r.metadata
 
 
-def test_empty_identify_list_means_nothing_identified() -> None:
-    """``identify: []`` gives an all-False mask (not the default), and it round-trips."""
+def test_empty_identify_list_is_refused(tmp_path: Path) -> None:
+    """``identify: []`` (nothing to identify) is an InputError naming ``identify``.
+
+    Changed by issue 14: it used to load as an all-False mask and crash a calibration later.
+    """
     data = aria_dict()
     data["identify"] = []
-    r = robot_from_dict(data)
-    assert not r.identify_mask.any()
-    assert not loads_robot(dumps_robot(r)).identify_mask.any()
+    err = load_error(write(tmp_path, data))
+    assert err.key == "identify"
+    assert "empty list identifies nothing" in str(err)
 
 
 # -- bad input: missing required keys ----------------------------------------------------
@@ -610,3 +613,217 @@ def test_duplicate_key_is_an_error(tmp_path: Path) -> None:
     assert "duplicate key 'name'" in str(err)
     expected_line = text.splitlines().index("name: ARIA") + 2
     assert err.line == expected_line
+
+
+# -- issue 14: YAML 1.1 / 1.2 ambiguities, aliases, depth, size, shapes ---------------------
+def _aria_text_with(old: str, new: str) -> str:
+    """The ARIA model file text with the first ``old`` replaced by ``new``."""
+    text = ARIA_YAML.read_text(encoding="utf-8")
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+@pytest.mark.parametrize(
+    ("literal", "why"),
+    [
+        ("0410", "leading zero"),
+        ("-007", "leading zero"),
+        ("0x1A", "hex, octal or binary"),
+        ("0o17", "hex, octal or binary"),
+        ("1:30", "base 60"),
+        ("1_000", "underscores"),
+        ("yes", "boolean in YAML 1.1"),
+        ("on", "boolean in YAML 1.1"),
+        ("Off", "boolean in YAML 1.1"),
+    ],
+)
+def test_yaml11_number_forms_are_refused_with_the_key_path(
+    tmp_path: Path, literal: str, why: str
+) -> None:
+    """A plain scalar that YAML 1.1 and 1.2 read differently (``0410`` is 264 in 1.1) is refused.
+
+    Audit case of issue 14: ``a: 0410`` loaded as 264 mm, ``0x1A`` as 26, ``1:30`` as 90 rad.
+    """
+    data = aria_dict()
+    data["links"][1]["a"] = "PLACEHOLDER"
+    text = yaml.safe_dump(data, sort_keys=False).replace("PLACEHOLDER", literal)
+    path = write(tmp_path, text)
+    err = load_error(path)
+    assert err.key == "links[1].a"
+    assert why in str(err)
+    assert err.line == text.splitlines().index(f"  a: {literal}") + 1
+
+
+def test_yaml11_forms_in_metadata_are_refused_and_quoted_forms_are_text(tmp_path: Path) -> None:
+    """``metadata.flag: yes`` is refused with its key path; quoted, the same values are strings."""
+    err = load_error(write(tmp_path, ARIA_YAML.read_text() + "metadata: {flag: yes}\n"))
+    assert err.key == "metadata.flag"
+    text = ARIA_YAML.read_text() + "metadata: {flag: 'yes', a: '0410', t: '1:30'}\n"
+    assert dict(loads_robot(text).metadata) == {"flag": "yes", "a": "0410", "t": "1:30"}
+
+
+def test_explicit_int_tag_with_hex_is_refused(tmp_path: Path) -> None:
+    """``!!int 0x1A`` would be 26 through PyYAML's constructor: refused, core decimal only."""
+    err = load_error(write(tmp_path, _aria_text_with("a: 0.41", "a: !!int 0x1A")))
+    assert err.key is not None and err.key.endswith(".a")
+    assert "core form" in str(err)
+
+
+def test_core_numbers_still_load() -> None:
+    """Decimal forms of YAML 1.2 keep loading: 0, -0.0, 00.5, .5, 1., +3, 1e-3, 1.5E+2."""
+    for literal, value in [("0", 0.0), ("-0.0", 0.0), ("00.5", 0.5), (".5", 0.5), ("1.", 1.0),
+                           ("+3", 3.0), ("1e-3", 1e-3), ("1.5E+2", 150.0)]:  # fmt: skip
+        r = loads_robot(_aria_text_with("a: 0.41", f"a: {literal}"))
+        assert r.links[1, 2] == value, literal
+
+
+def test_on_key_is_a_string_not_true() -> None:
+    """A plain ``on:`` key is the string ``"on"`` (YAML 1.1 made it the boolean True)."""
+    r = loads_robot(ARIA_YAML.read_text() + "metadata: {on: 1, yes: 2}\n")
+    assert dict(r.metadata) == {"on": 1, "yes": 2}
+
+
+def test_on_key_at_top_level_is_an_unknown_key(tmp_path: Path) -> None:
+    """``on:`` at the top level is reported as the unknown key ``on``, not a traceback."""
+    err = load_error(write(tmp_path, ARIA_YAML.read_text() + "on: 1\n"))
+    assert err.key == "on"
+    assert "unknown key" in str(err)
+
+
+@pytest.mark.parametrize(("key", "shown"), [("1", "!!int '1'"), ("[a]", "a list"), ("~", "null")])
+def test_non_string_keys_are_refused(tmp_path: Path, key: str, shown: str) -> None:
+    """A number, a list or null as a key is an InputError naming the mapping and line."""
+    text = ARIA_YAML.read_text() + f"metadata:\n  ok: 1\n  ? {key}\n  : 2\n"
+    err = load_error(write(tmp_path, text))
+    assert err.key == "metadata"
+    assert "keys must be strings" in str(err) and shown in str(err)
+    assert err.line == len(text.splitlines()) - 1
+
+
+def test_alias_bomb_fails_fast(tmp_path: Path) -> None:
+    """A billion-laughs alias bomb under ``metadata:`` is refused at the first alias.
+
+    Audit case of issue 14: it ran until killed, over 1 GB in 30 s.
+    """
+    lines = ["metadata:", '  a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for i in range(1, 10):
+        prev, cur = chr(ord("a") + i - 1), chr(ord("a") + i)
+        lines.append(f"  {cur}: &{cur} [{', '.join(['*' + prev] * 9)}]")
+    base_lines = len(ARIA_YAML.read_text().splitlines())
+    err = load_error(write(tmp_path, ARIA_YAML.read_text() + "\n".join(lines) + "\n"))
+    assert "aliases" in str(err)
+    assert err.line == base_lines + 3
+
+
+def test_a_single_alias_is_refused() -> None:
+    """Even one harmless alias is refused: a model file is written out in full."""
+    with pytest.raises(InputError, match="aliases"):
+        loads_robot(ARIA_YAML.read_text() + "metadata: {a: &x 1, b: *x}\n")
+
+
+@pytest.mark.parametrize("opening", ["[", "{a: ", "- "])
+def test_deep_nesting_is_refused(tmp_path: Path, opening: str) -> None:
+    """20,000-deep nesting (flow lists, flow mappings, block lists) is an InputError."""
+    if opening == "- ":
+        nest = "\n" + "".join(" " * (i + 2) + "- \n" for i in range(400))  # 1 MiB bounds it
+    else:
+        closing = {"[": "]", "{a: ": "}"}[opening]
+        nest = opening * 20_000 + "1" + closing * 20_000 + "\n"
+    err = load_error(write(tmp_path, ARIA_YAML.read_text() + "metadata: " + nest))
+    assert "nested deeper than 32 levels" in str(err)
+    assert err.line is not None
+
+
+def test_nesting_up_to_the_limit_loads() -> None:
+    """Metadata nested just inside the bound loads (the top level is level 1)."""
+    from kincal.io.model_file import MAX_DEPTH
+
+    inner = "[" * (MAX_DEPTH - 2) + "1" + "]" * (MAX_DEPTH - 2)
+    r = loads_robot(ARIA_YAML.read_text() + f"metadata: {{a: {inner}}}\n")
+    assert "a" in r.metadata
+
+
+def test_file_size_is_bounded(tmp_path: Path) -> None:
+    """A model file over MAX_FILE_BYTES is refused before it is parsed."""
+    from kincal.io.model_file import MAX_FILE_BYTES
+
+    text = ARIA_YAML.read_text() + "description: " + "x" * MAX_FILE_BYTES + "\n"
+    err = load_error(write(tmp_path, text))
+    assert f"{MAX_FILE_BYTES} bytes" in str(err)
+    with pytest.raises(InputError, match="bytes a model file may hold"):
+        loads_robot(text)
+
+
+@pytest.mark.parametrize(
+    "metadata",
+    ["{date: 2024-05-01}", "{when: 2024-05-01T10:00:00Z}", "{d: !!timestamp 2024-05-01}"],
+)
+def test_dates_in_metadata_never_become_datetimes(metadata: str) -> None:
+    """A date in metadata is a string (YAML 1.2) or refused (explicit tag), never a datetime.
+
+    Audit case of issue 14: a datetime in metadata crashed the JSON export.
+    """
+    text = ARIA_YAML.read_text() + f"metadata: {metadata}\n"
+    if "!!timestamp" in metadata:
+        with pytest.raises(InputError, match="tag '!!timestamp' is not allowed") as info:
+            loads_robot(text)
+        assert info.value.key == "metadata.d"
+        return
+    (value,) = loads_robot(text).metadata.values()
+    assert isinstance(value, str)
+
+
+def test_a_date_where_a_number_belongs_is_an_input_error(tmp_path: Path) -> None:
+    """``a: 2024-05-01`` is ``expected a number, got '2024-05-01'`` with the key path."""
+    err = load_error(write(tmp_path, _aria_text_with("a: 0.41", "a: 2024-05-01")))
+    assert err.key is not None and err.key.endswith(".a")
+    assert "expected a number, got '2024-05-01'" in str(err)
+
+
+def test_a_mapping_where_a_number_belongs(tmp_path: Path) -> None:
+    """``a: {x: 1}`` is an InputError naming the key, not a traceback."""
+    err = load_error(write(tmp_path, _aria_text_with("a: 0.41", "a: {x: 1}")))
+    assert err.key is not None and err.key.endswith(".a")
+    assert "expected a number, got dict" in str(err)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "key"),
+    [("links", "{a: 1}", "links"), ("base", "[[0, 0, 0]]", "base"), ("tool", "x", "tool"),
+     ("identify", "{theta1: true}", "identify"), ("metadata", "[1, 2]", "metadata")],
+)  # fmt: skip
+def test_a_list_or_scalar_where_a_mapping_belongs(
+    tmp_path: Path, field: str, value: str, key: str
+) -> None:
+    """Each top-level key with the wrong shape is an InputError naming it (exit 2 in the CLI)."""
+    data = aria_dict()
+    data.pop(field, None)
+    text = yaml.safe_dump(data, sort_keys=False) + f"{field}: {value}\n"
+    assert load_error(write(tmp_path, text)).key == key
+
+
+def test_dumped_strings_that_look_like_numbers_round_trip() -> None:
+    """Metadata strings such as '1e3', 'on' or '0410' are quoted on save and come back as text."""
+    r = dataclasses.replace(
+        aria(), metadata={"a": "1e3", "b": "on", "c": "0410", "d": "1:30", "e": "2024-05-01"}
+    )
+    assert dict(loads_robot(dumps_robot(r)).metadata) == dict(r.metadata)
+
+
+def test_cli_exits_2_on_a_yaml11_number(tmp_path: Path) -> None:
+    """``kincal calibrate --robot`` with ``a: 0410`` in the model exits 2 naming the key path."""
+    from typer.testing import CliRunner
+
+    from kincal.cli import app
+    from kincal.dataset import Dataset, dataset_to_csv_text
+
+    rng = np.random.default_rng(14)
+    robot = aria()
+    q = rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(30, robot.n_joints))
+    data = tmp_path / "data.csv"
+    data.write_text(dataset_to_csv_text(Dataset.simulate(robot, q), robot), "utf-8")
+    bad = write(tmp_path, _aria_text_with("a: 0.41", "a: 0410"))
+    res = CliRunner().invoke(app, ["calibrate", str(data), "--out", str(tmp_path / "cal"),
+                                   "--robot", str(bad)])  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "links[1].a" in res.stderr

@@ -1,7 +1,13 @@
 """The kincal model file (YAML), documented in the README ("Model files").
 
-Loaded with a safe loader whose float resolver also accepts ``1e-3`` (YAML 1.1, and so PyYAML,
-reads that as a string). Every error names the key path (``links[2].d``) and the file.
+Read with a PyYAML ``SafeLoader`` whose implicit resolvers are the YAML 1.2 core schema
+(``1e-3`` is a float, ``2024-05-01`` and ``1:30`` are strings, only ``true``/``false`` are
+booleans), plus a check that refuses the plain scalars YAML 1.1 tools read differently
+(``0410``, ``0x1A``, ``0o17``, ``1_000``, ``1:30``, ``yes``/``on``/...): a model file must mean
+the same thing to every reader. Aliases, tags other than the core ones, non-string keys,
+duplicate keys, nesting deeper than :data:`MAX_DEPTH` and files larger than
+:data:`MAX_FILE_BYTES` are refused. Every error names the file and the key path
+(``links[2].d``) or the line.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from kincal.errors import InputError
 from kincal.model import LINK_PARAMETERS, Robot, default_identify_mask
 
 __all__ = [
+    "MAX_DEPTH",
+    "MAX_FILE_BYTES",
     "dumps_robot",
     "load_robot",
     "loads_robot",
@@ -29,36 +37,188 @@ __all__ = [
     "save_robot",
 ]
 
-_FLOAT_RE = re.compile(
-    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+][0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""",
-    re.X,
-)
+#: Largest model file read [bytes] (ARIA's is about 2 kB).
+MAX_FILE_BYTES = 1 << 20
+#: Deepest nesting of lists and mappings (a model file needs 4; ``metadata`` gets the rest).
+MAX_DEPTH = 32
+
+_YAML = "tag:yaml.org,2002:"
+_STR, _INT, _FLOAT, _BOOL, _NULL = (_YAML + t for t in ("str", "int", "float", "bool", "null"))
+_SEQ, _MAP = _YAML + "seq", _YAML + "map"
+_AMBIGUOUS = "tag:kincal,2024:ambiguous"  # never constructed: refused with its key path
+
+# YAML 1.2 core schema (https://yaml.org/spec/1.2.2/#1032-tag-resolution), decimal only
+_CORE = {
+    _NULL: re.compile(r"^(?:~|null|Null|NULL|)$"),
+    _BOOL: re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+    _INT: re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$"),
+    _FLOAT: re.compile(
+        r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+        r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
+    ),
+}
+# plain scalars that YAML 1.1 (PyYAML's SafeLoader, many other tools) reads differently
+_AMBIGUOUS_FORMS = (
+    (re.compile(r"^[-+]?0[0-9_]+$"), "has a leading zero (YAML 1.1 reads 0410 as octal 264)"),
+    (re.compile(r"^[-+]?0[xXoObB][0-9a-fA-F_]*$"), "is hex, octal or binary"),
+    (re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$"),
+     "is base 60 in YAML 1.1 (1:30 reads as 90)"),
+    (re.compile(r"^(?=[^_]*_)[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)(?:[eE][-+]?[0-9]+)?$"),
+     "has underscores (YAML 1.1 reads 1_000 as 1000)"),
+    (re.compile(r"^(?:yes|Yes|YES|no|No|NO|on|On|ON|off|Off|OFF|y|Y|n|N)$"),
+     "is a boolean in YAML 1.1"),
+)  # fmt: skip
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e-3`` as a float."""
+    """SafeLoader with the YAML 1.2 core schema, no aliases and a bounded depth."""
+
+    def __init__(self, stream: str, file: str | None) -> None:
+        super().__init__(stream)
+        self.file = file
+        self.depth = 0
+
+    def fetch_flow_collection_start(self, TokenClass: Any) -> None:
+        # refused while scanning: the scanner's simple-key search is quadratic in flow depth
+        if self.flow_level >= MAX_DEPTH:
+            raise InputError(
+                f"lists and mappings nested deeper than {MAX_DEPTH} levels",
+                file=self.file, line=self.line + 1,
+            )  # fmt: skip
+        super().fetch_flow_collection_start(TokenClass)
+
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
+        mark = self.peek_event().start_mark  # type: ignore[no-untyped-call]
+        if self.check_event(yaml.AliasEvent):
+            raise InputError(
+                "aliases (*name) are not allowed in a model file; write the value out",
+                file=self.file, line=mark.line + 1,
+            )  # fmt: skip
+        if self.depth >= MAX_DEPTH and not self.check_event(yaml.ScalarEvent):
+            raise InputError(
+                f"lists and mappings nested deeper than {MAX_DEPTH} levels",
+                file=self.file, line=mark.line + 1,
+            )  # fmt: skip
+        self.depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
 
 
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE, list("-+0123456789."))
+_Loader.yaml_implicit_resolvers = {}  # none of SafeLoader's YAML 1.1 resolvers
+# the ambiguous forms first (the core float pattern also matches 0410), then the core schema
+for _regexp, _ in _AMBIGUOUS_FORMS:
+    _Loader.add_implicit_resolver(_AMBIGUOUS, _regexp, list("-+0123456789.yYnNoO"))
+_FIRST = {_NULL: ["~", "n", "N", ""], _BOOL: list("tTfF")}
+for _tag, _regexp in _CORE.items():
+    _Loader.add_implicit_resolver(_tag, _regexp, _FIRST.get(_tag, list("-+0123456789.")))
 
 
-def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
-        seen.add(key)
-    return loader.construct_mapping(node)
+class _Dumper(yaml.SafeDumper):
+    """SafeDumper that also quotes every string the model-file loader would not read as one."""
 
 
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
+for _tag, _regexp in _CORE.items():
+    _Dumper.add_implicit_resolver(_tag, _regexp, None)
+for _regexp, _ in _AMBIGUOUS_FORMS:
+    _Dumper.add_implicit_resolver(_AMBIGUOUS, _regexp, None)
+
+
+def _short_tag(tag: str) -> str:
+    return "!!" + tag[len(_YAML) :] if tag.startswith(_YAML) else tag
+
+
+def _check_nodes(root: yaml.Node, file: str | None) -> None:
+    """Refuse what a model file must not hold, naming the key path and line.
+
+    Keys must be strings (a plain ``on:`` key is the string ``"on"``), unique, and every
+    scalar must have one meaning in YAML 1.1 and 1.2; tags other than the core ones are refused.
+    """
+
+    def fail(node: yaml.Node, key: str, msg: str) -> InputError:
+        return InputError(msg, file=file, line=node.start_mark.line + 1, key=key or None)
+
+    stack: list[tuple[yaml.Node, str]] = [(root, "")]
+    while stack:
+        node, key = stack.pop()
+        where = key or "(top level)"
+        if isinstance(node, yaml.ScalarNode):
+            if node.tag == _AMBIGUOUS:
+                why = next(w for r, w in _AMBIGUOUS_FORMS if r.match(node.value))
+                raise fail(
+                    node, where,
+                    f"{node.value!r} {why}; write a decimal number (410, 0.41, 1.5e-3) or "
+                    f"true/false, or quote it ('{node.value}') if it is text",
+                )  # fmt: skip
+            if node.tag in _CORE and not _CORE[node.tag].match(node.value):
+                raise fail(
+                    node, where,
+                    f"{_short_tag(node.tag)} {node.value!r} is not in the YAML 1.2 core form "
+                    "(decimal numbers, true/false, null)",
+                )  # fmt: skip
+            if node.tag != _STR and node.tag not in _CORE:
+                raise fail(
+                    node, where,
+                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
+                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
+                )  # fmt: skip
+        elif isinstance(node, yaml.SequenceNode):
+            if node.tag != _SEQ:
+                raise fail(
+                    node, where,
+                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
+                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
+                )  # fmt: skip
+            stack.extend((v, f"{key}[{i}]") for i, v in reversed(list(enumerate(node.value))))
+        elif isinstance(node, yaml.MappingNode):
+            if node.tag != _MAP:
+                raise fail(
+                    node, where,
+                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
+                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
+                )  # fmt: skip
+            seen: dict[str, int] = {}
+            children = []
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag == _AMBIGUOUS:
+                    k.tag = _STR  # a plain `on:` or `yes:` key is the string, never a boolean
+                if not (isinstance(k, yaml.ScalarNode) and k.tag == _STR):
+                    shown = f"{_short_tag(k.tag)} {k.value!r}"
+                    if not isinstance(k, yaml.ScalarNode):
+                        shown = "a list" if isinstance(k, yaml.SequenceNode) else "a mapping"
+                    raise fail(k, where, f"keys must be strings; got {shown} (quote the key)")
+                line = k.start_mark.line + 1
+                if k.value in seen:
+                    raise fail(
+                        k, where,
+                        f"duplicate key {k.value!r} (first on line {seen[k.value]})",
+                    )  # fmt: skip
+                seen[k.value] = line
+                children.append((v, f"{key}.{k.value}" if key else k.value))
+            stack.extend(reversed(children))
+
+
+def _parse_yaml(text: str, file: str | None) -> Any:
+    """The data of a model file's text; every problem an InputError with line or key path."""
+    if len(text) > MAX_FILE_BYTES:
+        raise InputError(f"larger than the {MAX_FILE_BYTES} bytes a model file may hold", file=file)
+    loader = _Loader(text, file)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, file)
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        if line is None and isinstance(getattr(exc, "position", None), int):
+            line = text.count("\n", 0, exc.position) + 1  # type: ignore[attr-defined]
+        raise InputError(f"not valid YAML: {exc}", file=file, line=line) from None
+    finally:
+        loader.dispose()
+
 
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
@@ -103,10 +263,14 @@ class _Reader:
 
 def _show(obj: Any) -> str:
     if isinstance(obj, str):
-        return repr(obj)
+        return _clip(repr(obj))
     if obj is None:
         return "nothing (null)"
-    return f"{type(obj).__name__} {obj!r}"
+    return f"{type(obj).__name__} {_clip(repr(obj))}"
+
+
+def _clip(text: str, size: int = 80) -> str:
+    return text if len(text) <= size else text[: size - 3] + "..."
 
 
 def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
@@ -115,9 +279,9 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     m = r.mapping(data, "(top level)")
     known = {"name", "convention", "angle_unit", "length_unit", "links", "identify", "base",
              "tool", "description", "metadata"}  # fmt: skip
-    unknown = sorted(set(m) - known)
+    unknown = sorted(set(m) - known, key=str)
     if unknown:
-        raise r.fail(unknown[0], f"unknown key; expected one of {', '.join(sorted(known))}")
+        raise r.fail(str(unknown[0]), f"unknown key; expected one of {', '.join(sorted(known))}")
     name = m.get("name", "robot")
     if not isinstance(name, str):
         raise r.fail("name", f"expected a string, got {_show(name)}")
@@ -135,7 +299,7 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     for i, lk in enumerate(links_raw):
         key = f"links[{i}]"
         lm = r.mapping(lk, key)
-        bad = sorted(set(lm) - link_keys)
+        bad = sorted(set(lm) - link_keys, key=str)
         if bad:
             raise r.fail(f"{key}.{bad[0]}", f"unknown key; expected {', '.join(sorted(link_keys))}")
         for j, p in enumerate(LINK_PARAMETERS):
@@ -162,7 +326,7 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
             frames[fk] = np.zeros(6)
             continue
         fm = r.mapping(m[fk], fk)
-        bad = sorted(set(fm) - {"xyz", "rpy"})
+        bad = sorted(set(fm) - {"xyz", "rpy"}, key=str)
         if bad:
             raise r.fail(f"{fk}.{bad[0]}", "unknown key; expected xyz, rpy")
         xyz = r.vector(fm.get("xyz", [0, 0, 0]), f"{fk}.xyz", 3)
@@ -177,6 +341,11 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
         if not isinstance(ident, list):
             raise r.fail(
                 "identify", f"expected a list of parameter names or 'default', got {_show(ident)}"
+            )
+        if not ident:
+            raise r.fail(
+                "identify",
+                "an empty list identifies nothing; name the parameters or write 'default'",
             )
         mask = np.zeros(5 * n + 12, dtype=bool)
         allowed = probe.parameter_names
@@ -245,7 +414,7 @@ def _plain(obj: Any) -> Any:
 
 
 def _dump(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=None, width=100)
 
 
 def save_robot(robot: Robot, path: str | os.PathLike[str], **kw: bool) -> None:
@@ -260,24 +429,23 @@ def dumps_robot(robot: Robot, **kw: bool) -> str:
 
 def loads_robot(text: str, *, file: str | None = None) -> Robot:
     """Parse model-file text."""
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        if line is None and isinstance(getattr(exc, "position", None), int):
-            line = text.count("\n", 0, exc.position) + 1  # type: ignore[attr-defined]
-        raise InputError(f"not valid YAML: {exc}", file=file, line=line) from None
-    return robot_from_dict(data, file=file)
+    return robot_from_dict(_parse_yaml(text, file), file=file)
 
 
 def load_robot(path: str | os.PathLike[str]) -> Robot:
     """Load a model file; errors name the file and the key path."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise InputError(f"cannot read model file: {exc.strerror}", file=str(p)) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise InputError(
+            f"larger than the {MAX_FILE_BYTES} bytes a model file may hold", file=str(p)
+        )
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text: {exc.reason} at byte {exc.start}", file=str(p)) from None
     return loads_robot(text, file=str(p))
