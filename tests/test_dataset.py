@@ -507,3 +507,112 @@ def test_noise_does_not_trip_validation(tmp_path: Path) -> None:
     for kw in ({}, {"degrees": True, "mm": True}, {"orientation": "quat"}):
         back = read_csv(write(tmp_path, dataset_to_csv_text(noisy, robot, **kw)), aria())
         assert_same_poses(back, noisy, 1e-12)
+
+
+# -- issue 14: line endings, long cells, stray characters: read, or refused with line and column
+def write_bytes(tmp_path: Path, data: bytes, name: str = "data.csv") -> Path:
+    """Write raw bytes (exact line endings) to ``tmp_path / name``."""
+    p = tmp_path / name
+    p.write_bytes(data)
+    return p
+
+
+@pytest.mark.parametrize("ending", ["\n", "\r\n", "\r"])
+def test_every_line_ending_reads_the_same(tmp_path: Path, good_text: str, ending: str) -> None:
+    """LF, CRLF and CR-only (classic Mac) files give the same dataset and line numbers.
+
+    Audit case of issue 14: CR-only line endings raised ``_csv.Error`` (exit 1, traceback).
+    """
+    robot = aria()
+    ref = read_csv(write(tmp_path, good_text, "lf.csv"), robot)
+    ds = read_csv(write_bytes(tmp_path, good_text.replace("\n", ending).encode()), robot)
+    np.testing.assert_array_equal(ds.q, ref.q)
+    np.testing.assert_array_equal(ds.T, ref.T)
+    assert ds.lines == ref.lines == tuple(range(2, 12))
+    assert ds.ids == ref.ids
+
+
+def test_stray_cr_inside_a_line_is_refused_with_line_and_column(
+    tmp_path: Path, good_text: str
+) -> None:
+    """A CR inside an LF line is refused naming the line and the column it falls in.
+
+    Audit case of issue 14: a stray CR raised ``_csv.Error``.
+    """
+    text = set_cell(good_text, 4, "x_m", "0.25\r1")
+    err = read_error(write_bytes(tmp_path, text.encode()))
+    assert err.problems == [
+        "line 4, column 'x_m': a carriage return (CR) inside the line; save the file with LF "
+        "or CRLF line endings"
+    ]
+
+
+def test_200000_character_cell_is_reported_not_a_traceback(tmp_path: Path, good_text: str) -> None:
+    """A 200,000-character numeric cell is named by line and column, its text cut short.
+
+    Audit case of issue 14: the csv module's field size limit raised ``_csv.Error``.
+    """
+    err = read_error(write(tmp_path, set_cell(good_text, 5, "q3_rad", "1" + "x" * 199_999)))
+    assert len(err.problems) == 1
+    problem = err.problems[0]
+    assert problem.startswith("line 5, column 'q3_rad': not a number: '1xxx")
+    assert problem.endswith("(200000 characters)")
+    assert len(str(err)) < 500
+
+
+def test_200000_character_id_is_read(tmp_path: Path, good_text: str) -> None:
+    """A 200,000-character id (quoted or not) is read as it is: cell length is not limited."""
+    long_id = "p" * 200_000
+    rows = table(good_text)
+    rows[1][rows[0].index("id")] = long_id
+    text = untable(rows)
+    quoted = text.replace(long_id, f'"{long_id}"')
+    for t in (text, quoted):
+        ds = read_csv(write(tmp_path, t), aria())
+        assert ds.ids is not None and ds.ids[0] == long_id
+
+
+def test_quoted_cells_follow_rfc4180(tmp_path: Path, good_text: str) -> None:
+    """Quoted cells (with commas and doubled quotes) read as the csv module reads them."""
+    rows = table(good_text)
+    rows[1][rows[0].index("id")] = 'slot "1", left'
+    ds = read_csv(write(tmp_path, untable(rows)), aria())
+    assert ds.ids is not None and ds.ids[0] == 'slot "1", left'
+
+
+@pytest.mark.parametrize(
+    ("cell", "why"),
+    [('"0.1', "a quoted cell is not closed on its line"),
+     ('"0.1"x', "text after the closing quote of a cell"),
+     ('0."1', "a quote inside an unquoted cell")],
+)  # fmt: skip
+def test_malformed_quotes_are_refused_with_line_and_column(
+    tmp_path: Path, good_text: str, cell: str, why: str
+) -> None:
+    """A broken quoted cell is refused naming its line and column."""
+    lines = good_text.split("\n")
+    header = lines[0].split(",")
+    cells = lines[2].split(",")
+    cells[header.index("y_m")] = cell
+    lines[2] = ",".join(cells)
+    err = read_error(write(tmp_path, "\n".join(lines)))
+    assert err.problems == [f"line 3, column 'y_m': not valid CSV: {why}"]
+
+
+def test_nul_byte_is_refused_with_line_and_column(tmp_path: Path, good_text: str) -> None:
+    """A NUL character (a binary or corrupted file) is refused naming line and column."""
+    text = set_cell(good_text, 6, "z_m", "0.1\x002")
+    err = read_error(write(tmp_path, text))
+    assert err.problems == ["line 6, column 'z_m': a NUL character (a binary file?)"]
+
+
+def test_bom_empty_and_header_only_files(tmp_path: Path, good_text: str) -> None:
+    """A UTF-8 BOM is skipped; an empty file and a header alone keep their messages."""
+    ds = read_csv(write_bytes(tmp_path, b"\xef\xbb\xbf" + good_text.encode()), aria())
+    assert len(ds) == 10
+    for data in (b"", b"\r\n\r\n", b"\r"):
+        assert "empty file" in str(read_error(write_bytes(tmp_path, data)))
+    header = good_text.split("\n")[0]
+    for ending in ("", "\n", "\r\n", "\r"):
+        err = read_error(write_bytes(tmp_path, (header + ending).encode()))
+        assert "no data rows after the header" in str(err)

@@ -10,7 +10,9 @@ its unit.
 * optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
   read silently; any other column is ignored with a warning naming it.
 
-Every bad cell is reported (file, line, column), not only the first.
+Every bad cell is reported (file, line, column), not only the first. Lines end in LF, CRLF or
+(a whole file) CR; a CR inside a line, a NUL character or a malformed quoted cell is refused
+with its line and column; cells may be of any length.
 """
 
 from __future__ import annotations
@@ -176,12 +178,101 @@ def number_cell(cell: str, line: int, column: str, problems: list[str]) -> float
     try:
         v = float(text)
     except ValueError:
-        problems.append(f"line {line}, column {column!r}: not a number: {text!r}")
+        problems.append(f"line {line}, column {column!r}: not a number: {_clip(text)}")
         return math.nan
     if not math.isfinite(v):
-        problems.append(f"line {line}, column {column!r}: not finite: {text!r}")
+        problems.append(f"line {line}, column {column!r}: not finite: {_clip(text)}")
         return math.nan
     return v
+
+
+def _clip(text: str, size: int = 40) -> str:
+    """``repr(text)``, cut to about ``size`` characters (a 200,000-character cell stays readable)."""
+    return repr(text) if len(text) <= size else f"{text[:size]!r}... ({len(text)} characters)"
+
+
+def _physical_lines(text: str) -> list[str]:
+    """The lines of ``text``: split at LF (a CRLF's CR dropped), or at CR in a CR-only file."""
+    if "\n" not in text and "\r" in text:
+        return text.rstrip("\r").split("\r")  # classic Mac line endings
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    return [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of one CSV line (RFC 4180 quoting, a quoted cell may not span lines).
+
+    Raises ``ValueError`` with the 0-based cell index as its second argument.
+    """
+    if '"' not in line:
+        return line.split(",")
+    cells: list[str] = []
+    i, n = 0, len(line)
+    while True:
+        if i < n and line[i] == '"':
+            parts = []
+            i += 1
+            while True:
+                j = line.find('"', i)
+                if j < 0:
+                    raise ValueError("a quoted cell is not closed on its line", len(cells))
+                parts.append(line[i:j])
+                if line.startswith('""', j):
+                    parts.append('"')
+                    i = j + 2
+                    continue
+                i = j + 1
+                break
+            if i < n and line[i] != ",":
+                raise ValueError("text after the closing quote of a cell", len(cells))
+            cells.append("".join(parts))
+        else:
+            j = line.find(",", i)
+            cell = line[i:] if j < 0 else line[i:j]
+            if '"' in cell:
+                raise ValueError("a quote inside an unquoted cell", len(cells))
+            cells.append(cell)
+            i = n if j < 0 else j
+        if i >= n:
+            return cells
+        i += 1  # the comma
+        if i == n:
+            cells.append("")
+            return cells
+
+
+def _rows(text: str, file: str) -> list[tuple[int, list[str]]]:
+    """Every line with its 1-based number and its cells; bad lines refused with line and column."""
+    problems: list[str] = []
+    rows = []
+    header: list[str] | None = None
+
+    def where(line: int, index: int, names: list[str] | None) -> str:
+        name = names[index].strip() if names is not None and index < len(names) else ""
+        return f"line {line}, column {name!r}" if name else f"line {line}, cell {index + 1}"
+
+    for number, raw in enumerate(_physical_lines(text), start=1):
+        line = raw.replace("\r", "").replace("\x00", "")
+        try:
+            row: list[str] | None = _cells(line)
+        except ValueError as exc:
+            problems.append(f"{where(number, exc.args[1], header)}: not valid CSV: {exc.args[0]}")
+            row = None
+        if header is None and row is not None and any(c.strip() for c in row):
+            header = row
+        for char, what in (("\r", "a carriage return (CR) inside the line; save the file "
+                            "with LF or CRLF line endings"),
+                           ("\x00", "a NUL character (a binary file?)")):  # fmt: skip
+            if char in raw:
+                index = raw[: raw.index(char)].count(",")
+                problems.append(f"{where(number, index, header)}: {what}")
+        if row is not None:
+            rows.append((number, row))
+    if problems:
+        raise _fail(file, problems, f"{len(problems)} line(s) that are not valid CSV")
+    return rows
 
 
 def read_csv(path: str | os.PathLike[str], robot: Robot) -> Dataset:
@@ -213,9 +304,8 @@ def _fail(file: str, problems: list[str], summary: str | None = None) -> InputEr
 
 
 def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset:
-    rows = list(csv.reader(io.StringIO(text)))
-    # drop fully empty trailing lines, keep line numbers
-    numbered = [(i + 1, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]
+    # drop fully empty lines, keep line numbers
+    numbered = [(i, r) for i, r in _rows(text, file) if any(c.strip() for c in r)]
     if not numbered:
         raise InputError("empty file: a header line is required", file=file)
     header_line, header = numbered[0]
