@@ -839,3 +839,68 @@ def test_missing_file_is_an_input_error(tmp_path: Path) -> None:
     path = tmp_path / "absent.csv"
     err = _error(path)
     assert "cannot read" in str(err)
+
+
+# ------------------------------------------------------------- issue 14: zeros are occlusions
+def test_rigid_body_at_exactly_zero_is_an_occlusion(tmp_path: Path) -> None:
+    """A rigid body written at 0, 0, 0 (or with an all-zero quaternion) is NaN, not a pose.
+
+    Audit case of issue 14: some Motive exports write 0, 0, 0 for an occluded probe, and the
+    import took it for a real pose at the world origin.
+    """
+    path = _one_body_file(
+        tmp_path / "zeros.csv",
+        [
+            "0,0.00,0.0,0.0,0.0,1.0,0.1,0.2,0.3,0.0001",
+            "1,0.01,0.0,0.0,0.0,1.0,0.0,0.0,0.0,0.0",  # occluded: position 0, 0, 0
+            "2,0.02,0.0,0.0,0.0,0.0,0.1,0.2,0.3,0.0",  # occluded: quaternion 0, 0, 0, 0
+            "3,0.03,0.0,0.0,0.0,1.0,0.0,0.2,0.0,0.0001",  # one zero axis is a real pose
+        ],
+    )
+    body = read_motive_csv(path, up_axis="y").rigid_body("rb")
+    hidden = np.array([False, True, True, False])
+    assert np.all(np.isnan(body.positions[hidden]))
+    assert np.all(np.isnan(body.quat_wxyz[hidden]))
+    assert body.mean_marker_error is not None
+    assert np.all(np.isnan(body.mean_marker_error[hidden]))
+    assert np.all(np.isnan(body.transforms()[hidden, :3, :]))
+    np.testing.assert_array_equal(body.positions[0], [0.1, -0.3, 0.2])
+    np.testing.assert_array_equal(body.positions[3], [0.0, 0.0, 0.2])
+    T_base = np.eye(4)
+    T = probe_pose_in_base(T_base, body.transforms(), np.eye(4))
+    assert np.all(np.isfinite(T[~hidden])) and np.all(np.isnan(T[hidden, :3, :]))
+
+
+def test_zeros_are_kept_when_asked(tmp_path: Path) -> None:
+    """``zeros_are_occlusions=False`` keeps a body that really sits at the world origin."""
+    path = _one_body_file(
+        tmp_path / "origin.csv",
+        ["0,0.00,0.0,0.0,0.0,1.0,0.0,0.0,0.0,0.0", "1,0.01,0.0,0.0,0.0,1.0,0.0,0.0,0.0,0.0"],
+    )
+    body = read_motive_csv(path, zeros_are_occlusions=False).rigid_body("rb")
+    np.testing.assert_array_equal(body.positions, np.zeros((2, 3)))
+    np.testing.assert_array_equal(body.quat_wxyz, np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)))
+
+
+def test_marker_at_exactly_zero_is_an_occlusion(tmp_path: Path) -> None:
+    """A measured marker written at 0, 0, 0 is NaN (the same export convention)."""
+    rng = np.random.default_rng(14)
+    take = _random_take(rng, n=6)
+    path = tmp_path / "markers.csv"
+    write_motive_csv(path, take)
+    lines = path.read_text().splitlines()
+    header = next(i for i, ln in enumerate(lines) if ln.startswith("Frame,"))
+    names = lines[header - 3].split(",")  # the Name row (ID and component rows follow)
+    comps = lines[header - 1].split(",")
+    col = next(
+        j for j, (n, c) in enumerate(zip(names, comps, strict=False))
+        if n == "base:Marker1" and c == "Position" and lines[header - 4].split(",")[j] == "Marker"
+    )  # fmt: skip
+    cells = lines[header + 2].split(",")
+    cells[col : col + 3] = ["0", "0", "0"]
+    lines[header + 2] = ",".join(cells)
+    path.write_text("\r\n".join(lines) + "\r\n")
+    back = read_motive_csv(path)
+    marker = back.rigid_body("base").markers["Marker1"]
+    assert np.all(np.isnan(marker[1]))
+    assert np.isfinite(marker[[0, 2]]).all()

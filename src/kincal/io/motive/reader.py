@@ -14,7 +14,9 @@ The format, as read here (see ``docs/motive.md``)::
 
 Quaternions are stored ``X, Y, Z, W`` (scalar last) and are returned scalar first
 (``quat_wxyz``). Lengths are in the header's ``Length Units`` and are returned in metres.
-Empty cells are occlusions and become NaN, never zero. The number of frames is counted from
+Empty cells are occlusions and become NaN, never zero; so is a position of exactly 0, 0, 0 (and
+a rigid body's all-zero quaternion), which is how some Motive exports write an occluded rigid body
+or marker. The number of frames is counted from
 the data rows (the header's frame counts describe the original take, not the export).
 
 Motive's world frame is Y-up and right-handed. ``read_motive_csv(..., up_axis="y")`` turns it
@@ -234,11 +236,19 @@ def _parse_header_rows(
     return columns, len(axes), k, lines
 
 
+def _occluded_zeros(points: Array, zeros: bool) -> Array:
+    """``points`` (F, 3) with the rows of exactly 0, 0, 0 set to NaN when ``zeros``."""
+    if zeros:
+        points[np.all(points == 0.0, axis=1)] = np.nan
+    return points
+
+
 def read_motive_csv(
     path: PathLike,
     *,
     up_axis: Literal["y", "z"] | None = None,
     axes: ArrayLike | None = None,
+    zeros_are_occlusions: bool = True,
 ) -> MotiveTake:
     """Read an OptiTrack Motive CSV export (format 1.2x, ``Rotation Type`` Quaternion).
 
@@ -253,6 +263,10 @@ def read_motive_csv(
     axes : array_like, shape (3, 3), optional
         Explicit axis change instead of ``up_axis``: a signed permutation matrix with
         ``det = +1``, ``p_world = axes @ p_motive``.
+    zeros_are_occlusions : bool, optional
+        True (the default): a position of exactly 0, 0, 0 in the file, or a rigid body's
+        quaternion of exactly 0, 0, 0, 0, is an occlusion (NaN), as some Motive exports write
+        an occluded rigid body or marker. False keeps such values.
 
     Returns
     -------
@@ -273,6 +287,7 @@ def read_motive_csv(
     """
     p = Path(path)
     A = axes_for(up_axis, axes)
+    zeros = bool(zeros_are_occlusions)
     rows = read_rows(p)
     if not rows:
         raise InputError("empty file", file=str(p), line=1)
@@ -356,7 +371,7 @@ def read_motive_csv(
         kind, name, _ = key
         if kind not in (RIGID_BODY_MARKER, MARKER):
             continue
-        pos = rotate_points(A, pick(key, "Position", "XYZ", factor))
+        pos = rotate_points(A, _occluded_zeros(pick(key, "Position", "XYZ", factor), zeros))
         parent = parents[key] or (name.split(":", 1)[0] if ":" in name else "")
         if parent in measured:
             short = name[len(parent) + 1 :] if name.startswith(parent + ":") else name
@@ -367,7 +382,11 @@ def read_motive_csv(
     for key in body_keys:
         _, name, asset_id = key
         xyzw = pick(key, "Rotation", "XYZW", 1.0)
-        pos = rotate_points(A, pick(key, "Position", "XYZ", factor))
+        raw_pos = pick(key, "Position", "XYZ", factor)
+        hidden = zeros & (np.all(raw_pos == 0.0, axis=1) | np.all(xyzw == 0.0, axis=1))
+        raw_pos[hidden] = np.nan
+        xyzw[hidden] = np.nan
+        pos = rotate_points(A, raw_pos)
         quat = rotate_quats(A, xyzw[:, [3, 0, 1, 2]])
         err = None
         for comp in MARKER_ERROR_COMPONENTS:
@@ -375,6 +394,7 @@ def read_motive_csv(
             hit = [j for (cc, _), j in slots.items() if cc == comp]
             if hit:
                 err = values[:, hit[0]] * factor
+                err[hidden] = np.nan
                 break
         bodies.append(
             MotiveRigidBody(
