@@ -827,3 +827,9 @@ def test_cli_exits_2_on_a_yaml11_number(tmp_path: Path) -> None:
                                    "--robot", str(bad)])  # fmt: skip
     assert res.exit_code == 2, res.output
     assert "links[1].a" in res.stderr
+
+
+def test_non_printable_character_is_an_input_error() -> None:
+    """A control character (found by the fuzz test) is ``not valid YAML``, not a ReaderError."""
+    with pytest.raises(InputError, match="not valid YAML"):
+        loads_robot("\x1f" + ARIA_YAML.read_text())

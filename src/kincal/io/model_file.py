@@ -203,8 +203,9 @@ def _parse_yaml(text: str, file: str | None) -> Any:
     """The data of a model file's text; every problem an InputError with line or key path."""
     if len(text) > MAX_FILE_BYTES:
         raise InputError(f"larger than the {MAX_FILE_BYTES} bytes a model file may hold", file=file)
-    loader = _Loader(text, file)
+    loader = None
     try:
+        loader = _Loader(text, file)  # refuses non-printable characters (ReaderError)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -217,7 +218,8 @@ def _parse_yaml(text: str, file: str | None) -> Any:
             line = text.count("\n", 0, exc.position) + 1  # type: ignore[attr-defined]
         raise InputError(f"not valid YAML: {exc}", file=file, line=line) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
