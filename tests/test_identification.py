@@ -26,7 +26,9 @@ from kincal.identification import (
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics
 from kincal.model import FRAME_PARAMETERS, Robot
+from kincal.quality import assess_fit
 from kincal.robots import aria
+from kincal.simulation import ManufacturingErrors, perturb_parameters, perturb_poses
 from kincal.spatial import exp_so3, pose_error, transform_from_xyz_rpy
 
 #: declared measurement noise (the identify defaults): 0.1 mm, 0.05 deg per axis
@@ -480,9 +482,10 @@ def test_outlier_is_named_by_its_csv_line_and_robust_refit_recovers(
     seed: int, tmp_path: Path
 ) -> None:
     """One pose moved 10 cm (1000 sigma) among 40: the fit names its CSV line in
-    ``outlier_labels`` (the data row k is line k + 2: the header is line 1); the clean data
-    flag nothing; the robust refit (robust=True) down-weights exactly that row and lands
-    within 3 standard errors of the clean fit, where the plain fit is far off."""
+    ``outlier_labels`` (the data row k is line k + 2: the header is line 1) and leaves it out
+    of the fit it reports (issue 14: a named outlier kept in the fit was a silent error), so
+    that fit lands within 3 standard errors of the clean one; the clean data flag nothing; the
+    robust refit (robust=True) down-weights exactly that row and lands there too."""
     clean, dirty, k = outlier_case(seed, tmp_path)
     line = f"line {k + 2}"
     rc = identify(aria(), clean)
@@ -498,7 +501,9 @@ def test_outlier_is_named_by_its_csv_line_and_robust_refit_recovers(
     z_robust = np.abs(rr.x - rc.x) / rc.standard_errors
     z_plain = np.abs(r.x - rc.x) / rc.standard_errors
     assert np.max(z_robust) < 3.0, z_robust
-    assert np.max(z_plain) > 10.0
+    assert r.row_weights[k] == 0.0 and np.all(np.delete(r.row_weights, k) == 1.0)
+    assert r.dof == rc.dof - 6
+    assert np.max(z_plain) < 3.0, z_plain
 
 
 def test_robust_fit_on_clean_data_changes_nothing_much() -> None:
@@ -554,3 +559,61 @@ def test_first_order_check_catches_a_premature_stop() -> None:
     assert not r.success
     assert r.status == "not_converged"
     assert "not converged" in r.message
+
+
+def test_ols_step_control_reaches_the_optimum_from_far() -> None:
+    """A virtual ARIA 150 mm / 60 deg off nominal (30 times the sec. 2.4 tolerances): the plain
+    Gauss-Newton of OLS used to stop rank deficient at a cost of 1e8; with step control it
+    reaches the optimum Levenberg-Marquardt (OPT2) finds, to 1e-9 of the cost."""
+    nominal = aria()
+    rng = np.random.default_rng(4)
+    true = perturb_parameters(nominal, ManufacturingErrors(length=0.15, angle=np.deg2rad(60)), rng)
+    lo, hi = nominal.limits[:, 0], nominal.limits[:, 1]
+    q = rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5), (30, 6))
+    T = perturb_poses(forward_kinematics(true, q), 1e-4, np.deg2rad(0.05), rng)
+    ds = Dataset(q=q, T=T)
+    ols = identify(nominal, ds, "ols", detect_outliers=False)
+    lm = identify(nominal, ds, "opt2", detect_outliers=False)
+    assert ols.success and lm.success
+    assert ols.cost == pytest.approx(lm.cost, rel=1e-9)
+    np.testing.assert_allclose(ols.x, lm.x, rtol=0, atol=1e-7)
+
+
+def _corrupted(fraction: float, seed: int) -> tuple[Dataset, Dataset, np.ndarray]:
+    """40 noisy poses of a virtual ARIA, and the same with ``fraction`` of them moved 5-10 cm
+    (a marker relabelling moves the measured body origin by a marker spacing)."""
+    rng = np.random.default_rng(seed)
+    true = perturbed_aria(rng)
+    q = random_joints(aria(), rng, 40)
+    clean = Dataset.simulate(true, q)
+    T = perturb_poses(clean.T, 1e-4, np.deg2rad(0.05), rng)
+    clean = Dataset(q=q, T=T.copy())
+    bad = np.sort(rng.choice(40, round(fraction * 40), replace=False))
+    u = rng.normal(size=(bad.size, 3))
+    T[bad, :3, 3] += rng.uniform(0.05, 0.1, (bad.size, 1)) * u / np.linalg.norm(u, axis=1)[:, None]
+    return clean, Dataset(q=q, T=T), bad
+
+
+def test_a_third_of_bad_rows_hands_the_fit_to_the_robust_one() -> None:
+    """35 % of the rows moved 5-10 cm: the outlier elimination reaches its 30 % cap, the robust
+    fit takes over, names exactly the bad rows and lands within 3 standard errors of the clean
+    fit (issue 14: the plain fit used to report "converged" at 51 mm RMS)."""
+    clean, dirty, bad = _corrupted(0.35, 11)
+    rc = identify(aria(), clean)
+    r = identify(aria(), dirty)
+    assert r.success, r.message
+    assert set(r.outliers) == set(bad.tolist())
+    assert any("robust fit was used" in w for w in r.warnings)
+    assert np.max(np.abs(r.x - rc.x) / rc.standard_errors) < 3.0
+
+
+def test_bad_rows_that_cannot_be_told_from_good_ones_are_refused() -> None:
+    """60 % of the rows moved: no fit can say which rows are right. The robust fit finds no
+    consistent majority (it down-weights none of them), and the fit-quality gate refuses the
+    result as ``poor_fit`` (chi-square per degree of freedom in the tens of thousands) instead
+    of a silent "converged"."""
+    _, dirty, _ = _corrupted(0.6, 12)
+    r = identify(aria(), dirty, robust=True)
+    quality = assess_fit(r)
+    assert not (r.success and quality.ok)
+    assert quality.status == "poor_fit" and r.variance_factor > 1e3

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
 
 import numpy as np
@@ -64,6 +64,16 @@ Array = NDArray[np.float64]
 Method = Literal["ols", "opt1", "opt2"]
 METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
 
+#: the outlier elimination names at most this fraction of the rows; reaching it hands the
+#: fit to the robust (IRLS) one
+OUTLIER_MAX_FRACTION = 0.3
+#: a named outlier is left out of the fit when its residual exceeds this many times the
+#: median residual (a gross error, not the tail of a model error)
+GROSS_FACTOR = 10.0
+#: a robust fit that down-weights more than this fraction of the rows is refused
+ROBUST_MAX_FRACTION = 0.5
+#: OLS tries this many growing dampings of a step that raises the cost
+MAX_DAMPING_TRIES = 12
 #: OPT1's default interval of a base/tool parameter started in closed form: +- this [m], [deg]
 FRAME_SPAN_M = 0.1
 FRAME_SPAN_DEG = 20.0
@@ -193,7 +203,12 @@ def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Ro
 # ----------------------------------------------------------------------------------------
 # result
 Status = Literal[
-    "converged", "max_iterations", "not_converged", "rank_deficient", "numerical_failure"
+    "converged",
+    "max_iterations",
+    "not_converged",
+    "rank_deficient",
+    "numerical_failure",
+    "too_many_outliers",
 ]
 
 
@@ -358,9 +373,40 @@ def _gn_step(r: Array, J: Array, scale: Array) -> Array:
     return np.asarray(dx_s / scale)
 
 
+def _lowers(prob: _Problem, x: Array, cost: float) -> bool:
+    """True when the cost at ``x`` is finite and not above ``cost`` beyond rounding."""
+    r = prob.residuals(x)
+    return bool(np.all(np.isfinite(r)) and float(r @ r) <= cost * (1.0 + 1e-9))
+
+
+def _damped_step(
+    prob: _Problem, x: Array, r: Array, J: Array, scale: Array, cost: float
+) -> Array | None:
+    """A Levenberg step ``(Js^T Js + lam I) dz = -Js^T r`` that lowers the cost, or None."""
+    Js = J / scale
+    A = Js.T @ Js
+    g = Js.T @ r
+    lam = 1e-6 * float(np.max(np.diag(A)))
+    for _ in range(MAX_DAMPING_TRIES):
+        dz = np.linalg.solve(A + lam * np.eye(A.shape[0]), -g)
+        dx = np.asarray(dz / scale)
+        if _lowers(prob, x + dx, cost):
+            return dx
+        lam *= 10.0
+    return None
+
+
 def _solve_ols(
     prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float
 ) -> tuple[Array, str, int]:
+    """Gauss-Newton with minimum-norm steps (the paper's OLS), with step control.
+
+    A full step that raises the cost (eq. 19) by more than rounding (1e-9 relative) is
+    replaced by a Levenberg-damped one, the damping growing tenfold until the cost falls (at
+    most :data:`MAX_DAMPING_TRIES` times); where none helps, the fit stops as
+    ``not_converged``. Where every full step lowers the cost (a start near the solution) the
+    steps are the plain minimum-norm Gauss-Newton ones.
+    """
     x = x0.copy()
     status = "max_iterations"
     it = 0
@@ -369,10 +415,15 @@ def _solve_ols(
         if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
             return x, "numerical_failure", it
         dx = _gn_step(r, J, scale)
+        if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm((x + dx) * scale)):
+            return x + dx, "converged", it
+        cost = float(r @ r)
+        if not _lowers(prob, x + dx, cost):
+            damped = _damped_step(prob, x, r, J, scale, cost)
+            if damped is None:
+                return x, "not_converged", it
+            dx = damped
         x = x + dx
-        if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm(x * scale)):
-            status = "converged"
-            break
     return x, status, it
 
 
@@ -451,8 +502,15 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     return np.asarray(np.einsum("ki,ki->k", rb, x))
 
 
+def _gross(prob: _Problem, x: Array, rows: NDArray[np.intp]) -> NDArray[np.bool_]:
+    """Which of ``rows`` have a residual beyond :data:`GROSS_FACTOR` times the median one."""
+    u = np.linalg.norm(prob.residuals(x).reshape(len(prob.data), prob.rows), axis=1)
+    gross: NDArray[np.bool_] = u[rows] > GROSS_FACTOR * float(np.median(u))
+    return gross
+
+
 def _outlier_rows(
-    prob: _Problem, x: Array, alpha: float = 0.01, max_fraction: float = 0.3
+    prob: _Problem, x: Array, alpha: float = 0.01, max_fraction: float = OUTLIER_MAX_FRACTION
 ) -> tuple[NDArray[np.intp], Array]:
     """Rows whose deleted (leave-one-out) residual is far beyond the noise, by elimination.
 
@@ -463,7 +521,8 @@ def _outlier_rows(
     The threshold is ``chi2.ppf(1 - alpha / N) * scale``: on clean data the chance that any of
     the N rows is named is about ``alpha`` (1 %). The worst row beyond it is set aside, the rest
     refitted, and so on, so that an outlier does not make good rows look bad (swamping). At
-    most ``max_fraction`` of the rows are named. The reported fit is not changed by this.
+    most ``max_fraction`` of the rows are named; :func:`identify` leaves them out of the fit
+    it reports.
     """
     N, k = len(prob.data), prob.rows
     weights = np.ones(N)
@@ -500,6 +559,8 @@ STATUS_MESSAGES: dict[str, str] = {
     "not_converged": "stopped while the cost can still decrease (not converged)",
     "numerical_failure": "NaN or inf in the residuals or Jacobian",
     "rank_deficient": "the Jacobian at the solution is rank deficient: ",
+    "too_many_outliers": "the bad rows cannot be told from the good ones (the robust fit "
+    "down-weights more than half of them): ",
 }
 
 Solver = Callable[[_Problem, Array], tuple[Array, str, int]]
@@ -653,7 +714,8 @@ def _analyse_at_solution(
     ident_end = analyze_columns(J, prob.names, order=order)
     if status == "converged" and ident_end.deficient:
         status = "rank_deficient"
-    dof = max(r.size - x.size, 0)
+    live = int(np.count_nonzero(prob.row_w > 1e-6))
+    dof = max(prob.rows * live - x.size, 0)
     var_factor = cost / dof if dof > 0 else float("nan")
     if status == "converged" and iterations <= 1 and dof > 0 and var_factor > 100.0:
         status = "not_converged"
@@ -707,7 +769,11 @@ def _warnings(
                     "use the declared sigmas")  # fmt: skip
     if labels:
         warn.append(
-            ("down-weighted by the robust fit: " if robust else "outlier rows: ")
+            (
+                "down-weighted by the robust fit: "
+                if robust
+                else "outlier rows, left out of the fit: "
+            )
             + "; ".join(labels)
         )
     return tuple(warn)
@@ -756,9 +822,15 @@ def identify(
         instead of raising.
     robust : bool
         Refit with iteratively reweighted least squares (Huber, then Tukey's bisquare on the
-        per-pose residual); down-weighted rows are listed in ``outliers``.
+        per-pose residual); down-weighted rows are listed in ``outliers``. Used automatically
+        when the outlier elimination names :data:`OUTLIER_MAX_FRACTION` of the rows; a robust
+        fit that down-weights more than :data:`ROBUST_MAX_FRACTION` of them is refused
+        (status ``"too_many_outliers"``, naming the rows).
     detect_outliers : bool
-        Name the rows whose deleted residual is far beyond the noise (``outliers``); off for
+        Name the rows whose deleted residual is far beyond the noise (``outliers``); those
+        whose residual also exceeds :data:`GROSS_FACTOR` times the median one (gross errors,
+        such as a marker swap) are left out of the reported fit (weight 0, fewer degrees of
+        freedom), the others stay in it (the tail of a model error is not an outlier). Off for
         resampling loops (:func:`bootstrap`), where it only costs time.
     max_iter : int
         Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2) at most.
@@ -790,28 +862,40 @@ def identify(
     solve = _solver(method, scale, (lo, hi), max_iter, xtol)
     x, status, iterations = solve(prob, st.x)
     row_w = np.ones(len(dataset))
+    out_rows: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
+    n_rows = len(dataset)
+    auto_robust = False
+    if not robust and detect_outliers and status == "converged":
+        # outliers are named and left out of the reported fit; when the elimination stops at
+        # its cap the bad rows are too many to remove one by one: the robust fit takes over
+        out_rows = _outlier_rows(prob, x)[0]
+        gross = out_rows[_gross(prob, x, out_rows)]
+        if out_rows.size and out_rows.size >= int(OUTLIER_MAX_FRACTION * n_rows):
+            robust, auto_robust, out_rows = True, True, np.zeros(0, dtype=np.intp)
+        elif gross.size:
+            row_w[gross] = 0.0
+            prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
+            x, status, extra_it = solve(prob, x)
+            iterations += extra_it
     if robust and status != "numerical_failure":
         x, status, row_w, extra_it = _irls(start, dataset, sigma_pos, sigma_rot, x, solve)
         iterations += extra_it
         prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
+        out_rows = np.nonzero(row_w < 0.5)[0]
     at = _analyse_at_solution(
         prob, x, status, iterations, method, (lo, hi), scale, keep_order(start)
     )
+    if at.status == "converged" and out_rows.size > ROBUST_MAX_FRACTION * n_rows:
+        at = replace(at, status="too_many_outliers")
     cov, se, se_formal, corr, high = _uncertainty(
         at.jacobian, prob.names, at.dof, at.variance_factor
     )
-    if robust:
-        out_rows: NDArray[np.intp] = np.nonzero(row_w < 0.5)[0]
-    else:
-        out_rows = (
-            _outlier_rows(prob, x)[0]
-            if at.dof > 0 and detect_outliers
-            else np.zeros(0, dtype=np.intp)
-        )
     labels = tuple(dataset.row_label(int(k)) for k in out_rows)
     message = STATUS_MESSAGES[at.status].format(max_iter=max_iter)
     if at.status == "rank_deficient":
         message += at.identifiability.message()
+    if at.status == "too_many_outliers":
+        message += f"{out_rows.size} of {n_rows} rows: " + "; ".join(labels)
     eb = (
         errors_before
         if errors_before is not None
@@ -826,7 +910,12 @@ def identify(
         variance_factor=at.variance_factor, dof=at.dof, iterations=iterations,
         identifiability=at.identifiability, dropped=st.dropped,
         outliers=tuple(int(k) for k in out_rows), outlier_labels=labels, row_weights=row_w,
-        warnings=_warnings(prob.names, at, labels, robust),
+        warnings=_warnings(prob.names, at, labels, robust)
+        + (("the outlier test named 30 % of the rows or more: the robust fit was used",)
+           if auto_robust else ())
+        + ((f"left out of the fit (residual > {GROSS_FACTOR:g} x the median): "
+            + "; ".join(dataset.row_label(int(k)) for k in np.nonzero(row_w == 0.0)[0]),)
+           if not robust and np.any(row_w == 0.0) else ()),
         sigma_pos=sigma_pos, sigma_rot=sigma_rot, elapsed_s=time.perf_counter() - t0,
         has_orientation=dataset.has_orientation, residuals=at.residuals,
         identifiability_start=st.identifiability,
