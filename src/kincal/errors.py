@@ -2,14 +2,16 @@
 
 Every kincal exception derives from :class:`KincalError`. Errors caused by bad input
 (a file, a YAML key, a CSV cell, an argument) are :class:`InputError`, which also subclasses
-``ValueError`` and carries where the problem is: file, line, column or key path.
+``ValueError`` and carries where the problem is: file, line, column or key path. An output that
+cannot be written (or may not be replaced) is an :class:`OutputError`, an ``InputError`` that is
+also an ``OSError``.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["IdentifiabilityError", "InputError", "KincalError"]
+__all__ = ["IdentifiabilityError", "InputError", "KincalError", "OutputError"]
 
 
 class KincalError(Exception):
@@ -56,6 +58,32 @@ class InputError(KincalError, ValueError):
             where.append(key)
         prefix = ", ".join(where)
         super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class OutputError(InputError, OSError):
+    """An output could not be written, or its destination may not be replaced.
+
+    Raised by :mod:`kincal._files` for a destination that is not a regular file (a folder, FIFO,
+    socket, device, symbolic link), a missing or read-only folder, permission denied, a full
+    disk or quota (``ENOSPC``, ``EDQUOT``), and a result folder that is not kincal's to replace.
+    When it is raised nothing was written: the previous file or folder, if any, is unchanged and
+    no temporary file is left. The message starts with the destination's path (``file``).
+
+    Parameters
+    ----------
+    message : str
+        What went wrong (the reason, without the path).
+    file : str
+        The destination.
+    errno : int, optional
+        The operating system's error number, when an ``OSError`` was the cause.
+    """
+
+    def __init__(self, message: str, *, file: str, errno: int | None = None) -> None:
+        super().__init__(message, file=file)
+        self.reason = message
+        # only errno: OSError.__str__ would format strerror/filename if they were set
+        self.errno = errno
 
 
 class IdentifiabilityError(KincalError):

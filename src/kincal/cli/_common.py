@@ -1,15 +1,22 @@
-"""Shared CLI helpers: exit codes, robot loading, error reporting."""
+"""Shared CLI helpers: exit codes, robot loading, error reporting.
+
+Exit codes: 0 ok; 2 bad input, which includes every output that cannot be written or may not be
+replaced (:class:`~kincal.errors.OutputError`, an ``InputError``: the message names the path and
+nothing was written); 3 not converged; 4 unidentifiable.
+"""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 
-from kincal.errors import InputError
+from kincal._files import check_output_file, check_output_folder
+from kincal.errors import InputError, OutputError
 from kincal.model import Robot
 from kincal.robots import resolve_robot
 
@@ -35,3 +42,19 @@ def load_robot_or_fail(spec: str) -> Robot:
         return resolve_robot(spec)
     except (InputError, ValueError) as exc:
         fail(str(exc))
+
+
+def check_output_or_fail(path: Path, option: str = "--out") -> None:
+    """A file output that kincal may write (new, or a regular file), or exit 2 naming it."""
+    try:
+        check_output_file(path)
+    except OutputError as exc:
+        fail(f"{option}: {exc}")
+
+
+def check_folder_or_fail(path: Path, command: str, option: str = "--out") -> None:
+    """A result folder that kincal may write or replace (see ``_files``), or exit 2."""
+    try:
+        check_output_folder(path, command)
+    except OutputError as exc:
+        fail(f"{option}: {exc}")

@@ -1,11 +1,15 @@
 """``kincal design``: fixture designs (arbitrary choice, workspace clustering) and their evaluation.
 
 Positions are millimetres and angles degrees here, and every option says so; the library
-below works in metres and radians. Bad input exits with code 2 and writes nothing.
+below works in metres and radians. Bad input exits with code 2 and writes nothing; so does an
+output that cannot be written (the message names it). ``design arbitrary|cluster`` write the
+CSV and the figure as a set; ``design evaluate`` writes its folder as a unit
+(:func:`kincal._files.staged_folder`): a failed or interrupted run leaves the previous files whole.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from pathlib import Path
@@ -17,17 +21,24 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from kincal._files import write_text
-from kincal.cli._common import console, err_console, fail, load_robot_or_fail
+from kincal._files import staged_folder, write_files, write_text
+from kincal.cli._common import (
+    check_folder_or_fail,
+    check_output_or_fail,
+    console,
+    err_console,
+    fail,
+    load_robot_or_fail,
+)
 from kincal.errors import InputError
 from kincal.fixture import (
     FixtureDesign,
     check_reachability,
     circle_design,
     cluster_design,
+    design_csv_text,
     evaluate_design,
     read_design_csv,
-    write_design_csv,
 )
 from kincal.fixture.figure import design_figure, evaluation_figure
 from kincal.model import Robot
@@ -35,6 +46,9 @@ from kincal.observability import observability
 from kincal.spatial import xyz_rpy_from_transform
 
 __all__ = ["app"]
+
+EVALUATE_COMMAND = "design evaluate"
+"""The command named in the completion marker of a ``design evaluate`` folder."""
 
 app = typer.Typer(
     rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
@@ -53,11 +67,14 @@ def _progress() -> Progress:
 
 
 def _check_output(path: Path, what: str) -> None:
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        fail(f"{what}: folder {str(parent)!r} does not exist")
-    if path.is_dir():
-        fail(f"{what}: {str(path)!r} is a folder")
+    check_output_or_fail(path, what)
+
+
+def _figure_bytes(fig: Any, path: Path, **savefig: Any) -> bytes:
+    """The figure as the file ``path`` would hold (format from the suffix)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **savefig)
+    return buf.getvalue()
 
 
 def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
@@ -91,11 +108,16 @@ def _finish(design: FixtureDesign, robot: Robot, out: Path, figure: Path | None,
     _print_design(design, robot, rep.q_nominal)
     style = "green" if rep.ok else "yellow"
     console.print(f"[{style}]reachability:[/] {escape(rep.message())}", highlight=False)
-    write_design_csv(out, design)
-    console.print(f"wrote {out}")
-    if figure is not None:
-        design_figure(design, figure)
-        console.print(f"wrote {figure}")
+    files: list[tuple[Path, str | bytes]] = [(out, design_csv_text(design))]
+    if figure is not None:  # the settings of design_figure(design, path)
+        png = _figure_bytes(design_figure(design), figure, dpi=120, bbox_inches="tight")
+        files.append((figure, png))
+    try:
+        write_files(files)  # the CSV and its figure as a set
+    except InputError as exc:  # OutputError: neither file was changed
+        fail(str(exc))
+    for path, _ in files:
+        console.print(f"wrote {path}")
 
 
 @app.command("arbitrary")
@@ -271,8 +293,7 @@ def evaluate(
             fail(f"{opt}: expected a finite number >= 0, got {v}")
     if region_poses < 1 or workspace_poses < 1:
         fail("--region-poses, --workspace-poses: expected >= 1")
-    if out_dir.exists() and not out_dir.is_dir():
-        fail(f"--out-dir: {str(out_dir)!r} exists and is not a folder")
+    check_folder_or_fail(out_dir, EVALUATE_COMMAND, "--out-dir")  # before the Monte Carlo
     try:
         with _progress() as prog:
             task = prog.add_task("virtual robots", total=robots)
@@ -292,11 +313,14 @@ def evaluate(
         w = ev.summary[meth]["workspace"]
         console.print(f"{meth.upper()}: whole workspace median position error "
                       f"{w['position_median'] / r['position_median']:.1f}x the working region's")  # fmt: skip
-    out_dir.mkdir(parents=True, exist_ok=True)
     record = ev.to_dict()
     record["design_file"] = str(design_csv)
-    write_text(out_dir / "evaluation.json", json.dumps(record, indent=2) + "\n")
-    evaluation_figure(ev, out_dir / "errors.png")
-    design_figure(design, out_dir / "design.png")
+    try:
+        with staged_folder(out_dir, EVALUATE_COMMAND) as tmp:  # replaced as a unit
+            write_text(tmp / "evaluation.json", json.dumps(record, indent=2) + "\n")
+            evaluation_figure(ev, tmp / "errors.png")
+            design_figure(design, tmp / "design.png")
+    except InputError as exc:  # OutputError: the previous results are whole
+        fail(f"--out-dir: {exc}")
     console.print(f"wrote {out_dir / 'evaluation.json'}, {out_dir / 'errors.png'}, "
                   f"{out_dir / 'design.png'}")  # fmt: skip

@@ -1,4 +1,8 @@
-"""``kincal export``: the calibrated model for the controller (URDF, YAML, JSON, table)."""
+"""``kincal export``: the calibrated model for the controller (URDF, YAML, JSON, table).
+
+An output that cannot be written (missing or read-only folder, full disk, permission, a
+destination that is not a regular file) exits 2 naming it, with nothing written.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ from pathlib import Path
 import typer
 
 from kincal._files import write_text
-from kincal.cli._common import console, fail, load_robot_or_fail
+from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
 from kincal.errors import InputError
 from kincal.io.export import EXPORT_FORMATS, export_robot, provenance_record
 
@@ -39,10 +43,13 @@ def export(
         names = [j.strip() for j in joints.split(",") if j.strip()]
         if len(names) != model.n_joints:
             fail(f"--joints: the model has {model.n_joints} joints, got {len(names)} names")
+        check_output_or_fail(into, "--into")
+        if out is not None:
+            check_output_or_fail(out)
         try:
             prov = provenance_record(model, source=robot, calibration_sha256=sha)
             backup = update_urdf_file(into, model, names, out=out, provenance=prov)
-        except (InputError, ValueError) as exc:
+        except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
             fail(str(exc))
         where = out if out is not None else into
         console.print(f"updated joints {', '.join(names)} in {where}"
@@ -56,6 +63,6 @@ def export(
         return
     try:
         write_text(out, text)
-    except OSError as exc:
-        fail(f"cannot write {out}: {exc}")
+    except InputError as exc:  # OutputError: names the path; nothing written
+        fail(f"--out: {exc}")
     console.print(f"wrote {out}")

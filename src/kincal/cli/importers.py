@@ -1,4 +1,8 @@
-"""``kincal import motive`` and ``kincal import bag``: measurements to the dataset CSV."""
+"""``kincal import motive`` and ``kincal import bag``: measurements to the dataset CSV.
+
+``--out`` is checked before the import (a new path or a regular file in an existing folder);
+a write that fails (full disk, permission, read-only) exits 2 naming it, with nothing written.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from kincal.cli._common import console, fail, load_robot_or_fail
+from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
 from kincal.dataset import write_csv
 from kincal.errors import InputError
 from kincal.spatial import transform_from_xyz_rpy
@@ -47,6 +51,7 @@ def motive(
     model = load_robot_or_fail(robot)
     if up_axis not in ("y", "z"):
         fail(f"--up-axis: expected y or z, got {up_axis!r}")
+    check_output_or_fail(out)
     T_probe_ee = transform_from_xyz_rpy(np.array(tool_xyz_mm) * 1e-3, np.deg2rad(tool_rpy_deg))
     try:
         res = import_motive(take, base=base, probe=probe, joints_path=joints, up_axis=up_axis,  # type: ignore[arg-type]
@@ -56,7 +61,7 @@ def motive(
                 f"{joints}: {res.dataset.n_joints} joint columns, the model {model.name!r} has {model.n_joints}"
             )
         write_csv(out, res.dataset, model)
-    except (InputError, ValueError) as exc:
+    except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
         fail(str(exc))
     console.print(f"wrote {len(res.dataset)} static poses to {out} (base spread "
                   f"{res.base_spread_m * 1e3:.3f} mm)")  # fmt: skip
@@ -91,6 +96,7 @@ def bag(
     model = load_robot_or_fail(robot)
     if stamps not in ("header", "receive"):
         fail(f"--stamps: expected header or receive, got {stamps!r}")
+    check_output_or_fail(out)
     try:
         from kincal.io.rosbag import import_bag
 
@@ -106,7 +112,7 @@ def bag(
         write_text(out, dataset_to_csv_text(res.dataset, model, extra=extra))
     except ImportError as exc:
         fail(f"reading bags needs the 'bag' extra (pip install 'kincal[bag]'): {exc}")
-    except (InputError, ValueError) as exc:
+    except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
         fail(str(exc))
     console.print(res.summary(), highlight=False)
     console.print(f"wrote {len(res.dataset)} static poses to {out}")

@@ -18,9 +18,10 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from kincal.cli._common import console, fail
+from kincal.cli._common import check_folder_or_fail, console, fail
 from kincal.errors import InputError
 from kincal.report import write_report
+from kincal.report.writer import REPORT_COMMAND
 from kincal.study import ExperimentConfig, StudyConfig, run_study
 from kincal.validation import allowed_orientation_error
 
@@ -28,7 +29,11 @@ __all__ = ["requirement", "study"]
 
 
 def study(
-    out: Path = typer.Option(Path("kincal-study"), "--out", help="Output directory."),
+    out: Path = typer.Option(
+        Path("kincal-study"),
+        "--out",
+        help="Output directory: new, empty, or a previous study report (replaced as a whole).",
+    ),
     seed: int = typer.Option(2024, "--seed", help="Seed of every random draw."),
     robots: int = typer.Option(16, "--robots", help="Monte Carlo virtual robots K (0: none)."),
     nongeometric: bool = typer.Option(
@@ -74,6 +79,7 @@ def study(
                 cfg = dataclasses.replace(cfg, simulation=sim)
     except ValueError as exc:
         fail(str(exc))
+    check_folder_or_fail(out, REPORT_COMMAND)  # before the work: a folder kincal may replace
     t0 = time.perf_counter()
     with Progress(
         TextColumn("[bold]{task.description}"),
@@ -97,8 +103,8 @@ def study(
 
         try:
             paths = write_report(result, out, progress=on_file, dpi=dpi, jobs=jobs)
-        except OSError as exc:
-            fail(f"cannot write into {out}: {exc}")
+        except InputError as exc:  # OutputError: the previous report is whole
+            fail(f"--out: {exc}")
     elapsed = time.perf_counter() - t0
     doc = json.loads(paths["json"].read_text(encoding="utf-8"))
     _summary(doc, elapsed, t_study, paths["report"])

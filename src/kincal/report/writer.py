@@ -1,7 +1,10 @@
 """Writing the study report folder: data sets, the true model, figures, ``study.json``, HTML.
 
-Every file is written atomically (:mod:`kincal._files`); figures are rendered in ``jobs``
-worker processes through :func:`kincal._parallel.parallel_map`.
+The folder is written as a unit (:func:`kincal._files.staged_folder`): into a temporary
+sibling, which replaces the previous report only when every file is written, with the
+completion marker (:data:`kincal._files.MARKER`, ``command: study``) last. An interrupted or
+failed run leaves the previous report whole. Figures are rendered in ``jobs`` worker processes
+through :func:`kincal._parallel.parallel_map`.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from kincal._files import write_bytes, write_text
+from kincal._files import staged_folder, write_bytes, write_text
 from kincal._parallel import parallel_map
 from kincal.dataset import Dataset, write_csv
 from kincal.io.model_file import dumps_robot
@@ -24,7 +27,10 @@ from kincal.report.html import render_html
 from kincal.report.labels import dataset_file, validation_file
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
 
-__all__ = ["write_report"]
+__all__ = ["REPORT_COMMAND", "write_report"]
+
+REPORT_COMMAND = "study"
+"""The command named in the report folder's completion marker."""
 
 Array = NDArray[np.float64]
 
@@ -48,7 +54,9 @@ def write_report(
     ----------
     result : StudyResult
     out_dir : path
-        Created if missing; existing files of the same names are replaced atomically.
+        A new folder (its missing parents are created), an empty folder, or the folder of a
+        previous complete study report, which is replaced as a whole. Anything else (a file,
+        a folder without the completion marker) is refused before any work.
     progress : callable, optional
         ``progress(stage, done, total)`` per file group.
     dpi : int
@@ -60,8 +68,33 @@ def write_report(
     -------
     dict
         ``report``, ``json``, ``figures``, ``datasets`` and ``models`` paths.
+
+    Raises
+    ------
+    OutputError
+        ``out_dir`` may not be replaced (:func:`kincal._files.check_output_folder`), or a file
+        could not be written (full disk, permission, read-only): the previous report is whole.
     """
-    out = Path(out_dir)
+    final = Path(out_dir)
+    with staged_folder(final, REPORT_COMMAND) as out:
+        _write_files(result, out, progress, dpi, jobs)
+    return {
+        "report": final / "report.html",
+        "json": final / "study.json",
+        "figures": final / "figures",
+        "datasets": final / "datasets",
+        "models": final / "models",
+    }
+
+
+def _write_files(
+    result: StudyResult,
+    out: Path,
+    progress: Callable[[str, int, int], None] | None,
+    dpi: int,
+    jobs: int,
+) -> None:
+    """Every file of the report into the (temporary) folder ``out``."""
     (out / "figures").mkdir(parents=True, exist_ok=True)
     (out / "datasets").mkdir(exist_ok=True)
     (out / "models").mkdir(exist_ok=True)
@@ -108,10 +141,3 @@ def write_report(
     write_text(out / "study.json", json_text(doc))
     write_text(out / "report.html", render_html(doc, images))
     tick("report.html written")
-    return {
-        "report": out / "report.html",
-        "json": out / "study.json",
-        "figures": out / "figures",
-        "datasets": out / "datasets",
-        "models": out / "models",
-    }
