@@ -84,4 +84,7 @@ def test_evaluate_prints_comparison_and_writes_json_and_figures(tmp_path) -> Non
     record = json.loads((ev_dir / "evaluation.json").read_text())
     assert record["robots"] == 4 and record["methods"] == ["nom", "ols", "opt2"]
     assert record["summary"]["ols"]["region"]["position_median_mm"] < 1.0
-    assert sorted(os.listdir(ev_dir)) == ["design.png", "errors.png", "evaluation.json"]
+    # the completion marker, written last, makes the folder a result kincal may replace (issue 14)
+    assert sorted(os.listdir(ev_dir)) == [
+        "design.png", "errors.png", "evaluation.json", "kincal-complete"
+    ]  # fmt: skip
