@@ -326,7 +326,7 @@ def test_unrelated_folders_are_never_replaced(
             _files.write_folder(path, [("x.txt", "new")], "study")
     monkeypatch.chdir(work)
     for path in (Path("."), work, tmp_path):
-        with pytest.raises(OutputError, match="current working folder|not a previous"):
+        with pytest.raises(OutputError, match=r"current working folder|not a previous"):
             _files.write_folder(path, [("x.txt", "new")], "study")
     assert _snapshot(tmp_path) == before
     empty = tmp_path / "empty"
@@ -521,8 +521,9 @@ def _motive_files(tmp_path: Path) -> tuple[Path, Path]:
     take = MotiveTake(
         time=np.arange(F) / rate,
         rigid_bodies=(
-            MotiveRigidBody(name="base", positions=np.tile([0.1, 0.0, -0.2], (F, 1)),
-                            quat_wxyz=quat),  # fmt: skip
+            MotiveRigidBody(
+                name="base", positions=np.tile([0.1, 0.0, -0.2], (F, 1)), quat_wxyz=quat
+            ),
             MotiveRigidBody(name="probe", positions=probe, quat_wxyz=quat),
         ),
         frame_rate=rate,
