@@ -66,6 +66,22 @@ def test_write_via_renders_to_a_temporary_file(tmp_path: Path) -> None:
     assert sorted(q.name for q in tmp_path.iterdir()) == ["f.bin"]
 
 
+def test_result_folder_honours_the_umask_and_carries_the_marker(tmp_path: Path) -> None:
+    """``write_folder`` makes the folder with the mode mkdir would give it (umask), its files
+    as ``open()`` would, and the completion marker naming the command."""
+    old = os.umask(0o027)
+    try:
+        out = tmp_path / "res"
+        _files.write_folder(out, [("a.txt", "a"), ("sub/b.bin", b"\x00")], "calibrate")
+        assert stat.S_IMODE(out.stat().st_mode) == 0o750
+        assert stat.S_IMODE((out / "a.txt").stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
+    assert (out / "sub/b.bin").read_bytes() == b"\x00"
+    assert (out / _files.MARKER).read_text().splitlines()[0] == "command: calibrate"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
 # -- _checks ---------------------------------------------------------------------------------
 def test_float_array_shapes_and_messages() -> None:
     """Shapes with free sizes and leading batch dimensions; errors name the argument."""
