@@ -1,22 +1,9 @@
-"""URDF export of a Hayati/mDH model, and calibrated joint origins written into an existing URDF.
+"""Calibrated joint origins written into an existing URDF (the maker's file), byte for byte.
 
-URDF joints move about (or along) an axis through the origin of their child frame, and each
-joint's ``<origin>`` is the child frame at zero joint value in the parent link's frame, so the
-transform across a joint is ``T_parent_child(q) = O Rot(axis, q)`` (``O Trans(axis q)`` for a
-prismatic joint). The paper's link transform (eq. 8) is
-``A_i(q_i) = Rz(q_i) K_i`` with the constant part
-``K_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)`` (``Tz(q_i) K_i`` for a prismatic
-joint, since ``Tz`` commutes with ``Rz(theta_i) Tz(d_i)``). Splitting every ``A_i`` there and
-moving ``K_i`` into the next joint's origin realises eq. 6 exactly:
-
-``T_base_tool(q) = T_base_0 [I Rz(q_1)] [K_1 Rz(q_2)] ... [K_(n-1) Rz(q_n)] [K_n T_n_tool]``.
-
-:func:`urdf_from_robot` writes that chain (joint axes ``0 0 1``); :func:`update_urdf_joints`
-rewrites the origins of named joints of an existing URDF whose joint axes need not be z (the
-maker's ARIA URDF), with per-joint frame fix-ups described in :func:`plan_urdf_update` and in
-``docs/export.md``. Origins carry ``xyz`` [m] and URDF's fixed-axis ``rpy``
-(``R = Rz(y) Ry(p) Rx(r)``, the same as kincal's ``rpy_zyx``) printed with ``repr`` so that
-every float survives the text round trip exactly.
+:func:`update_urdf_joints` rewrites the origins of named joints of an existing URDF whose joint
+axes need not be z (the maker's ARIA URDF), with per-joint frame fix-ups described in
+:func:`plan_urdf_update` and in ``docs/export.md``; every other byte is kept. The constant parts
+``K_i`` of paper eq. 8 are those of :func:`kincal.io.urdf.export.constant_link_transforms`.
 """
 
 from __future__ import annotations
@@ -24,12 +11,10 @@ from __future__ import annotations
 import math
 import os
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,233 +22,24 @@ from numpy.typing import ArrayLike, NDArray
 from kincal._files import write_text
 from kincal.errors import InputError
 from kincal.io.provenance import provenance_record
+from kincal.io.urdf.export import (
+    PROVENANCE_TAG,
+    constant_link_transforms,
+    origin_text,
+    provenance_comment,
+)
+from kincal.io.urdf.parse import UrdfJoint, read_joints
 from kincal.model import Robot
 from kincal.spatial import (
     invert_transform,
     matrix_z_to_vector,
-    rot_x,
-    rot_y,
     rot_z,
     rotation_angle,
-    rpy_zyx_from_matrix,
-    transform_from_xyz_rpy,
 )
 
-__all__ = [
-    "UrdfJointUpdate",
-    "constant_link_transforms",
-    "plan_urdf_update",
-    "update_urdf_file",
-    "update_urdf_joints",
-    "urdf_from_robot",
-    "xyz_rpy_exact_from_transform",
-]
+__all__ = ["UrdfJointUpdate", "plan_urdf_update", "update_urdf_file", "update_urdf_joints"]
 
 Array = NDArray[np.float64]
-
-_BASE_LINK = "base_link"
-_TOOL_LINK = "tool"
-_BASE_JOINT = "base_joint"
-_TOOL_JOINT = "tool_joint"
-_PROVENANCE_TAG = "kincal provenance"
-
-
-# -- small numeric helpers ------------------------------------------------------------------
-def constant_link_transforms(robot: Robot) -> Array:
-    """The constant parts ``K_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)``, (n, 4, 4).
-
-    With them the link transform of paper eq. 8 is ``A_i(q_i) = Rz(q_i) K_i`` for a revolute and
-    ``Tz(q_i) K_i`` for a prismatic joint.
-    """
-    L = robot.links
-    n = robot.n_joints
-    K = np.zeros((n, 4, 4))
-    K[:, :3, :3] = rot_z(L[:, 0]) @ rot_x(L[:, 3]) @ rot_y(L[:, 4])
-    K[:, 0, 3] = L[:, 2] * np.cos(L[:, 0])
-    K[:, 1, 3] = L[:, 2] * np.sin(L[:, 0])
-    K[:, 2, 3] = L[:, 1]
-    K[:, 3, 3] = 1.0
-    return K
-
-
-def xyz_rpy_exact_from_transform(T: ArrayLike) -> tuple[Array, Array]:
-    """Translation [m] and URDF ``rpy`` [rad] of one transform, accurate to rounding everywhere.
-
-    ``R = Rz(yaw) Ry(pitch) Rx(roll)``. Unlike an ``arcsin`` of ``R[2, 0]`` this stays exact near
-    pitch = +-pi/2 (a joint axis along x needs exactly that): yaw is taken first, then pitch and
-    roll are read off ``Rz(-yaw) R``, so the three angles always reproduce ``R``.
-    """
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise ValueError(f"T: expected shape (4, 4), got {T.shape}")
-    return T[:3, 3].copy(), rpy_zyx_from_matrix(T[:3, :3])
-
-
-def _num(v: float) -> str:
-    """Exact decimal text of a float (``repr``), with ``-0.0`` written as ``0.0``."""
-    return repr(float(v) + 0.0)
-
-
-def _vec(v: ArrayLike) -> str:
-    return " ".join(_num(x) for x in np.asarray(v, dtype=np.float64).ravel())
-
-
-def _origin_values(T: ArrayLike) -> tuple[str, str]:
-    xyz, rpy = xyz_rpy_exact_from_transform(T)
-    return _vec(xyz), _vec(rpy)
-
-
-def _comment_text(s: str) -> str:
-    """Text safe inside an XML comment (no ``--``, no trailing ``-``)."""
-    s = s.replace("--", "- -")
-    while "--" in s:
-        s = s.replace("--", "- -")
-    return s + " " if s.endswith("-") else s
-
-
-def _provenance_comment(provenance: Mapping[str, Any], indent: str = "") -> str:
-    lines = [f"{indent}<!-- {_PROVENANCE_TAG}"]
-    for k, v in provenance.items():
-        shown = "none" if v is None else str(v)
-        lines.append(f"{indent}     {_comment_text(str(k))}: {_comment_text(shown)}")
-    lines.append(f"{indent}-->")
-    return "\n".join(lines)
-
-
-def _default_provenance(robot: Robot) -> dict[str, Any]:
-    return provenance_record(robot)
-
-
-# -- urdf_from_robot ------------------------------------------------------------------------
-def urdf_from_robot(robot: Robot, *, provenance: Mapping[str, Any] | None = None) -> str:
-    """A URDF whose forward kinematics equal kincal's exactly (paper eq. 6-8).
-
-    The chain is ``base_link`` (kincal's base frame) -> fixed ``base_joint`` (origin
-    ``T_base_0``) -> ``link_0`` (frame 0) -> joint i (the model's joint name, axis ``0 0 1``,
-    origin ``K_(i-1)``, identity for i = 1) -> ``link_i`` -> ... -> fixed ``tool_joint`` (origin
-    ``K_n T_n_tool``) -> ``tool``. The frame of ``link_i`` is ``T_base_(i-1) Rz(q_i)``, the
-    kincal frame i - 1 turned by joint i (its origin lies on joint axis i, as URDF requires);
-    ``tool`` is kincal's tool frame. Limits are the model's [rad or m]; ``effort`` and
-    ``velocity`` are written as 0 (unknown to a kinematic model).
-
-    Parameters
-    ----------
-    robot : Robot
-    provenance : mapping, optional
-        Written as the ``<!-- kincal provenance -->`` comment; default
-        :func:`kincal.io.provenance.provenance_record` of the robot.
-
-    Returns
-    -------
-    str
-        URDF text (UTF-8 XML).
-    """
-    if not isinstance(robot, Robot):
-        raise TypeError(f"robot: expected a kincal Robot, got {type(robot).__name__}")
-    assert robot.joint_names is not None  # set by Robot.__post_init__
-    reserved = {_BASE_JOINT, _TOOL_JOINT}
-    clash = sorted(reserved & set(robot.joint_names))
-    if clash:
-        raise ValueError(
-            f"robot.joint_names: {clash[0]!r} is reserved for a fixed joint of the export; "
-            "rename the joint"
-        )
-    prov = _default_provenance(robot) if provenance is None else dict(provenance)
-    K = constant_link_transforms(robot)
-    n = robot.n_joints
-    links = [_BASE_LINK] + [f"link_{i}" for i in range(n + 1)] + [_TOOL_LINK]
-    out = ['<?xml version="1.0" encoding="utf-8"?>', _provenance_comment(prov)]
-    out.append(
-        "<!-- Hayati/mDH model exported by kincal (paper eq. 6-8): joint i turns about z of its\n"
-        "     frame; its origin holds the constant part K_(i-1) = Rz(theta) Tz(d) Tx(a) Rx(alpha)\n"
-        "     Ry(beta) of the previous link, the fixed tool_joint holds K_n T_n_tool. -->"
-    )
-    out.append(f"<robot name={quoteattr(robot.name)}>")
-    for name in links:
-        out.append(f"  <link name={quoteattr(name)}/>")
-
-    def joint(name: str, jtype: str, parent: str, child: str, T: Array, extra: str = "") -> None:
-        xyz, rpy = _origin_values(T)
-        out.append(f"  <joint name={quoteattr(name)} type={quoteattr(jtype)}>")
-        out.append(f"    <parent link={quoteattr(parent)}/>")
-        out.append(f"    <child link={quoteattr(child)}/>")
-        out.append(f'    <origin xyz="{xyz}" rpy="{rpy}"/>')
-        if extra:
-            out.append(extra)
-        out.append("  </joint>")
-
-    joint(_BASE_JOINT, "fixed", _BASE_LINK, "link_0", robot.T_base_0)
-    for i in range(n):
-        origin = np.eye(4) if i == 0 else K[i - 1]
-        lo, hi = robot.limits[i]
-        extra = (
-            '    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{_num(lo)}" upper="{_num(hi)}" effort="0" velocity="0"/>'
-        )
-        joint(robot.joint_names[i], robot.joint_types[i], f"link_{i}", f"link_{i + 1}", origin,
-              extra)  # fmt: skip
-    joint(_TOOL_JOINT, "fixed", f"link_{n}", _TOOL_LINK, K[n - 1] @ robot.T_n_tool)
-    out.append("</robot>")
-    return "\n".join(out) + "\n"
-
-
-# -- reading an existing URDF ---------------------------------------------------------------
-@dataclass(frozen=True)
-class _UrdfJoint:
-    name: str
-    type: str
-    parent: str
-    child: str
-    origin: Array  # (4, 4)
-    axis: Array  # (3,), unit
-
-
-def _parse_floats(text: str | None, default: str, size: int, where: str) -> Array:
-    raw = default if text is None else text
-    try:
-        vals = np.array([float(t) for t in raw.split()], dtype=np.float64)
-    except ValueError:
-        raise InputError(f"expected {size} numbers, got {raw!r}", key=where) from None
-    if vals.shape != (size,) or not np.all(np.isfinite(vals)):
-        raise InputError(f"expected {size} finite numbers, got {raw!r}", key=where)
-    return vals
-
-
-def _read_joints(urdf_text: str, file: str | None) -> dict[str, _UrdfJoint]:
-    try:
-        root = ET.fromstring(urdf_text.encode("utf-8"))
-    except ET.ParseError as exc:
-        raise InputError(f"not valid XML: {exc}", file=file) from None
-    if root.tag != "robot":
-        raise InputError(f"expected a <robot> root element, got <{root.tag}>", file=file)
-    joints: dict[str, _UrdfJoint] = {}
-    for el in root.findall("joint"):
-        name = el.get("name")
-        if name is None:
-            raise InputError("a <joint> has no name attribute", file=file)
-        where = f"joint {name!r}"
-        parent, child = el.find("parent"), el.find("child")
-        if (
-            parent is None
-            or child is None
-            or "link" not in parent.attrib
-            or ("link" not in child.attrib)
-        ):
-            raise InputError("needs <parent link=...> and <child link=...>", file=file, key=where)
-        o = el.find("origin")
-        xyz = _parse_floats(None if o is None else o.get("xyz"), "0 0 0", 3, f"{where} origin xyz")
-        rpy = _parse_floats(None if o is None else o.get("rpy"), "0 0 0", 3, f"{where} origin rpy")
-        a = el.find("axis")
-        axis = _parse_floats(None if a is None else a.get("xyz"), "1 0 0", 3, f"{where} axis")
-        jtype = el.get("type", "")
-        norm = float(np.linalg.norm(axis))
-        if jtype in ("revolute", "continuous", "prismatic") and norm < 1e-12:
-            raise InputError(f"axis must be non-zero, got {axis.tolist()}", file=file, key=where)
-        joints[name] = _UrdfJoint(
-            name=name, type=jtype, parent=parent.attrib["link"], child=child.attrib["link"],
-            origin=transform_from_xyz_rpy(xyz, rpy), axis=axis / norm if norm > 0 else axis,
-        )  # fmt: skip
-    return joints
 
 
 # -- planning the rewrite -------------------------------------------------------------------
@@ -363,7 +139,7 @@ def plan_urdf_update(
         A joint is missing, of the wrong type, not chained, or its axis points against the
         model's joint axis (the URDF's joint value would be ``-q``).
     """
-    joints = _read_joints(urdf_text, file)
+    joints = read_joints(urdf_text, file)
     names = tuple(str(j) for j in joint_names)
     n = robot.n_joints
     if len(names) != n:
@@ -381,7 +157,7 @@ def plan_urdf_update(
     Rp = T_P_0[:3, :3]
     if not np.allclose(Rp.T @ Rp, np.eye(3), atol=1e-9) or np.linalg.det(Rp) < 0:
         raise ValueError("T_parent_0: the rotation part is not a proper rotation")
-    sel: list[_UrdfJoint] = []
+    sel: list[UrdfJoint] = []
     for k, nm in enumerate(names):
         if nm not in joints:
             raise InputError(f"no joint named {nm!r}; joints are {', '.join(joints)}", file=file,
@@ -555,17 +331,17 @@ def update_urdf_joints(
         if name not in located:
             raise InputError(f"cannot locate the text of joint {name!r}", file=file)
         start_tag, origin = located[name]
-        xyz, rpy = _origin_values(plan.origins[k])
+        xyz, rpy = origin_text(plan.origins[k])
         if origin is None:
             edits.append((start_tag.end, start_tag.end, f'<origin xyz="{xyz}" rpy="{rpy}"/>'))
         else:
             tag = urdf_text[origin.start : origin.end]
             tag = _set_attr(_set_attr(tag, "xyz", xyz), "rpy", rpy)
             edits.append((origin.start, origin.end, tag))
-    prov = dict(_default_provenance(robot) if provenance is None else provenance)
+    prov = dict(provenance_record(robot) if provenance is None else provenance)
     prov.setdefault("rewritten_joints", ", ".join(plan.joint_names))
-    comment = _provenance_comment(prov)
-    old = re.search(rf"<!-- {_PROVENANCE_TAG}\b.*?-->\n?", urdf_text, re.S)
+    comment = provenance_comment(prov)
+    old = re.search(rf"<!-- {PROVENANCE_TAG}\b.*?-->\n?", urdf_text, re.S)
     if old is not None:
         edits.append((old.start(), old.end(), comment + "\n"))
     else:

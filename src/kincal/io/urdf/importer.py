@@ -1,0 +1,354 @@
+"""A serial chain of a URDF as an exact Hayati/mDH model (paper eq. 6-8).
+
+The URDF chain from link ``base`` to link ``tip`` is
+
+``T_base_tip(q) = P_1 J_1(q_1) P_2 J_2(q_2) ... P_n J_n(q_n) P_(n+1)``,
+
+with ``J_k = Rot(u_k, q_k)`` (``Trans(u_k q_k)`` for a prismatic joint) about the axis ``u_k`` of
+movable joint k in its own frame, and ``P_k`` the product of the fixed joints' origins before
+joint k and joint k's own origin (fixed joints are folded in there). Each kincal frame k - 1 is
+attached to the same link as URDF joint k's frame ``G_k``, by a constant ``C_k`` whose z axis is
+``u_k`` and whose origin lies on the joint axis, so that ``J_k(q) = C_k Rz(q) C_k^-1``
+(``C_k Tz(q) C_k^-1``). Then
+
+``T_base_tip(q) = [P_1 C_1] Rz(q_1) [C_1^-1 P_2 C_2] Rz(q_2) ... Rz(q_n) [C_n^-1 P_(n+1)]``,
+
+which is eq. 6 with ``T_base_0 = P_1 C_1``, ``K_k = C_k^-1 P_(k+1) C_(k+1)`` (the constant part
+of ``A_k``) and ``T_n_tool = C_n^-1 P_(n+1)`` (``K_n = I``). The frames ``C_k`` are chosen so that
+every ``K_k`` is exactly of the form ``Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta)``: the common
+normal of consecutive axes, or for (nearly) parallel axes the Hayati form with ``d = 0`` and the
+tilt in ``alpha``/``beta``. The derivation is in ``docs/conventions.md`` ("From URDF to the
+Hayati/mDH model"). Each ``C_(k+1)`` is computed from the *rounded* parameters of ``K_k``, so
+rounding does not accumulate along the chain.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kincal.errors import InputError
+from kincal.io.urdf.export import constant_link_transforms, xyz_rpy_exact_from_transform
+from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, UrdfModel, parse_urdf
+from kincal.model import JointType, Robot
+from kincal.spatial import invert_transform, matrix_z_to_vector
+
+__all__ = [
+    "CONTINUOUS_LIMIT_RAD",
+    "PARALLEL_TOL_RAD",
+    "UrdfChain",
+    "import_urdf",
+    "import_urdf_text",
+    "urdf_chain",
+]
+
+Array = NDArray[np.float64]
+
+#: consecutive joint axes closer than this angle [rad] are treated as parallel (Hayati's beta)
+PARALLEL_TOL_RAD = 1e-6
+#: the limits given to a ``continuous`` joint: +-2 pi [rad] (one full turn each way)
+CONTINUOUS_LIMIT_RAD = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class UrdfChain:
+    """The movable joints between two links of a URDF, with the fixed transforms folded in.
+
+    Attributes
+    ----------
+    joints : tuple of UrdfJoint
+        The movable joints from ``base`` to ``tip``, in chain order.
+    fixed : ndarray, shape (n + 1, 4, 4)
+        ``P_1 .. P_(n+1)``: ``P_k`` is the constant transform from joint k - 1's frame (or the
+        base link) to joint k's frame, joint k's origin included; ``P_(n+1)`` ends at the tip
+        (or tool) link [m].
+    links : tuple of str
+        Every link of the chain from base to tip (or tool), in order.
+    """
+
+    joints: tuple[UrdfJoint, ...]
+    fixed: Array
+    links: tuple[str, ...]
+
+
+def _link_list(model: UrdfModel, n: int = 12) -> str:
+    names = sorted(set(model.links) | {j.child for j in model.joints.values()})
+    shown = ", ".join(names[:n])
+    return shown + (f", ... ({len(names)} links)" if len(names) > n else "")
+
+
+def _path_up(
+    model: UrdfModel, top: str, bottom: str, file: str | None, what: str
+) -> list[UrdfJoint]:
+    """The joints from link ``top`` down to link ``bottom`` (in order top -> bottom)."""
+    by_child: dict[str, UrdfJoint] = {}
+    for j in model.joints.values():
+        if j.child in by_child:
+            raise InputError(f"link {j.child!r} is the child of two joints "
+                             f"({by_child[j.child].name!r}, {j.name!r}): not a tree", file=file)  # fmt: skip
+        by_child[j.child] = j
+    path: list[UrdfJoint] = []
+    link = bottom
+    seen = {link}
+    while link != top:
+        if link not in by_child:
+            raise InputError(
+                f"link {top!r} is not an ancestor of {what} link {bottom!r} (the chain from "
+                f"{bottom!r} up ends at the root {link!r})", file=file, key=what,
+            )  # fmt: skip
+        j = by_child[link]
+        path.append(j)
+        link = j.parent
+        if link in seen:
+            raise InputError(f"the joints form a loop at link {link!r}", file=file)
+        seen.add(link)
+    return path[::-1]
+
+
+def urdf_chain(
+    model: UrdfModel, base: str, tip: str, tool: str | None = None, *, file: str | None = None
+) -> UrdfChain:
+    """The serial chain from link ``base`` to ``tip`` (and on to ``tool`` over fixed joints).
+
+    Raises
+    ------
+    InputError
+        An unknown link, ``base`` not an ancestor of ``tip`` (or ``tip`` of ``tool``), a
+        movable joint between ``tip`` and ``tool``, a ``floating``/``planar``/unknown joint type
+        or a mimic joint on the chain, or no movable joint at all (naming the link or joint).
+    """
+    known = (
+        set(model.links)
+        | {j.child for j in model.joints.values()}
+        | {j.parent for j in model.joints.values()}
+    )
+    for key, link in (("base", base), ("tip", tip), ("tool", tool)):
+        if link is not None and link not in known:
+            raise InputError(f"no link named {link!r}; links are {_link_list(model)}", file=file,
+                             key=key)  # fmt: skip
+    path = _path_up(model, base, tip, file, "tip")
+    tail: list[UrdfJoint] = []
+    if tool is not None:
+        tail = _path_up(model, tip, tool, file, "tool")
+        moving = [j.name for j in tail if j.type != "fixed"]
+        if moving:
+            raise InputError(
+                f"tool link {tool!r} must be fixed to tip link {tip!r}, but joint {moving[0]!r} "
+                f"between them moves ({model.joints[moving[0]].type})", file=file, key="tool",
+            )  # fmt: skip
+    joints: list[UrdfJoint] = []
+    fixed: list[Array] = []
+    acc = np.eye(4)
+    for j in [*path, *tail]:
+        if j.type == "fixed":
+            acc = acc @ j.origin
+            continue
+        if j.type not in MOVABLE_TYPES:
+            raise InputError(
+                f"joint {j.name!r} is {j.type!r}: a serial chain model takes revolute, "
+                "continuous, prismatic and fixed joints only", file=file, key=f"joint {j.name!r}",
+            )  # fmt: skip
+        if j.mimic is not None:
+            raise InputError(
+                f"joint {j.name!r} mimics joint {j.mimic!r}: mimic joints are not supported on "
+                "the chain (choose a tip link before it)", file=file, key=f"joint {j.name!r}",
+            )  # fmt: skip
+        fixed.append(acc @ j.origin)
+        acc = np.eye(4)
+        joints.append(j)
+    fixed.append(acc)
+    if not joints:
+        raise InputError(f"no movable joint between links {base!r} and {tip!r}", file=file,
+                         key="tip")  # fmt: skip
+    links = (base, *(j.child for j in [*path, *tail]))
+    return UrdfChain(joints=tuple(joints), fixed=np.array(fixed), links=links)
+
+
+def _next_link(D: Array, tol: float) -> Array:
+    """mDH parameters ``theta, d, a, alpha, beta`` of kincal frame k in frame k - 1.
+
+    Frame k - 1's z axis is joint k's axis through its origin; joint k + 1's axis is the line
+    through ``D[:3, 3]`` along ``D[:3, 2]`` (both in frame k - 1). Frame k is put on that line:
+    at the foot of the common normal with x along it, or, for axes parallel within ``tol``
+    [rad], where the line meets the plane z = 0 of frame k - 1 (``d = 0``, the tilt in
+    ``alpha`` and ``beta``). See ``docs/conventions.md``.
+    """
+    p = D[:3, 3]
+    w = D[:3, 2] / np.linalg.norm(D[:3, 2])
+    cross = math.hypot(w[0], w[1])  # |e_z x w| = sin of the angle between the axes
+    if cross >= math.sin(tol):
+        # common normal between z_(k-1) = {t e_z} and the line {p + s w}
+        b = float(w[2])
+        pw = float(p @ w)
+        den = 1.0 - b * b
+        t = (float(p[2]) - b * pw) / den
+        s = (b * float(p[2]) - pw) / den
+        r = p + s * w - np.array([0.0, 0.0, t])
+        nrm = np.array([-w[1], w[0], 0.0]) / cross  # e_z x w, unit
+        x = nrm if float(r @ nrm) >= 0.0 else -nrm
+        theta = math.atan2(x[1], x[0])
+        a = float(r @ x)
+        d = t
+        alpha = math.atan2(float(np.cross([0.0, 0.0, 1.0], w) @ x), b)
+        return np.array([theta, d, a, alpha, 0.0])
+    # parallel within tol: Hayati, d = 0, origin where the line meets the plane z = 0
+    s = -float(p[2]) / float(w[2])
+    foot = p + s * w
+    a = math.hypot(foot[0], foot[1])
+    theta = math.atan2(foot[1], foot[0]) if a > 0.0 else 0.0
+    c, sn = math.cos(theta), math.sin(theta)
+    wx, wy = c * w[0] + sn * w[1], -sn * w[0] + c * w[1]  # w in Rz(theta)'s frame
+    alpha = math.atan2(-wy, float(w[2]))
+    beta = math.atan2(wx, math.hypot(wy, float(w[2])))
+    return np.array([theta, 0.0, a, alpha, beta])
+
+
+def _frame_on_axis(u: Array) -> Array:
+    """``C``: a frame with z along ``u`` through the origin (the smallest turn from z)."""
+    C = np.eye(4)
+    C[:3, :3] = matrix_z_to_vector(u)
+    return C
+
+
+def _limits(j: UrdfJoint, file: str | None) -> tuple[float, float]:
+    if j.type == "continuous":
+        return -CONTINUOUS_LIMIT_RAD, CONTINUOUS_LIMIT_RAD
+    if j.lower is None or j.upper is None:
+        raise InputError(f"joint {j.name!r} ({j.type}) needs <limit lower=... upper=...>",
+                         file=file, key=f"joint {j.name!r}")  # fmt: skip
+    if j.lower > j.upper:
+        raise InputError(f"joint {j.name!r}: limit lower {j.lower} > upper {j.upper}", file=file,
+                         key=f"joint {j.name!r}")  # fmt: skip
+    return j.lower, j.upper
+
+
+def _robot_from_chain(chain: UrdfChain, name: str, file: str | None, tol: float) -> Robot:
+    n = len(chain.joints)
+    P = chain.fixed
+    links = np.zeros((n, 5))
+    types: list[JointType] = [
+        "prismatic" if j.type == "prismatic" else "revolute" for j in chain.joints
+    ]
+    C = _frame_on_axis(chain.joints[0].axis)
+    T_base_0 = P[0] @ C
+    for k in range(n - 1):
+        # joint k + 2's frame in kincal frame k (0-based k: frame of joint k + 1 is C)
+        D = invert_transform(C) @ P[k + 1]
+        Dw = D.copy()
+        Dw[:3, 2] = D[:3, :3] @ chain.joints[k + 1].axis
+        links[k] = _next_link(Dw, tol)
+        probe = Robot(links=links[k : k + 1], joint_types=("revolute",), limits=np.zeros((1, 2)),
+                      identify=np.zeros(17, dtype=bool))  # fmt: skip
+        K = constant_link_transforms(probe)[0]
+        C = invert_transform(D) @ K  # from the rounded K: no drift along the chain
+        # C's z is joint k + 2's axis and its origin on that axis, both to rounding
+    T_n_tool = invert_transform(C) @ P[n]
+    limits = np.array([_limits(j, file) for j in chain.joints])
+    bxyz, brpy = xyz_rpy_exact_from_transform(T_base_0)
+    txyz, trpy = xyz_rpy_exact_from_transform(T_n_tool)
+    robot = Robot(
+        links=links, joint_types=tuple(types), limits=limits,
+        base=np.concatenate([bxyz, brpy]), tool=np.concatenate([txyz, trpy]), name=name,
+        joint_names=tuple(j.name for j in chain.joints),
+    )  # fmt: skip
+    return robot
+
+
+def import_urdf_text(
+    urdf_text: str,
+    *,
+    base: str,
+    tip: str,
+    tool: str | None = None,
+    name: str | None = None,
+    file: str | None = None,
+    parallel_tol: float = PARALLEL_TOL_RAD,
+) -> Robot:
+    """The chain ``base`` -> ``tip`` (-> ``tool``) of a URDF text as an exact Hayati/mDH model.
+
+    Revolute, continuous and prismatic joints with any axis; fixed joints are folded into the
+    neighbouring constant transforms; ``package://`` meshes are not read. The model's
+    ``T_base_tool(q)`` equals the URDF's ``T_base_tip(q)`` (``T_base_tool``) for every ``q``
+    to rounding (1e-15 m in practice); the module docstring and ``docs/conventions.md`` give
+    the construction.
+
+    Parameters
+    ----------
+    urdf_text : str
+    base, tip : str
+        Link names: the model's base frame is ``base``, its tool frame ``tip``.
+    tool : str, optional
+        A link fixed to ``tip`` (over fixed joints only) used as the tool frame instead.
+    name : str, optional
+        The model's name; default the URDF's robot name.
+    file : str, optional
+        Shown in error messages and recorded in ``metadata``.
+    parallel_tol : float
+        Axes closer than this angle [rad] are parallel (Hayati's ``beta``); default 1e-6.
+
+    Returns
+    -------
+    Robot
+        Joint names are the URDF's; limits are the URDF's (``continuous``: +-2 pi); ``base``
+        is ``base`` -> frame 0, ``tool`` frame n -> ``tip``/``tool``; ``metadata["urdf"]``
+        records the source file and its sha256, the links and the URDF joint names.
+
+    Raises
+    ------
+    InputError
+        Bad XML, an unknown or unconnected link, a mimic/floating/planar joint on the chain,
+        a missing limit (naming the file, link or joint).
+    """
+    if not (isinstance(parallel_tol, float | int) and 0.0 < float(parallel_tol) < 0.1):
+        raise ValueError(f"parallel_tol: expected a number in (0, 0.1) [rad], got {parallel_tol!r}")
+    model = parse_urdf(urdf_text, file)
+    chain = urdf_chain(model, base, tip, tool, file=file)
+    robot = _robot_from_chain(chain, model.name if name is None else name, file,
+                                 float(parallel_tol))  # fmt: skip
+    meta = {
+        "urdf": {
+            "file": "" if file is None else str(file),
+            "sha256": hashlib.sha256(urdf_text.encode("utf-8")).hexdigest(),
+            "robot": model.name,
+            "base_link": base,
+            "tip_link": tip,
+            "tool_link": tip if tool is None else tool,
+            "joints": [j.name for j in chain.joints],
+            "joint_types": [j.type for j in chain.joints],
+            "parallel_tol_rad": float(parallel_tol),
+        }
+    }
+    return Robot(
+        links=robot.links, joint_types=robot.joint_types, limits=robot.limits, base=robot.base,
+        tool=robot.tool, name=robot.name, joint_names=robot.joint_names, metadata=meta,
+    )  # fmt: skip
+
+
+def import_urdf(
+    path_or_text: str | os.PathLike[str],
+    *,
+    base: str,
+    tip: str,
+    tool: str | None = None,
+    name: str | None = None,
+    parallel_tol: float = PARALLEL_TOL_RAD,
+) -> Robot:
+    """:func:`import_urdf_text` of a URDF file (a ``str`` starting with ``<`` is URDF text)."""
+    if isinstance(path_or_text, str) and path_or_text.lstrip().startswith("<"):
+        return import_urdf_text(path_or_text, base=base, tip=tip, tool=tool, name=name,
+                                parallel_tol=parallel_tol)  # fmt: skip
+    src = Path(path_or_text)
+    try:
+        text = src.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read URDF: {exc.strerror}", file=str(src)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text: {exc.reason}", file=str(src)) from None
+    return import_urdf_text(text, base=base, tip=tip, tool=tool, name=name, file=str(src),
+                            parallel_tol=parallel_tol)  # fmt: skip
