@@ -142,8 +142,13 @@ def test_base_and_tool_transforms_are_xyz_rpy() -> None:
 
 # -- default identify mask rule -----------------------------------------------------------
 def test_default_mask_rule_parallel_axes_use_beta() -> None:
-    """alpha_i = 0 or pi (mod pi) with i < n: beta_i replaces d_i; otherwise theta, d, a, alpha."""
+    """alpha_i = 0 or pi (mod pi) with i < n: beta_i replaces d_i; otherwise theta, d, a, alpha.
+
+    The links have a = 0.1 m: with a = 0 the first three axes would coincide, theta1 and theta2
+    would be one rotation, and the (now rank-checked) default rightly keeps only one of them.
+    """
     links = np.zeros((4, 5))
+    links[:, 2] = 0.1
     links[:, 3] = [0.0, PI, PI / 2, 0.0]
     mask = default_identify_mask(links, ["revolute"] * 4)
     names = [n for n, m in zip(parameter_names(4), mask, strict=True) if m]
@@ -166,12 +171,20 @@ def test_default_mask_rule_near_parallel_tolerance() -> None:
     assert default_identify_mask(links)[1]
 
 
-def test_default_mask_rule_prismatic_keeps_d() -> None:
-    """A prismatic joint keeps d_i (its joint variable) even with parallel axes."""
+def test_default_mask_rule_prismatic_parallel_gets_beta() -> None:
+    """A prismatic joint followed by a parallel axis gets beta_i, and not both d_i and d_(i+1).
+
+    (Changed by issue 10: the old rule kept d2 and left beta2 out, which is redundant with d3
+    and misses the identifiable tilt of axis 3.) Links have a = 0.1 m (zeros would make every
+    axis coincide).
+    """
     links = np.zeros((3, 5))
+    links[:, 2] = 0.1
     mask = default_identify_mask(links, ["revolute", "prismatic", "revolute"])
-    assert not mask[1] and mask[4]  # revolute link 1: beta1 instead of d1
-    assert mask[6] and not mask[9]  # prismatic link 2: d2 kept, no beta2
+    names = [n for n, m in zip(parameter_names(3), mask, strict=True) if m]
+    assert "beta1" in names and "d1" not in names  # revolute link 1: beta1 instead of d1
+    assert "beta2" in names  # prismatic link 2 with a parallel axis 3: beta2
+    assert not {"d2", "d3"} <= set(names)  # not both d's
 
 
 # -- validation ----------------------------------------------------------------------------

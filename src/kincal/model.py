@@ -15,14 +15,17 @@ Lengths are metres and angles radians everywhere in this module.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal.errors import InputError
 from kincal.spatial import transform_from_xyz_rpy
 
 __all__ = [
@@ -31,6 +34,7 @@ __all__ = [
     "JointType",
     "Robot",
     "default_identify_mask",
+    "identify_mask_from_spec",
     "parameter_names",
 ]
 
@@ -293,26 +297,237 @@ class Robot:
         )
 
 
-def default_identify_mask(
-    links: ArrayLike, joint_types: Sequence[str] | None = None, *, parallel_tol: float = 1e-6
-) -> NDArray[np.bool_]:
-    """The default identify mask, as the paper chooses it (sec. 3.1, 5.2).
+def _parallel_next(links: Array, parallel_tol: float) -> NDArray[np.bool_]:
+    """Boolean (n,): joint axes i and i + 1 parallel within ``parallel_tol`` [rad] (i < n).
 
-    ``theta, d, a, alpha`` of every link, except that for a link ``i < n`` whose twist
-    ``alpha_i`` is 0 or pi (joint axes ``i`` and ``i + 1`` parallel) Hayati's ``beta_i``
-    replaces ``d_i``, which is then not identifiable. For a prismatic joint ``d_i`` is kept
-    and ``theta_i`` is kept too. Base and tool are not identified. For ARIA this gives the
-    paper's 24 parameters (``beta2`` instead of ``d2``).
+    The angle between ``z_(i-1)`` and ``z_i = Rz(theta) Rx(alpha) Ry(beta) z_(i-1)`` has cosine
+    ``cos(alpha) cos(beta)``; antiparallel axes (``alpha = pi``) count as parallel.
+    """
+    c = np.clip(np.abs(np.cos(links[:, 3]) * np.cos(links[:, 4])), 0.0, 1.0)
+    out: NDArray[np.bool_] = np.sqrt(1.0 - c * c) < np.sin(parallel_tol)
+    out[-1] = False
+    return out
+
+
+def _hom_rot(axis: int, ang: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """Elementary rotations (..., 4, 4) about x, y or z (complex angles allowed)."""
+    c, s = np.cos(ang), np.sin(ang)
+    T = np.zeros((*ang.shape, 4, 4), dtype=np.complex128)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    T[..., axis, axis] = 1.0
+    T[..., 3, 3] = 1.0
+    T[..., i, i] = c
+    T[..., j, j] = c
+    T[..., i, j] = -s
+    T[..., j, i] = s
+    return T
+
+
+def _hom_trans(axis: int, dist: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    T = np.zeros((*dist.shape, 4, 4), dtype=np.complex128)
+    T[..., range(4), range(4)] = 1.0
+    T[..., axis, 3] = dist
+    return T
+
+
+def _frame(v: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``Trans(x, y, z) Rz(rz) Ry(ry) Rx(rx)`` from (..., 6)."""
+    T = _hom_rot(2, v[..., 5]) @ _hom_rot(1, v[..., 4]) @ _hom_rot(0, v[..., 3])
+    T[..., :3, 3] = v[..., :3]
+    return T
+
+
+#: fixed seed of the joint values at which :func:`default_identify_mask` tests ranks
+_MASK_SEED = 20240611
+_MASK_POSES = 12
+#: a parameter whose scaled column is within this relative distance of the span of the
+#: columns already chosen is redundant (a condition number of 1e5 at the nominal model)
+_MASK_RANK_TOL = 1e-5
+_COMPLEX_STEP = 1e-30
+
+
+def _scaled_jacobian(
+    params: Array, revolute: NDArray[np.bool_], position_only: bool
+) -> NDArray[np.float64]:
+    """Complex-step identification Jacobian, (rows, 5 n + 12), dimensionless (see below)."""
+    n = revolute.size
+    P = params.size
+    L = max(0.1, float(np.abs(params[: 5 * n].reshape(n, 5)[:, 1:3]).sum()))
+    rng = np.random.default_rng(_MASK_SEED)
+    q = np.where(revolute, rng.uniform(-np.pi, np.pi, (_MASK_POSES, n)),
+                 rng.uniform(-0.5 * L, 0.5 * L, (_MASK_POSES, n)))  # fmt: skip
+    phi = np.tile(params.astype(np.complex128), (P, 1))
+    phi[np.arange(P), np.arange(P)] += 1j * _COMPLEX_STEP
+    phi = phi[:, None, :]  # (P, 1, 5n+12), broadcast against poses (N,)
+    T = np.broadcast_to(_frame(phi[..., 5 * n : 5 * n + 6]), (P, _MASK_POSES, 4, 4))
+    for i in range(n):
+        th, d, a, al, be = (phi[..., 5 * i + k] for k in range(5))
+        if revolute[i]:
+            th = th + q[:, i]
+        else:
+            d = d + q[:, i]
+        th, d = np.broadcast_arrays(th, d)
+        A = _hom_rot(2, th) @ _hom_trans(2, d) @ _hom_trans(0, np.broadcast_to(a, th.shape))
+        A = (
+            A
+            @ _hom_rot(0, np.broadcast_to(al, th.shape))
+            @ _hom_rot(1, np.broadcast_to(be, th.shape))
+        )
+        T = T @ A
+    T = T @ _frame(phi[..., 5 * n + 6 :])
+    dT = T.imag / _COMPLEX_STEP
+    R0 = T.real[..., :3, :3]
+    S = dT[..., :3, :3] @ np.swapaxes(R0, -1, -2)
+    w = 0.5 * np.stack([S[..., 2, 1] - S[..., 1, 2], S[..., 0, 2] - S[..., 2, 0],
+                        S[..., 1, 0] - S[..., 0, 1]], axis=-1)  # fmt: skip
+    rows = dT[..., :3, 3] / L if position_only else np.concatenate([dT[..., :3, 3] / L, w], -1)
+    J = rows.reshape(P, -1).T  # (N * rows, P)
+    is_len = np.array(_LINK_IS_LENGTH * n + _FRAME_IS_LENGTH * 2, dtype=bool)
+    J[:, is_len] *= L
+    return J
+
+
+@lru_cache(maxsize=256)
+def _greedy_mask(
+    key: bytes, n: int, revolute_key: bytes, base: bool, tool: bool, position_only: bool,
+    parallel_tol: float,
+) -> bytes:  # fmt: skip
+    params = np.frombuffer(key, dtype=np.float64)
+    revolute = np.frombuffer(revolute_key, dtype=bool)
+    links = params[: 5 * n].reshape(n, 5)
+    par = _parallel_next(links, parallel_tol)
+    order: list[int] = []
+    if base:
+        order += range(5 * n, 5 * n + 6)
+    if tool:
+        order += range(5 * n + 6, 5 * n + 12)
+    for i in range(n):
+        order += (
+            [5 * i, 5 * i + 2, 5 * i + 3, 5 * i + 4] if par[i] else [5 * i + k for k in range(4)]
+        )
+    order += [5 * i + 1 for i in range(n) if par[i]]  # demoted: d_i of parallel axes, last
+    J = _scaled_jacobian(params, revolute, position_only)
+    mask = np.zeros(5 * n + 12, dtype=bool)
+    basis = np.zeros((J.shape[0], 0))
+    for k in order:
+        c = J[:, k]
+        nc = float(np.linalg.norm(c))
+        if nc < 1e-12:
+            continue
+        r = c - basis @ (basis.T @ c)
+        r = r - basis @ (basis.T @ r)
+        nr = float(np.linalg.norm(r))
+        if nr > _MASK_RANK_TOL * nc:
+            mask[k] = True
+            basis = np.column_stack([basis, r / nr])
+    return mask.tobytes()
+
+
+def default_identify_mask(
+    links: ArrayLike,
+    joint_types: Sequence[str] | None = None,
+    *,
+    parallel_tol: float = 1e-6,
+    base: bool = False,
+    tool: bool = False,
+    position_only: bool = False,
+    frames: ArrayLike | None = None,
+) -> NDArray[np.bool_]:
+    """The default identify mask: a maximal identifiable set in the paper's parametrisation.
+
+    Candidates, in order of preference (sec. 3.1, 5.2 of the paper): the base and tool frames
+    when asked for (``base``, ``tool``), then ``theta, d, a, alpha`` of every link, except that
+    for a link ``i < n`` whose axes ``i`` and ``i + 1`` are parallel within ``parallel_tol``
+    [rad] Hayati's ``beta_i`` is preferred to ``d_i`` (``d_i`` is tried last); ``beta_i`` of a
+    non-parallel link is never a candidate (the paper's choice; add it with ``+beta<i>``). A
+    candidate is kept when its column of the identification Jacobian at 12 fixed, well spread
+    joint values (complex-step derivatives, exact; lengths scaled by the arm's size) is not in
+    the span of the columns kept before it, to a relative ``1e-5``. The result is therefore
+    full rank at the nominal model and maximal among the candidates: for any chain (prismatic
+    joints, parallel axes after a prismatic joint: ``beta`` and one ``d``; intersecting wrist
+    axes; with the base and tool frames, whose redundant link parameters ``theta1, d1`` and
+    those of the last link are dropped). For ARIA this gives the paper's 24 parameters
+    (``beta2`` instead of ``d2``).
+
+    Parameters
+    ----------
+    links : array_like, shape (n, 5)
+    joint_types : sequence of {"revolute", "prismatic"}, optional
+        Default all revolute.
+    parallel_tol : float
+        Axis angle [rad] below which consecutive axes count as parallel.
+    base, tool : bool
+        Also identify the base / tool frame (6 parameters each).
+    position_only : bool
+        Rank for position measurements only (tool orientation then drops out).
+    frames : array_like, shape (12,), optional
+        ``base`` and ``tool`` values (only position-only ranks depend on them); default zero.
     """
     links = np.asarray(links, dtype=np.float64)
+    if links.ndim != 2 or links.shape[1] != 5 or links.shape[0] < 1:
+        raise ValueError(f"links: expected shape (n, 5) with n >= 1, got {links.shape}")
     n = links.shape[0]
-    mask = np.zeros(5 * n + 12, dtype=bool)
-    for i in range(n):
-        mask[5 * i : 5 * i + 4] = True
-        alpha = float(links[i, 3])
-        parallel = abs(np.sin(alpha)) < parallel_tol
-        revolute = joint_types is None or joint_types[i] == "revolute"
-        if parallel and i < n - 1 and revolute:
-            mask[5 * i + 1] = False
-            mask[5 * i + 4] = True
+    types = ["revolute"] * n if joint_types is None else list(joint_types)
+    if len(types) != n:
+        raise ValueError(f"joint_types: expected {n} entries, got {len(types)}")
+    fr = np.zeros(12) if frames is None else np.asarray(frames, dtype=np.float64).reshape(12)
+    params = np.ascontiguousarray(np.concatenate([links.ravel(), fr]) + 0.0)
+    revolute = np.array([t == "revolute" for t in types], dtype=bool)
+    raw = _greedy_mask(params.tobytes(), n, revolute.tobytes(), bool(base), bool(tool),
+                       bool(position_only), float(parallel_tol))  # fmt: skip
+    return np.frombuffer(raw, dtype=bool).copy()
+
+
+_SPEC_TERM = re.compile(r"\s*([+\-,]?)\s*([A-Za-z_][A-Za-z0-9_]*)\s*")
+
+
+def identify_mask_from_spec(spec: str, robot: Robot) -> NDArray[np.bool_]:
+    """An identify mask from a spec like ``default+base+tool-theta1`` (the ``--identify`` syntax).
+
+    Terms are joined by ``+`` (identify), ``-`` (do not identify) or ``,`` (same as ``+``);
+    the first term needs no sign. ``default`` is :func:`default_identify_mask` of the robot,
+    computed together with ``base`` and/or ``tool`` when ``+base``/``+tool`` appear in the spec
+    (so ``default+base+tool`` is maximal and full rank: ``theta1, d1`` and the last link's
+    parameters give way to the frames); ``base`` / ``tool`` alone stand for their six
+    parameters; any other term is a parameter name (``beta6``, ``tool_rz``). Terms apply left to
+    right after ``default``. ``theta1,d1,a1`` (a plain list) still works.
+
+    Raises
+    ------
+    InputError
+        An unknown term or a malformed spec (callers add where it came from).
+    """
+    text = str(spec)
+    terms: list[tuple[str, str]] = []
+    pos = 0
+    while pos < len(text):
+        m = _SPEC_TERM.match(text, pos)
+        if m is None or m.end() == pos:
+            raise InputError(f"cannot read {text!r} at {text[pos:]!r}; expected terms like "
+                             "default+base+tool-theta1")  # fmt: skip
+        terms.append((m.group(1) or "+", m.group(2)))
+        pos = m.end()
+    if not terms:
+        raise InputError("empty identify spec; expected e.g. 'default'")
+    names = robot.parameter_names
+    n = robot.n_joints
+    groups = {"base": names[5 * n : 5 * n + 6], "tool": names[5 * n + 6 :]}
+    for k, (sign, term) in enumerate(terms):
+        if term == "default" and (sign == "-" or k > 0):
+            raise InputError(f"'default' must be the first term of {text!r}")
+        if term != "default" and term not in groups and term not in names:
+            raise InputError(
+                f"unknown term {term!r} in {text!r}; expected default, base, tool or a "
+                f"parameter name (theta1 .. beta{n}, base_x .. base_rz, tool_x .. tool_rz)"
+            )
+    mask = np.zeros(robot.n_parameters, dtype=bool)
+    rest = terms
+    if terms[0][1] == "default":
+        plus = {t for s, t in terms if s in "+,"}
+        mask = default_identify_mask(robot.links, robot.joint_types, base="base" in plus,
+                                     tool="tool" in plus)  # fmt: skip
+        rest = [(s, t) for s, t in terms[1:] if not (t in groups and s in "+,")]
+    for sign, term in rest:
+        for name in groups.get(term, (term,)):
+            mask[names.index(name)] = sign != "-"
     return mask

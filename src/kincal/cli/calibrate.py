@@ -28,7 +28,7 @@ from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, identify
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
-from kincal.model import Robot
+from kincal.model import Robot, identify_mask_from_spec
 from kincal.spatial import pose_error
 from kincal.validation import error_summary
 
@@ -108,7 +108,8 @@ def calibrate(
     identify_names: str | None = typer.Option(
         None,
         "--identify",
-        help="Comma-separated parameter names to identify (overrides the model).",
+        help="What to identify (overrides the model): default, default+base+tool, "
+        "+name, -name (e.g. default+base+tool-theta1) or comma-separated names.",
     ),
 ) -> None:
     """Identify the model's parameters from measured poses; writes calibration.json and model.yaml."""
@@ -122,7 +123,7 @@ def calibrate(
         fail("--opt1-span-mm and --opt1-span-deg must be > 0")
     if identify_names:
         try:
-            model = model.with_identify([s.strip() for s in identify_names.split(",") if s.strip()])
+            model = model.with_identify(identify_mask_from_spec(identify_names, model))
         except ValueError as exc:
             fail(f"--identify: {exc}")
     ds = _read(data, model)

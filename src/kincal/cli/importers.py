@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from kincal.cli import import_urdf
 from kincal.cli._common import console, fail, load_robot_or_fail
 from kincal.dataset import write_csv
 from kincal.errors import InputError
@@ -18,6 +19,7 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
    help="Import measurements (motion capture, ROS bags) into the dataset CSV.",
                   no_args_is_help=True)  # fmt: skip
+app.command("urdf")(import_urdf.import_urdf)
 
 
 @app.command("motive")

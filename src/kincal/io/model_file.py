@@ -18,7 +18,7 @@ import yaml
 
 from kincal._files import write_text
 from kincal.errors import InputError
-from kincal.model import LINK_PARAMETERS, Robot, default_identify_mask
+from kincal.model import LINK_PARAMETERS, Robot, identify_mask_from_spec
 
 __all__ = [
     "dumps_robot",
@@ -171,8 +171,11 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     n = len(links_raw)
     probe = Robot(links=links, joint_types=tuple(types), limits=limits)  # type: ignore[arg-type]
     ident = m.get("identify", "default")
-    if ident == "default":
-        mask = default_identify_mask(links, types)
+    if isinstance(ident, str):
+        try:
+            mask = identify_mask_from_spec(ident, probe)
+        except ValueError as exc:
+            raise r.fail("identify", str(exc)) from None
     else:
         if not isinstance(ident, list):
             raise r.fail(
