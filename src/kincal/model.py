@@ -339,6 +339,7 @@ def _frame(v: NDArray[np.complex128]) -> NDArray[np.complex128]:
 
 #: fixed seed of the joint values at which :func:`default_identify_mask` tests ranks
 _MASK_SEED = 20240611
+#: at least this many poses, and always more rows (6 or 3 a pose) than parameters
 _MASK_POSES = 12
 #: a parameter whose scaled column is within this relative distance of the span of the
 #: columns already chosen is redundant (a condition number of 1e5 at the nominal model)
@@ -353,13 +354,14 @@ def _scaled_jacobian(
     n = revolute.size
     P = params.size
     L = max(0.1, float(np.abs(params[: 5 * n].reshape(n, 5)[:, 1:3]).sum()))
+    N = max(_MASK_POSES, -(-P // (3 if position_only else 6)) + 4)
     rng = np.random.default_rng(_MASK_SEED)
-    q = np.where(revolute, rng.uniform(-np.pi, np.pi, (_MASK_POSES, n)),
-                 rng.uniform(-0.5 * L, 0.5 * L, (_MASK_POSES, n)))  # fmt: skip
+    q = np.where(revolute, rng.uniform(-np.pi, np.pi, (N, n)),
+                 rng.uniform(-0.5 * L, 0.5 * L, (N, n)))  # fmt: skip
     phi = np.tile(params.astype(np.complex128), (P, 1))
     phi[np.arange(P), np.arange(P)] += 1j * _COMPLEX_STEP
     phi = phi[:, None, :]  # (P, 1, 5n+12), broadcast against poses (N,)
-    T = np.broadcast_to(_frame(phi[..., 5 * n : 5 * n + 6]), (P, _MASK_POSES, 4, 4))
+    T = np.broadcast_to(_frame(phi[..., 5 * n : 5 * n + 6]), (P, N, 4, 4))
     for i in range(n):
         th, d, a, al, be = (phi[..., 5 * i + k] for k in range(5))
         if revolute[i]:
@@ -405,7 +407,10 @@ def _greedy_mask(
         order += (
             [5 * i, 5 * i + 2, 5 * i + 3, 5 * i + 4] if par[i] else [5 * i + k for k in range(4)]
         )
-    order += [5 * i + 1 for i in range(n) if par[i]]  # demoted: d_i of parallel axes, last
+    order += [5 * i + 1 for i in range(n) if par[i]]  # demoted: d_i of parallel axes
+    # last resort: beta_i of non-parallel links, redundant for 6-D data except beta_n with a
+    # known tool (left out, the paper's choice); position-only data may need them
+    order += [5 * i + 4 for i in range(n) if not par[i] and (i < n - 1 or tool)]
     J = _scaled_jacobian(params, revolute, position_only)
     mask = np.zeros(5 * n + 12, dtype=bool)
     basis = np.zeros((J.shape[0], 0))
@@ -438,9 +443,11 @@ def default_identify_mask(
     Candidates, in order of preference (sec. 3.1, 5.2 of the paper): the base and tool frames
     when asked for (``base``, ``tool``), then ``theta, d, a, alpha`` of every link, except that
     for a link ``i < n`` whose axes ``i`` and ``i + 1`` are parallel within ``parallel_tol``
-    [rad] Hayati's ``beta_i`` is preferred to ``d_i`` (``d_i`` is tried last); ``beta_i`` of a
-    non-parallel link is never a candidate (the paper's choice; add it with ``+beta<i>``). A
-    candidate is kept when its column of the identification Jacobian at 12 fixed, well spread
+    [rad] Hayati's ``beta_i`` is preferred to ``d_i`` (``d_i`` is tried after the others);
+    ``beta_i`` of a non-parallel link comes last (for 6-D data it is always redundant; position-
+    only data may need it) and ``beta_n`` of the last link is not a candidate unless the tool is
+    identified (the paper's choice; add it with ``+beta<n>``). A
+    candidate is kept when its column of the identification Jacobian at fixed, well spread
     joint values (complex-step derivatives, exact; lengths scaled by the arm's size) is not in
     the span of the columns kept before it, to a relative ``1e-5``. The result is therefore
     full rank at the nominal model and maximal among the candidates: for any chain (prismatic
@@ -525,7 +532,8 @@ def identify_mask_from_spec(spec: str, robot: Robot) -> NDArray[np.bool_]:
     if terms[0][1] == "default":
         plus = {t for s, t in terms if s in "+,"}
         mask = default_identify_mask(robot.links, robot.joint_types, base="base" in plus,
-                                     tool="tool" in plus)  # fmt: skip
+                                     tool="tool" in plus, frames=np.concatenate(
+                                         [robot.base, robot.tool]))  # fmt: skip
         rest = [(s, t) for s, t in terms[1:] if not (t in groups and s in "+,")]
     for sign, term in rest:
         for name in groups.get(term, (term,)):

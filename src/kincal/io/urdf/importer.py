@@ -14,7 +14,8 @@ attached to the same link as URDF joint k's frame ``G_k``, by a constant ``C_k``
 ``T_base_tip(q) = [P_1 C_1] Rz(q_1) [C_1^-1 P_2 C_2] Rz(q_2) ... Rz(q_n) [C_n^-1 P_(n+1)]``,
 
 which is eq. 6 with ``T_base_0 = P_1 C_1``, ``K_k = C_k^-1 P_(k+1) C_(k+1)`` (the constant part
-of ``A_k``) and ``T_n_tool = C_n^-1 P_(n+1)`` (``K_n = I``). The frames ``C_k`` are chosen so that
+of ``A_k``) and ``K_n T_n_tool = C_n^-1 P_(n+1)``, where ``K_n`` is the rotation of the tip
+(tool) link, so that frame n has its orientation and the tool frame is a pure translation. The frames ``C_k`` are chosen so that
 every ``K_k`` is exactly of the form ``Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta)``: the common
 normal of consecutive axes, or for (nearly) parallel axes the Hayati form with ``d = 0`` and the
 tilt in ``alpha``/``beta``. The derivation is in ``docs/conventions.md`` ("From URDF to the
@@ -209,11 +210,49 @@ def _next_link(D: Array, tol: float) -> Array:
     return np.array([theta, 0.0, a, alpha, beta])
 
 
-def _frame_on_axis(u: Array) -> Array:
-    """``C``: a frame with z along ``u`` through the origin (the smallest turn from z)."""
+def _first_frame(P1: Array, u: Array) -> Array:
+    """``C_1``: z along ``u`` through joint 1's origin, x chosen so the base has pitch 0.
+
+    With ``R = R_P1 M Rz(g)`` (``M`` the smallest turn from z to ``u``), the base's pitch is
+    ``-asin(R[2, 0])`` and ``R[2, 0] = v . (cos g, sin g, 0)`` with ``v = (R_P1 M)^T e_z``; the
+    ``g`` nearest 0 that makes it zero keeps ``T_base_0``'s rpy away from gimbal lock (where
+    ``base_rx`` and ``base_rz`` would be one rotation and base + tool not identifiable).
+    """
+    M = matrix_z_to_vector(u)
+    v = (P1[:3, :3] @ M).T @ np.array([0.0, 0.0, 1.0])
+    h = math.hypot(v[0], v[1])
+    g = 0.0
+    if h > 1e-12:
+        c, s = -v[1] / h, v[0] / h
+        if c < 0.0:
+            c, s = -c, -s
+        g = math.atan2(s, c)
+    cg, sg = math.cos(g), math.sin(g)
     C = np.eye(4)
-    C[:3, :3] = matrix_z_to_vector(u)
+    C[:3, :3] = M @ np.array([[cg, -sg, 0.0], [sg, cg, 0.0], [0.0, 0.0, 1.0]])
     return C
+
+
+def _last_link(R: Array) -> Array:
+    """``theta, 0, 0, alpha, beta`` with ``Rz(theta) Rx(alpha) Ry(beta) = R`` (to rounding).
+
+    Frame n then has the tip (tool) link's orientation and the tool frame is a translation.
+    At ``alpha = +-pi/2`` (``theta`` and ``beta`` turn about one axis) ``beta = 0``.
+    """
+    alpha = math.atan2(R[2, 1], math.hypot(R[2, 0], R[2, 2]))
+    if abs(math.cos(alpha)) < 1e-9:
+        return np.array([math.atan2(R[1, 0], R[0, 0]), 0.0, 0.0, alpha, 0.0])
+    out: Array = np.array(
+        [math.atan2(-R[0, 1], R[1, 1]), 0.0, 0.0, alpha, math.atan2(-R[2, 0], R[2, 2])]
+    )
+    return out
+
+
+def _constant_part(row: Array) -> Array:
+    probe = Robot(links=row[None, :], joint_types=("revolute",), limits=np.zeros((1, 2)),
+                  identify=np.zeros(17, dtype=bool))  # fmt: skip
+    K: Array = constant_link_transforms(probe)[0]
+    return K
 
 
 def _limits(j: UrdfJoint, file: str | None) -> tuple[float, float]:
@@ -235,20 +274,20 @@ def _robot_from_chain(chain: UrdfChain, name: str, file: str | None, tol: float)
     types: list[JointType] = [
         "prismatic" if j.type == "prismatic" else "revolute" for j in chain.joints
     ]
-    C = _frame_on_axis(chain.joints[0].axis)
+    C = _first_frame(P[0], chain.joints[0].axis)
     T_base_0 = P[0] @ C
     for k in range(n - 1):
-        # joint k + 2's frame in kincal frame k (0-based k: frame of joint k + 1 is C)
+        # joint k + 2's frame in kincal frame k (frame k is C, on joint k + 1's axis)
         D = invert_transform(C) @ P[k + 1]
         Dw = D.copy()
         Dw[:3, 2] = D[:3, :3] @ chain.joints[k + 1].axis
         links[k] = _next_link(Dw, tol)
-        probe = Robot(links=links[k : k + 1], joint_types=("revolute",), limits=np.zeros((1, 2)),
-                      identify=np.zeros(17, dtype=bool))  # fmt: skip
-        K = constant_link_transforms(probe)[0]
+        K = _constant_part(links[k])
         C = invert_transform(D) @ K  # from the rounded K: no drift along the chain
         # C's z is joint k + 2's axis and its origin on that axis, both to rounding
-    T_n_tool = invert_transform(C) @ P[n]
+    T_n_tip = invert_transform(C) @ P[n]
+    links[n - 1] = _last_link(T_n_tip[:3, :3])
+    T_n_tool = invert_transform(_constant_part(links[n - 1])) @ T_n_tip
     limits = np.array([_limits(j, file) for j in chain.joints])
     bxyz, brpy = xyz_rpy_exact_from_transform(T_base_0)
     txyz, trpy = xyz_rpy_exact_from_transform(T_n_tool)
