@@ -468,3 +468,157 @@ def test_with_identify_accepts_one_name_and_equals_compares_names() -> None:
     assert not r.equals(renamed)
     assert not r.equals(dataclasses.replace(r, metadata={"k": 1}))
     assert r.equals(aria())
+
+
+# -- the default mask: maximal and full rank for any chain (issue 10) ------------------------
+def _rank_of(
+    robot: Robot, mask: np.ndarray, position_only: bool = False, allowed: np.ndarray | None = None
+) -> tuple[int, int]:
+    """(rank of the masked columns, of the ``allowed`` ones, default all) at 80 random poses."""
+    from kincal.jacobian import identification_jacobian
+
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (80, robot.n_joints))
+    q[:, ~robot.revolute] *= 0.1
+    J = identification_jacobian(robot, q, "all")
+    J = (J[:, :3] if position_only else J).reshape(-1, robot.n_parameters)
+    norms = np.linalg.norm(J, axis=0)
+    seen = norms > 1e-9 * norms.max()
+    Js = J / np.where(seen, norms, 1.0)
+    Js[:, ~seen] = 0.0
+
+    def rank(A: np.ndarray) -> int:
+        s = np.linalg.svd(A, compute_uv=False)
+        return int((s > 1e-9 * s[0]).sum()) if s.size else 0
+
+    return rank(Js[:, mask]), rank(Js if allowed is None else Js[:, allowed])
+
+
+def _lift_arm() -> Robot:
+    """The issue's 8-joint arm: a vertical prismatic lift, then seven revolute joints.
+
+    Axis 2 is parallel to the lift; joints 6-8 are a wrist of intersecting axes.
+    """
+    links = np.array([
+        [0.0, 0.597, 0.1, 0.0, 0.0],  # lift along z0; axis 2 parallel, 0.1 m off
+        [0.3, 0.15, 0.25, PI / 2, 0.0],
+        [0.0, 0.0, 0.3, 0.0, 0.0],  # axes 3 and 4 parallel
+        [PI / 2, 0.05, 0.02, PI / 2, 0.0],
+        [0.0, 0.3, 0.0, -PI / 2, 0.0],
+        [0.0, 0.0, 0.0, PI / 2, 0.0],  # wrist: axes 6, 7, 8 meet in one point
+        [0.0, 0.0, 0.0, -PI / 2, 0.0],
+        [0.0, 0.1, 0.0, 0.0, 0.0],
+    ])  # fmt: skip
+    types = ("prismatic",) + ("revolute",) * 7
+    limits = np.array([[0.0, 0.35]] + [[-PI, PI]] * 7)
+    return Robot(links=links, joint_types=types, limits=limits,
+                 base=[0.1, -0.2, 0.05, 0.1, 0.2, 0.3], tool=[0.01, 0.02, 0.08, 0.0, 0.0, 0.0])  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("base", "tool"), [(False, False), (True, False), (False, True), (True, True)]
+)
+def test_default_mask_lift_arm_full_rank_and_maximal(base: bool, tool: bool) -> None:
+    """Prismatic lift + parallel axis + wrist: full rank; with base and tool 4 R + 2 P + 6 = 36.
+
+    The lift followed by a parallel axis gets beta1 and not both d1 and d2. With base and tool
+    the set is maximal among all 5 n + 12 parameters; otherwise among the link parameters and
+    the frames asked for, except that with a known tool beta8 of the last link (the paper's
+    omission) would add one.
+    """
+    r = _lift_arm()
+    mask = default_identify_mask(r.links, r.joint_types, base=base, tool=tool,
+                                 frames=np.concatenate([r.base, r.tool]))  # fmt: skip
+    names = {n for n, m in zip(r.parameter_names, mask, strict=True) if m}
+    assert "beta1" in names and not {"d1", "d2"} <= names
+    allowed = np.zeros(r.n_parameters, dtype=bool)
+    allowed[: 5 * r.n_joints] = True
+    allowed[5 * r.n_joints : 5 * r.n_joints + 6] = base
+    allowed[5 * r.n_joints + 6 :] = tool
+    got, full = _rank_of(r, mask, allowed=allowed)
+    assert got == int(mask.sum())
+    if base and tool:
+        assert got == full == 4 * 7 + 2 * 1 + 6
+    else:
+        assert full - got == (0 if tool else 1)  # beta8 with a known tool
+
+
+def test_default_mask_position_only_full_rank() -> None:
+    """Position-only ranks: full rank; the tool orientation is never in the set."""
+    r = _lift_arm()
+    mask = default_identify_mask(r.links, r.joint_types, base=True, tool=True,
+                                 position_only=True, frames=np.concatenate([r.base, r.tool]))  # fmt: skip
+    got, full = _rank_of(r, mask, position_only=True)
+    assert got == full == int(mask.sum())
+    assert not mask[r.index("tool_rx") : r.index("tool_rz") + 1].any()
+
+
+def test_default_mask_base_tool_drops_the_redundant_link_parameters() -> None:
+    """ARIA with base and tool: theta1, d1 and link 6 give way to the frames (30 parameters)."""
+    r = aria()
+    mask = default_identify_mask(r.links, r.joint_types, base=True, tool=True)
+    names = [n for n, m in zip(r.parameter_names, mask, strict=True) if m]
+    assert len(names) == 4 * 6 + 6
+    assert not {"theta1", "d1", "theta6", "d6", "a6", "alpha6"} & set(names)
+    assert set(r.parameter_names[30:]) <= set(names)
+
+
+# -- identify specs ----------------------------------------------------------------------------
+def test_identify_spec_forms() -> None:
+    """default, default+base+tool, +name, -name and comma lists give the expected masks."""
+    from kincal.model import identify_mask_from_spec
+
+    r = aria()
+    np.testing.assert_array_equal(identify_mask_from_spec("default", r), r.identify_mask)
+    full = identify_mask_from_spec("default+base+tool", r)
+    np.testing.assert_array_equal(
+        full, default_identify_mask(r.links, r.joint_types, base=True, tool=True)
+    )
+    m = identify_mask_from_spec(" default + base + tool - a1 + beta6 ", r)
+    assert not m[r.index("a1")] and m[r.index("beta6")]
+    np.testing.assert_array_equal(np.delete(m, [r.index("a1"), r.index("beta6")]),
+                                  np.delete(full, [r.index("a1"), r.index("beta6")]))  # fmt: skip
+    base_only = identify_mask_from_spec("default+base", r)
+    assert base_only[30:36].all() and not base_only[36:].any() and not base_only[0]
+    names = [n for n, x in zip(r.parameter_names, identify_mask_from_spec("theta1,d1+tool", r),
+                               strict=True) if x]  # fmt: skip
+    assert names == ["theta1", "d1", *r.parameter_names[36:]]
+    minus = identify_mask_from_spec("default-base", r)  # removing what is not there: no-op
+    np.testing.assert_array_equal(minus, r.identify_mask)
+
+
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [
+        ("default+d7", r"unknown parameter 'd7'"),
+        ("theta1+default", r"'default' must be the first term"),
+        ("-default", r"'default' must be the first term"),
+        ("default*2", r"cannot read"),
+        ("", r"empty identify spec"),
+    ],
+)
+def test_identify_spec_errors(spec: str, match: str) -> None:
+    """Malformed specs raise InputError saying what is wrong."""
+    from kincal.errors import InputError
+    from kincal.model import identify_mask_from_spec
+
+    with pytest.raises(InputError, match=match):
+        identify_mask_from_spec(spec, aria())
+
+
+def test_identify_spec_in_model_file() -> None:
+    """``identify: default+base+tool-theta2`` in a model file loads as that mask."""
+    from kincal.io.model_file import dumps_robot, loads_robot
+    from kincal.model import identify_mask_from_spec
+
+    r = aria()
+    text = dumps_robot(r)
+    start = text.index("identify:")
+    end = text.index("\n", start)
+    while text[end + 1 : end + 3] == "  ":  # a wrapped flow list
+        end = text.index("\n", end + 1)
+    spec_text = text[:start] + "identify: default+base+tool-theta2" + text[end:]
+    back = loads_robot(spec_text)
+    np.testing.assert_array_equal(back.identify_mask,
+                                  identify_mask_from_spec("default+base+tool-theta2", r))  # fmt: skip
+    with pytest.raises(ValueError, match=r"identify: unknown parameter 'zeta1'"):
+        loads_robot(text[:start] + "identify: default+zeta1" + text[end:])

@@ -524,7 +524,7 @@ def identify_mask_from_spec(spec: str, robot: Robot) -> NDArray[np.bool_]:
             raise InputError(f"'default' must be the first term of {text!r}")
         if term != "default" and term not in groups and term not in names:
             raise InputError(
-                f"unknown term {term!r} in {text!r}; expected default, base, tool or a "
+                f"unknown parameter {term!r} in {text!r}; expected default, base, tool or a "
                 f"parameter name (theta1 .. beta{n}, base_x .. base_rz, tool_x .. tool_rz)"
             )
     mask = np.zeros(robot.n_parameters, dtype=bool)
