@@ -432,3 +432,44 @@ def test_default_mask_is_the_robots_default() -> None:
     robot = import_urdf_text(text, base="l0", tip="l2")
     np.testing.assert_array_equal(robot.identify_mask,
                                   default_identify_mask(robot.links, robot.joint_types))  # fmt: skip
+
+
+def test_cli_import_then_calibrate_default_base_tool(tmp_path: Path) -> None:
+    """import urdf -> simulated data of a perturbed arm -> calibrate --identify default+base+tool.
+
+    The spec reaches the calibration: the written model identifies exactly that mask, and the
+    known perturbation (links, base and tool) is recovered to 1e-9 from noise-free data.
+    """
+    from kincal.dataset import write_csv
+
+    src = tmp_path / "arm.urdf"
+    src.write_text(_urdf([
+        {"type": "prismatic", "xyz": "0 0 0.597", "axis": "0 0 1", "lower": "0", "upper": "0.35"},
+        {"xyz": "0.1 0.02 0.15", "axis": "0 0 1"},
+        {"xyz": "0.3 0 0", "rpy": "1.5707963267948966 0 0", "axis": "0 0 1"},
+        {"xyz": "0.25 0 0.01", "axis": "0 0 1"},
+        {"xyz": "0 0 0.1", "rpy": "0 1.5707963267948966 0", "axis": "0 0 1"},
+        {"type": "fixed", "xyz": "0.02 0.01 0.08"},
+    ]), encoding="utf-8")  # fmt: skip
+    model = tmp_path / "arm.yaml"
+    runner = CliRunner()
+    res = runner.invoke(app, ["import", "urdf", str(src), "--base", "l0", "--tip", "l6",
+                              "--out", str(model)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    nominal = load_robot(model)
+    spec = "default+base+tool"
+    mask = identify_mask_from_spec(spec, nominal)
+    rng = np.random.default_rng(12)
+    p = nominal.parameters.copy()
+    p[mask] += rng.normal(0.0, 1e-3, int(mask.sum()))
+    true = nominal.with_parameters(p)
+    q = _joints_within_limits(nominal, rng, 60)
+    data = tmp_path / "data.csv"
+    write_csv(data, Dataset.simulate(true, q), true)
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", str(data), "--robot", str(model), "--method", "ols",
+                              "--identify", spec, "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    cal = load_robot(out / "model.yaml")
+    np.testing.assert_array_equal(cal.identify_mask, mask)
+    np.testing.assert_allclose(cal.parameters[mask], true.parameters[mask], atol=1e-9, rtol=0)
