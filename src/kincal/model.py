@@ -31,6 +31,7 @@ from kincal.spatial import transform_from_xyz_rpy
 __all__ = [
     "FRAME_PARAMETERS",
     "LINK_PARAMETERS",
+    "PARALLEL_TOL_RAD",
     "JointType",
     "Robot",
     "default_identify_mask",
@@ -42,6 +43,10 @@ Array = NDArray[np.float64]
 JointType = Literal["revolute", "prismatic"]
 
 LINK_PARAMETERS: tuple[str, ...] = ("theta", "d", "a", "alpha", "beta")
+#: consecutive joint axes closer than this angle [rad] are parallel: Hayati's ``beta`` instead
+#: of ``d`` (and, in the URDF import, instead of a common normal that would lie more than
+#: ~1e4 times the axes' offset away, where its rounding would no longer be exact)
+PARALLEL_TOL_RAD = 1e-4
 FRAME_PARAMETERS: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 #: which link parameters are lengths (the others are angles)
 _LINK_IS_LENGTH = (False, True, True, False, False)
@@ -432,7 +437,7 @@ def default_identify_mask(
     links: ArrayLike,
     joint_types: Sequence[str] | None = None,
     *,
-    parallel_tol: float = 1e-6,
+    parallel_tol: float = PARALLEL_TOL_RAD,
     base: bool = False,
     tool: bool = False,
     position_only: bool = False,
@@ -443,7 +448,7 @@ def default_identify_mask(
     Candidates, in order of preference (sec. 3.1, 5.2 of the paper): the base and tool frames
     when asked for (``base``, ``tool``), then ``theta, d, a, alpha`` of every link, except that
     for a link ``i < n`` whose axes ``i`` and ``i + 1`` are parallel within ``parallel_tol``
-    [rad] Hayati's ``beta_i`` is preferred to ``d_i`` (``d_i`` is tried after the others);
+    [rad] (default 1e-4) Hayati's ``beta_i`` is preferred to ``d_i`` (``d_i`` is tried after the others);
     ``beta_i`` of a non-parallel link comes last (for 6-D data it is always redundant; position-
     only data may need it) and ``beta_n`` of the last link is not a candidate unless the tool is
     identified (the paper's choice; add it with ``+beta<n>``). A

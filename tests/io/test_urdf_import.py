@@ -473,3 +473,24 @@ def test_cli_import_then_calibrate_default_base_tool(tmp_path: Path) -> None:
     cal = load_robot(out / "model.yaml")
     np.testing.assert_array_equal(cal.identify_mask, mask)
     np.testing.assert_allclose(cal.parameters[mask], true.parameters[mask], atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("tilt", [1e-12, 1e-9, 2e-6, 5e-5, 0.99e-4, 1.01e-4, 3e-4, 1e-3, 0.1])
+def test_near_parallel_band_exact(tilt: float) -> None:
+    """Axes tilted by 1e-12 .. 0.1 rad (0.4 m apart): FK exact to 1e-12 on both sides of 1e-4.
+
+    Below PARALLEL_TOL_RAD the Hayati form (d1 = 0, tilt in alpha1/beta1, beta1 identified);
+    above it the common normal (d1 up to ~-740 m just above the tolerance, still 1e-13 exact).
+    """
+    from kincal.model import PARALLEL_TOL_RAD
+
+    text = _urdf([
+        {"xyz": "0 0 0.3"},
+        {"xyz": "0.4 0.05 0.02", "rpy": f"{tilt} {tilt / 3} 0"},
+        {"xyz": "0.35 0 0.1", "rpy": "0 1.5707963267948966 0"},
+    ])  # fmt: skip
+    robot = _check_synthetic(text, "l3", 9)
+    angle = math.acos(math.cos(tilt) * math.cos(tilt / 3))
+    hayati = angle < PARALLEL_TOL_RAD
+    assert (robot.links[0, 1] == 0.0) == hayati
+    assert ("beta1" in robot.identified_names) == hayati

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from kincal.errors import InputError
 from kincal.io.urdf.export import constant_link_transforms, xyz_rpy_exact_from_transform
 from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, UrdfModel, parse_urdf
-from kincal.model import JointType, Robot
+from kincal.model import PARALLEL_TOL_RAD, JointType, Robot
 from kincal.spatial import invert_transform, matrix_z_to_vector
 
 __all__ = [
@@ -51,8 +51,6 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: consecutive joint axes closer than this angle [rad] are treated as parallel (Hayati's beta)
-PARALLEL_TOL_RAD = 1e-6
 #: the limits given to a ``continuous`` joint: +-2 pi [rad] (one full turn each way)
 CONTINUOUS_LIMIT_RAD = 2.0 * math.pi
 
@@ -185,11 +183,11 @@ def _next_link(D: Array, tol: float) -> Array:
     cross = math.hypot(w[0], w[1])  # |e_z x w| = sin of the angle between the axes
     if cross >= math.sin(tol):
         # common normal between z_(k-1) = {t e_z} and the line {p + s w}
+        # t - b s = p_z, b t - s = w . p (b = e_z . w); solved without the cancellation in
+        # 1 - b^2 = |e_z x w|^2 and in p_z (1 - b^2): s = -(p_x w_x + p_y w_y) / cross^2
         b = float(w[2])
-        pw = float(p @ w)
-        den = 1.0 - b * b
-        t = (float(p[2]) - b * pw) / den
-        s = (b * float(p[2]) - pw) / den
+        s = -(float(p[0]) * w[0] + float(p[1]) * w[1]) / (cross * cross)
+        t = float(p[2]) + b * s
         r = p + s * w - np.array([0.0, 0.0, t])
         nrm = np.array([-w[1], w[0], 0.0]) / cross  # e_z x w, unit
         x = nrm if float(r @ nrm) >= 0.0 else -nrm
@@ -329,7 +327,8 @@ def import_urdf_text(
     file : str, optional
         Shown in error messages and recorded in ``metadata``.
     parallel_tol : float
-        Axes closer than this angle [rad] are parallel (Hayati's ``beta``); default 1e-6.
+        Axes closer than this angle [rad] are parallel (Hayati's ``beta``); default
+        :data:`kincal.model.PARALLEL_TOL_RAD` (1e-4), the default identify mask's too.
 
     Returns
     -------
