@@ -494,3 +494,20 @@ def test_near_parallel_band_exact(tilt: float) -> None:
     hayati = angle < PARALLEL_TOL_RAD
     assert (robot.links[0, 1] == 0.0) == hayati
     assert ("beta1" in robot.identified_names) == hayati
+
+
+def test_parallel_tol_option_reaches_the_mask() -> None:
+    """parallel_tol=1e-2: a 1e-3 rad tilt is imported in Hayati form and its mask has beta1."""
+    text = _urdf([
+        {"xyz": "0 0 0.3"},
+        {"xyz": "0.4 0.05 0.02", "rpy": "0.001 0 0"},
+        {"xyz": "0.35 0 0.1", "rpy": "0 1.5707963267948966 0"},
+    ])  # fmt: skip
+    robot = import_urdf_text(text, base="l0", tip="l3", parallel_tol=1e-2)
+    al, be = robot.links[0, 3], robot.links[0, 4]
+    angle = math.asin(math.hypot(math.sin(be), math.sin(al) * math.cos(be)))
+    assert robot.links[0, 1] == 0.0 and angle == pytest.approx(1e-3, rel=1e-9)
+    assert "beta1" in robot.identified_names and "d1" not in robot.identified_names
+    assert robot.metadata["urdf"]["parallel_tol_rad"] == 1e-2
+    q = _joints_within_limits(robot, np.random.default_rng(13), 20)
+    _assert_fk_equal(forward_kinematics(robot, q), _yourdfpy_fk(text, robot, q, "l0", "l3"))

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from kincal.errors import InputError
 from kincal.io.urdf.export import constant_link_transforms, xyz_rpy_exact_from_transform
 from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, UrdfModel, parse_urdf
-from kincal.model import PARALLEL_TOL_RAD, JointType, Robot
+from kincal.model import PARALLEL_TOL_RAD, JointType, Robot, default_identify_mask
 from kincal.spatial import invert_transform, matrix_z_to_vector
 
 __all__ = [
@@ -333,7 +333,8 @@ def import_urdf_text(
     Returns
     -------
     Robot
-        Joint names are the URDF's; limits are the URDF's (``continuous``: +-2 pi); ``base``
+        Joint names are the URDF's; limits are the URDF's (``continuous``: +-2 pi); the
+        identify mask is :func:`kincal.model.default_identify_mask` with ``parallel_tol``; ``base``
         is ``base`` -> frame 0, ``tool`` frame n -> ``tip``/``tool``; ``metadata["urdf"]``
         records the source file and its sha256, the links and the URDF joint names.
 
@@ -362,9 +363,11 @@ def import_urdf_text(
             "parallel_tol_rad": float(parallel_tol),
         }
     }
+    mask = default_identify_mask(robot.links, robot.joint_types, parallel_tol=float(parallel_tol))
     return Robot(
         links=robot.links, joint_types=robot.joint_types, limits=robot.limits, base=robot.base,
-        tool=robot.tool, name=robot.name, joint_names=robot.joint_names, metadata=meta,
+        tool=robot.tool, identify=mask, name=robot.name, joint_names=robot.joint_names,
+        metadata=meta,
     )  # fmt: skip
 
 
