@@ -620,5 +620,5 @@ def test_identify_spec_in_model_file() -> None:
     back = loads_robot(spec_text)
     np.testing.assert_array_equal(back.identify_mask,
                                   identify_mask_from_spec("default+base+tool-theta2", r))  # fmt: skip
-    with pytest.raises(ValueError, match=r"identify: unknown parameter 'zeta1'"):
+    with pytest.raises(ValueError, match=r"identify: expected .* got 'default\+zeta1' \(unknown parameter 'zeta1'"):
         loads_robot(text[:start] + "identify: default+zeta1" + text[end:])

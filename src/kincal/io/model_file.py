@@ -175,7 +175,9 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
         try:
             mask = identify_mask_from_spec(ident, probe)
         except ValueError as exc:
-            raise r.fail("identify", str(exc)) from None
+            raise r.fail("identify", f"expected a list of parameter names or 'default', got "
+                         f"{_show(ident)} ({exc}; specs like default+base+tool-theta1 work too)"
+                         ) from None  # fmt: skip
     else:
         if not isinstance(ident, list):
             raise r.fail(
