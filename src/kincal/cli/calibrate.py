@@ -30,7 +30,7 @@ from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
-from kincal.model import Robot
+from kincal.model import Robot, identify_mask_from_spec
 from kincal.quality import FitQuality, assess_fit, diagnose_data, frame_hint
 from kincal.spatial import pose_error
 from kincal.validation import error_summary
@@ -112,7 +112,8 @@ def calibrate(
     identify_names: str | None = typer.Option(
         None,
         "--identify",
-        help="Comma-separated parameter names to identify (overrides the model).",
+        help="What to identify (overrides the model): default, default+base+tool, "
+        "+name, -name (e.g. default+base+tool-theta1) or comma-separated names.",
     ),
     accept: str | None = typer.Option(
         None,
@@ -146,7 +147,7 @@ def calibrate(
         fail("--accept: give the reason the result is accepted")
     if identify_names:
         try:
-            model = model.with_identify([s.strip() for s in identify_names.split(",") if s.strip()])
+            model = model.with_identify(identify_mask_from_spec(identify_names, model))
         except ValueError as exc:
             fail(f"--identify: {exc}")
     ds = _read(data, model)
