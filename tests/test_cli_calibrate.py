@@ -5,6 +5,7 @@ written (calibration.json, model.yaml) and that nothing is written on failure.""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
 import hashlib
 import io
@@ -26,6 +27,7 @@ from kincal.cli import app
 from kincal.dataset import Dataset, dataset_to_csv_text
 from kincal.fixture import aria_table2, reach
 from kincal.identification import identify
+from kincal.io.model_file import save_robot
 from kincal.model import Robot
 from kincal.robots import aria, resolve_robot
 
@@ -503,3 +505,21 @@ def test_opt1_span_options(tmp_path: Path, table2: tuple[Robot, np.ndarray]) -> 
         data, out, "--method", "opt1", "--opt1-span-mm", "0.01", "--opt1-span-deg", "0.01"
     )
     assert "held at an OPT1 bound" in res.output
+
+
+def test_rich_markup_in_a_model_name_is_printed_as_text(tmp_path: Path) -> None:
+    """A model named like rich markup (``[/bold] arm [red]``) is printed as text by calibrate
+    and validate, never parsed (it used to end in a MarkupError traceback)."""
+    import dataclasses
+
+    from kincal.io.model_file import save_robot
+
+    true, q = virtual_aria(7)
+    model = tmp_path / "odd.yaml"
+    save_robot(dataclasses.replace(aria(), name="[/bold] arm [red]"), model)
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = calibrate(data, tmp_path / "cal", "--robot", model, "--method", "ols")
+    assert res.exit_code == 0, res.output
+    val = run("validate", data, "--robot", model)
+    assert val.exit_code == 0, val.output
+    assert "[/bold] arm [red]" in val.stdout.replace("\n", "")

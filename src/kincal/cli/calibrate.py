@@ -331,7 +331,7 @@ def validate(
         typer.echo(json.dumps(out, indent=2))
         _exit_on_verdict(verdict)
         return
-    t = Table(title=f"validation of {model.name} on {data.name} ({len(ds)} poses)")
+    t = Table(title=escape(f"validation of {model.name} on {data.name} ({len(ds)} poses)"))
     t.add_column("", no_wrap=True)
     for col in ("mean", "RMS", "P95", "max"):
         t.add_column(col, justify="right")

@@ -79,7 +79,7 @@ def _figure_bytes(fig: Any, path: Path, **savefig: Any) -> bytes:
 
 def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
     xyz, rpy = xyz_rpy_from_transform(design.poses)
-    t = Table(title=f"{design.name}: {design.m} slots (RPY/zyx)")
+    t = Table(title=escape(f"{design.name}: {design.m} slots (RPY/zyx)"))
     for col in ("l", "X [mm]", "Y [mm]", "Z [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]"):
         t.add_column(escape(col), justify="right")
     for k in range(design.m):
@@ -214,7 +214,7 @@ def cluster(
 
 
 def _comparison_table(ev: Any) -> Table:
-    t = Table(title=f"{ev.design}: {ev.robots} virtual robots, pooled over robots x poses")
+    t = Table(title=escape(f"{ev.design}: {ev.robots} virtual robots, pooled over robots x poses"))
     t.add_column("model")
     t.add_column("set")
     t.add_column(escape("position [mm] median / P95 / max"), justify="right")

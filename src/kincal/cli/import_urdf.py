@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from kincal.cli._common import console, fail
 from kincal.errors import InputError
@@ -28,11 +29,14 @@ def import_urdf(
 
     try:
         robot = import_chain(urdf, base=base, tip=tip, tool=tool, name=name)
-    except InputError as exc:
+        save_robot(robot, out)
+    except InputError as exc:  # OutputError (an unwritable --out) included
         fail(str(exc))
-    save_robot(robot, out)
     console.print(
-        f"wrote {out}: {robot.name!r}, {robot.n_joints} joints "
-        f"({', '.join(robot.joint_names or ())}), {len(robot.identified_names)} parameters "
-        "identified by default"
+        escape(
+            f"wrote {out}: {robot.name!r}, {robot.n_joints} joints "
+            f"({', '.join(robot.joint_names or ())}), {len(robot.identified_names)} parameters "
+            "identified by default"
+        ),
+        highlight=False,
     )
