@@ -510,10 +510,6 @@ def test_opt1_span_options(tmp_path: Path, table2: tuple[Robot, np.ndarray]) -> 
 def test_rich_markup_in_a_model_name_is_printed_as_text(tmp_path: Path) -> None:
     """A model named like rich markup (``[/bold] arm [red]``) is printed as text by calibrate
     and validate, never parsed (it used to end in a MarkupError traceback)."""
-    import dataclasses
-
-    from kincal.io.model_file import save_robot
-
     true, q = virtual_aria(7)
     model = tmp_path / "odd.yaml"
     save_robot(dataclasses.replace(aria(), name="[/bold] arm [red]"), model)
