@@ -18,7 +18,9 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
+from typer.testing import CliRunner
 
+from kincal.cli import app
 from kincal.dataset import DatasetWarning, read_csv
 from kincal.errors import InputError
 from kincal.fixture import aria_table2, reach
@@ -580,3 +582,23 @@ def test_bag_to_calibration_through_the_cli_recovers_the_robot(tmp_path: Path, k
     for p in params:
         err = abs(p["identified"] - true.parameter(p["name"]))
         assert err < 5 * p["standard_error"] + 1e-12, (p["name"], err, p["standard_error"])
+
+
+@pytest.mark.parametrize("where", [0.3, 0.6, 0.9])
+def test_corrupted_bag_body_is_a_clear_error(tmp_path: Path, where: float):
+    """A ROS 1 bag whose body is overwritten with garbage part way in: ``kincal import bag``
+    exits 2 naming the file, with no traceback and no output file (issue 14)."""
+    rec = simulate(np.random.default_rng(21))
+    bag = write_bag(tmp_path / "run.bag", rec)
+    data = bytearray(bag.read_bytes())
+    k = int(where * len(data))
+    data[k : k + 400] = np.random.default_rng(1).integers(0, 256, 400, dtype=np.uint8).tobytes()
+    bag.write_bytes(bytes(data))
+    out = tmp_path / "dataset.csv"
+    res = CliRunner().invoke(
+        app, ["import", "bag", str(bag), "--pose", PROBE, "--base-pose", BASE, "--robot", "aria",
+              "--out", str(out)],
+    )  # fmt: skip
+    assert res.exit_code == 2, (res.output, res.exception)
+    assert str(bag) in res.output.replace("\n", "")
+    assert not out.exists()

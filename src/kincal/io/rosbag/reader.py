@@ -214,7 +214,20 @@ def read_bag(
             topic: {"t": [], "rows": [], "index": [], "frame": []} for topic in wanted
         }
         cache: dict[tuple[str, ...], NDArray[np.int64]] = {}
-        for conn, timestamp, raw in reader.messages(connections=conns):
+        messages = reader.messages(connections=conns)
+        n_read = 0
+        while True:
+            try:  # a corrupted body fails inside rosbags' iterator
+                conn, timestamp, raw = next(messages)
+            except StopIteration:
+                break
+            except Exception as exc:
+                raise InputError(
+                    f"cannot read the bag after {n_read} message(s), the file looks corrupted: "
+                    f"{exc}",
+                    file=source,
+                ) from None
+            n_read += 1
             d = data[conn.topic]
             k = len(d["index"])
             try:
