@@ -23,7 +23,7 @@ from kincal.fixture import aria_table2, reach
 from kincal.identification import bootstrap, identify
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
-from kincal.quality import assess_fit, diagnose_data
+from kincal.quality import assess_fit, coverage_notes, diagnose_data
 from kincal.robots import aria
 from kincal.simulation import SimulationConfig, perturb_parameters, perturb_poses, virtual_robot
 from kincal.spatial import matrix_from_quat_wxyz, quat_wxyz_from_matrix, transform_from_xyz_rpy
@@ -190,3 +190,19 @@ def test_validate_requirement_verdict_flips(tmp_path: Path) -> None:
     )
     assert nominal.exit_code == 6
     assert json.loads(nominal.stdout)["requirement"]["passed"] is False
+
+
+def test_poses_around_one_configuration_are_noted(tmp_path: Path) -> None:
+    """60 poses within +-5 deg of one configuration (issue 14: "no warning"): the fit passes
+    the gate (standard errors within half a tolerance, condition number under 1000: the data
+    do determine the model near there), and calibrate notes, for every joint, that the model
+    is calibrated near those joint values only; clean Table 2 data get no such note."""
+    true, ds = table2_data(6)
+    rng = np.random.default_rng(6)
+    q = ds.q[0] + rng.uniform(-np.deg2rad(5), np.deg2rad(5), (60, 6))
+    T = perturb_poses(forward_kinematics(true, q), SIGMA_POS, SIGMA_ROT, rng)
+    res, out = calibrate_csv(tmp_path, Dataset(q=q, T=T), "--method", "ols")
+    assert res.exit_code == 0, res.output
+    notes = json.loads((out / "calibration.json").read_text())["notes"]
+    assert len(notes) == 6 and all("calibrated near those values only" in n for n in notes)
+    assert coverage_notes(aria(), ds) == ()

@@ -70,6 +70,7 @@ __all__ = [
     "FitCheck",
     "FitQuality",
     "assess_fit",
+    "coverage_notes",
     "diagnose_data",
     "frame_hint",
     "tolerance_budget",
@@ -379,3 +380,32 @@ def frame_hint(
             "is probably not the model's (--identify default+base+tool, or register the frames)"
         )
     return None
+
+
+#: a revolute joint spanning less than this in the data gets a coverage note [rad]
+MIN_JOINT_SPAN = math.radians(15.0)
+#: ... a prismatic joint less than this fraction of its range
+MIN_PRISMATIC_SPAN = 0.1
+
+
+def coverage_notes(robot: Robot, dataset: Dataset) -> tuple[str, ...]:
+    """Joints the poses barely move: the fit holds near those values only (not a failure).
+
+    A revolute joint spanning less than :data:`MIN_JOINT_SPAN` (15 deg) in the data, or a
+    prismatic one less than :data:`MIN_PRISMATIC_SPAN` of its range, is named: the
+    calibrated model is validated for that neighbourhood of the joint space (the paper's local
+    calibration does this on purpose), and extrapolates elsewhere.
+    """
+    span = dataset.q.max(axis=0) - dataset.q.min(axis=0)
+    rng = robot.limits[:, 1] - robot.limits[:, 0]
+    names = robot.joint_names or tuple(f"joint{i + 1}" for i in range(robot.n_joints))
+    notes = []
+    for i in range(robot.n_joints):
+        if robot.revolute[i] and span[i] < MIN_JOINT_SPAN:
+            notes.append(f"joint q{i + 1} ({names[i]}) spans {math.degrees(span[i]):.3g} deg in "
+                         "these poses: the model is calibrated near those values only")  # fmt: skip
+        elif not robot.revolute[i] and span[i] < MIN_PRISMATIC_SPAN * rng[i]:
+            notes.append(f"joint q{i + 1} ({names[i]}) spans {span[i] * 1e3:.3g} mm of its "
+                         f"{rng[i] * 1e3:.3g} mm range: the model is calibrated near those "
+                         "values only")  # fmt: skip
+    return tuple(notes)

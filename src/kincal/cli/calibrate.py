@@ -31,7 +31,7 @@ from kincal.identification import METHODS, CalibrationResult, bootstrap, identif
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot, identify_mask_from_spec
-from kincal.quality import FitQuality, assess_fit, diagnose_data, frame_hint
+from kincal.quality import FitQuality, assess_fit, coverage_notes, diagnose_data, frame_hint
 from kincal.spatial import pose_error
 from kincal.validation import error_summary
 
@@ -155,6 +155,9 @@ def calibrate(
     if diagnoses:
         fail(f"{data}: the data do not fit the model {model.name!r} as given:\n"
              + "\n".join(f"- {d.message}" for d in diagnoses))  # fmt: skip
+    notes = coverage_notes(model, ds)
+    for note in notes:
+        err_console.print(f"[yellow]note:[/] {escape(note)}", highlight=False)
     options: dict[str, Any] = {
         "sigma_pos": sigma_pos_mm * 1e-3, "sigma_rot": sigma_rot_deg / _DEG,
     }  # fmt: skip
@@ -207,6 +210,7 @@ def calibrate(
         "results": {r.method: r.to_dict() for r in results},
         "quality": {m: q.to_dict() for m, q in quality.items()},
         "hints": hints,
+        "notes": list(notes),
         "bootstrap": None if boot is None else boot.to_dict(),
         "accepted": None,
     }
