@@ -129,6 +129,13 @@ def _short_tag(tag: str) -> str:
     return "!!" + tag[len(_YAML) :] if tag.startswith(_YAML) else tag
 
 
+def _tag_not_allowed(tag: str) -> str:
+    return (
+        f"not valid YAML for a model file: the tag {_short_tag(tag)!r} is not allowed (only "
+        "strings, numbers, true/false, null, lists and mappings)"
+    )
+
+
 def _check_nodes(root: yaml.Node, file: str | None) -> None:
     """Refuse what a model file must not hold, naming the key path and line.
 
@@ -158,26 +165,14 @@ def _check_nodes(root: yaml.Node, file: str | None) -> None:
                     "(decimal numbers, true/false, null)",
                 )  # fmt: skip
             if node.tag != _STR and node.tag not in _CORE:
-                raise fail(
-                    node, where,
-                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
-                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
-                )  # fmt: skip
+                raise fail(node, where, _tag_not_allowed(node.tag))
         elif isinstance(node, yaml.SequenceNode):
             if node.tag != _SEQ:
-                raise fail(
-                    node, where,
-                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
-                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
-                )  # fmt: skip
+                raise fail(node, where, _tag_not_allowed(node.tag))
             stack.extend((v, f"{key}[{i}]") for i, v in reversed(list(enumerate(node.value))))
         elif isinstance(node, yaml.MappingNode):
             if node.tag != _MAP:
-                raise fail(
-                    node, where,
-                    f"not valid YAML for a model file: the tag {_short_tag(node.tag)!r} is not "
-                    "allowed (only strings, numbers, true/false, null, lists and mappings)",
-                )  # fmt: skip
+                raise fail(node, where, _tag_not_allowed(node.tag))
             seen: dict[str, int] = {}
             children = []
             for k, v in node.value:
