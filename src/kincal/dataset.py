@@ -31,21 +31,29 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._checks import choice, float_array
 from kincal._files import write_text
 from kincal.errors import InputError
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
 from kincal.spatial import (
+    invert_transform,
     matrix_from_quat_wxyz,
     matrix_from_rpy_zyx,
     quat_wxyz_from_matrix,
     rpy_zyx_from_matrix,
+    transform_from_rotation_translation,
 )
 
 __all__ = [
+    "LIMIT_TOLERANCE_FRACTION",
+    "LIMIT_TOLERANCE_M",
+    "LIMIT_TOLERANCE_RAD",
     "PROVENANCE_COLUMNS",
     "Dataset",
     "DatasetWarning",
+    "dataset_to_csv_text",
+    "joint_limit_tolerance",
     "number_cell",
     "read_csv",
     "write_csv",
@@ -67,7 +75,7 @@ PROVENANCE_COLUMNS = frozenset(
 
 
 class DatasetWarning(UserWarning):
-    """A dataset column was ignored."""
+    """A dataset column was ignored, or joint values lie slightly beyond the limits."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,8 +169,37 @@ class Dataset:
 # ----------------------------------------------------------------------------------------
 # CSV
 _UNIT_SCALE = {"rad": 1.0, "deg": math.pi / 180.0, "m": 1.0, "mm": 1e-3}
+_JOINT_UNITS = {"revolute": ("rad", "deg"), "prismatic": ("m", "mm")}
 _QUAT = ("qw", "qx", "qy", "qz")
+_REF = "ref_"
+_REF_QUAT = tuple(_REF + c for c in _QUAT)
+_RPY = ("roll", "pitch", "yaw")
 _STEMS = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw)(?:_(.*))?$")
+_POSE_STEMS = re.compile(r"^(x|y|z|roll|pitch|yaw)(?:_(.*))?$")
+#: joint names that are column stems of their own; such a joint is read by position only
+_RESERVED = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw|id|qw|qx|qy|qz|ref_.*)$")
+
+#: Tolerance of the joint-limit check (README, "Dataset CSV"): a value beyond a limit by at most
+#: ``max(LIMIT_TOLERANCE_FRACTION * (upper - lower), LIMIT_TOLERANCE_RAD)`` (revolute) or
+#: ``... LIMIT_TOLERANCE_M`` (prismatic) is read as given with a :class:`DatasetWarning` naming
+#: the rows and the margin; beyond that it is an error.
+LIMIT_TOLERANCE_FRACTION = 0.01
+#: [rad]
+LIMIT_TOLERANCE_RAD = 0.01
+#: [m]
+LIMIT_TOLERANCE_M = 1e-3
+
+
+def joint_limit_tolerance(robot: Robot) -> Array:
+    """How far, per joint, a dataset value may lie beyond the joint limits [rad or m], shape (n,).
+
+    The larger of :data:`LIMIT_TOLERANCE_FRACTION` of the joint's range and
+    :data:`LIMIT_TOLERANCE_RAD` (revolute) or :data:`LIMIT_TOLERANCE_M` (prismatic).
+    """
+    span = robot.limits[:, 1] - robot.limits[:, 0]
+    floor = np.where(robot.revolute, LIMIT_TOLERANCE_RAD, LIMIT_TOLERANCE_M)
+    tol: Array = np.maximum(LIMIT_TOLERANCE_FRACTION * span, floor)
+    return tol
 
 
 def _sha256(data: bytes) -> str:
@@ -303,6 +340,197 @@ def _fail(file: str, problems: list[str], summary: str | None = None) -> InputEr
     return InputError(f"{head}:\n  {body}", file=file, problems=problems)
 
 
+def _listing(items: Sequence[str]) -> str:
+    """Column names for a message: ``a, b, c``."""
+    return ", ".join(items)
+
+
+def _joint_name_match(h: str, by_name: Mapping[str, int]) -> tuple[int, str | None] | None:
+    """``(joint, unit)`` when column ``h`` is ``<joint name>`` or ``<joint name>_<unit>``."""
+    if h in by_name:
+        return by_name[h], None
+    stem, sep, unit = h.rpartition("_")
+    if sep and stem in by_name:
+        return by_name[stem], unit
+    return None
+
+
+@dataclass
+class _Header:
+    """What the header says: each column's role and unit scale."""
+
+    joints: dict[int, tuple[str, float]]  # 1-based joint -> (column, scale)
+    form: str  # "position" (q1..qn) or "name" (joint names)
+    pos: dict[str, dict[str, tuple[str, float]]]  # prefix ("" or "ref_") -> x/y/z -> ...
+    rpy: dict[str, dict[str, tuple[str, float]]]
+    quat: dict[str, list[str]]  # prefix -> the quaternion columns present
+    ignored: list[str]
+
+    @property
+    def has_reference(self) -> bool:
+        return bool(self.pos[_REF] or self.rpy[_REF] or self.quat[_REF])
+
+
+def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _Header:
+    """Classify the header's columns; every problem goes to ``problems`` (with ``line``)."""
+    L = f"line {line}"
+    n = robot.n_joints
+    joint_names = robot.joint_names or ()
+    by_name = {nm: i + 1 for i, nm in enumerate(joint_names) if not _RESERVED.match(nm)}
+    joints: dict[int, tuple[str, float]] = {}
+    forms: dict[str, list[str]] = {"position": [], "name": []}
+    beyond: list[str] = []
+    pos: dict[str, dict[str, tuple[str, float]]] = {"": {}, _REF: {}}
+    rpy: dict[str, dict[str, tuple[str, float]]] = {"": {}, _REF: {}}
+    ignored: list[str] = []
+
+    def joint_column(h: str, j: int, unit: str | None, label: str, form: str) -> None:
+        jt = robot.joint_types[j - 1]
+        allowed = _JOINT_UNITS[jt]
+        who = f"joint {j}" if form == "position" else f"joint {j} {label!r}"
+        spellings = f"{label}_{allowed[0]}, {label}_{allowed[1]}"
+        if unit is None:
+            problems.append(
+                f"{L}: column {h!r} has no unit; write one of {spellings} ({who} is {jt})"
+            )
+        elif unit not in _UNIT_SCALE:
+            problems.append(
+                f"{L}: column {h!r}: unknown unit {unit!r}; write one of {spellings} ({who} is {jt})"
+            )
+        elif unit not in allowed:
+            problems.append(
+                f"{L}: column {h!r}: {who} is {jt}, expected unit {' or '.join(allowed)}"
+            )
+        else:
+            forms[form].append(h)
+            if j in joints:
+                problems.append(f"{L}: joint {j} is given twice ({joints[j][0]!r}, {h!r})")
+            else:
+                joints[j] = (h, _UNIT_SCALE[unit])
+
+    for h in names:
+        if h in _QUAT or h in _REF_QUAT or h in ("id", "") or h in PROVENANCE_COLUMNS:
+            continue
+        named = _joint_name_match(h, by_name)
+        if named is not None:
+            joint_column(h, named[0], named[1], joint_names[named[0] - 1], "name")
+            continue
+        prefix = _REF if h.startswith(_REF) and _POSE_STEMS.match(h[len(_REF) :]) else ""
+        m = (_POSE_STEMS if prefix else _STEMS).match(h[len(prefix) :])
+        if not m:
+            if h.startswith("q") and h[1:2].isdigit():
+                problems.append(f"{L}: column {h!r}: expected qI_rad/qI_deg")
+            else:
+                ignored.append(h)
+            continue
+        stem, unit = m.group(1), m.group(2)
+        if stem.startswith("q"):
+            j = int(stem[1:])
+            if 1 <= j <= n:
+                joint_column(h, j, unit, stem, "position")
+            elif unit is None:
+                problems.append(
+                    f"{L}: column {h!r} has no unit; write {stem}_rad, {stem}_deg, {stem}_m or "
+                    f"{stem}_mm as fits"
+                )
+            elif j < 1 or unit not in _UNIT_SCALE:
+                problems.append(f"{L}: column {h!r}: unknown unit {unit!r}")
+            else:
+                beyond.append(h)
+            continue
+        name = prefix + stem
+        units = ("m", "mm") if stem in ("x", "y", "z") else ("rad", "deg")
+        if unit is None:
+            problems.append(f"{L}: column {h!r} has no unit; write one of {name}_{units[0]}, "
+                            f"{name}_{units[1]}")  # fmt: skip
+            continue
+        if unit not in units:
+            problems.append(f"{L}: column {h!r}: expected unit {units[0]} or {units[1]}")
+            continue
+        target = pos[prefix] if stem in ("x", "y", "z") else rpy[prefix]
+        if stem in target:
+            what = "position" if stem in ("x", "y", "z") else "angle"
+            problems.append(f"{L}: {what} {name} is given twice")
+            continue
+        target[stem] = (h, _UNIT_SCALE[unit])
+
+    # joints: one form, every joint exactly once
+    form = "name" if forms["name"] and not forms["position"] else "position"
+    if forms["position"] and forms["name"]:
+        problems.append(
+            f"{L}: joint columns are given both by position ({_listing(forms['position'])}) and "
+            f"by joint name ({_listing(forms['name'])}); use one form for every joint"
+        )
+    elif joints or beyond or forms[form]:
+        missing = [j for j in range(1, n + 1) if j not in joints]
+        if missing or beyond:
+            msg = f"{L}: the model {robot.name!r} has {n} joints"
+            if missing:
+                msg += f"; missing joint column(s) {_listing([_joint_hint(robot, j, form) for j in missing])}"
+            if beyond:
+                msg += f"; joint column(s) beyond the model: {', '.join(beyond)}"
+            problems.append(msg)
+    else:
+        by_position = [_joint_hint(robot, j, "position") for j in range(1, n + 1)]
+        by_joint_name = [_joint_hint(robot, j, "name") for j in range(1, n + 1)]
+        problems.append(
+            f"{L}: no joint columns (by position {_listing(by_position)}, or by joint name "
+            f"{_listing(by_joint_name)}; _deg for degrees, _mm for millimetres)"
+        )
+    # the measured pose and the reference body's pose
+    quat = {p: [c for c in (p + q for q in _QUAT) if c in names] for p in ("", _REF)}
+    for p in ("", _REF):
+        if p == _REF and not (pos[p] or rpy[p] or quat[p]):
+            continue
+        for s in ("x", "y", "z"):
+            if s not in pos[p]:
+                kind = "position" if p == "" else "reference body position"
+                problems.append(f"{L}: missing {kind} column {p}{s}_m (or {p}{s}_mm)")
+        if rpy[p] and quat[p]:
+            problems.append(f"{L}: give either {p}roll/pitch/yaw or {p}qw/qx/qy/qz, not both")
+        if rpy[p] and len(rpy[p]) != 3:
+            problems.append(
+                f"{L}: missing orientation column(s) "
+                + ", ".join(f"{p}{s}_rad" for s in _RPY if s not in rpy[p])
+            )
+        if quat[p] and len(quat[p]) != 4:
+            missing_q = ", ".join(p + c for c in _QUAT if p + c not in names)
+            problems.append(f"{L}: missing quaternion column(s) {missing_q}")
+        if p == _REF and not (rpy[p] or quat[p]):
+            problems.append(
+                f"{L}: the reference body needs its orientation: ref_roll_rad, ref_pitch_rad, "
+                "ref_yaw_rad (or _deg) or ref_qw, ref_qx, ref_qy, ref_qz"
+            )
+    return _Header(joints=joints, form=form, pos=pos, rpy=rpy, quat=quat, ignored=ignored)
+
+
+def _joint_hint(robot: Robot, j: int, form: str) -> str:
+    """The column name that joint ``j`` (1-based) would have, in SI units (``q1_m``, ``arm_1_joint_rad``)."""
+    unit = _JOINT_UNITS[robot.joint_types[j - 1]][0]
+    name = (robot.joint_names or ())[j - 1] if form == "name" else f"q{j}"
+    if _RESERVED.match(name):
+        name = f"q{j}"
+    return f"{name}_{unit}"
+
+
+def _rotations(
+    vals: Array, rpy: Mapping[str, tuple[str, float]], quat: Sequence[str], prefix: str,
+    lines: Sequence[int], problems: list[str],
+) -> Array | None:  # fmt: skip
+    """Rotation matrices (N, 3, 3) from the orientation columns' values, or None without any."""
+    if rpy:
+        return matrix_from_rpy_zyx(vals * np.array([rpy[s][1] for s in _RPY]))
+    if not quat:
+        return None
+    norm = np.linalg.norm(vals, axis=1)
+    for rq in np.nonzero(np.abs(norm - 1.0) > 1e-3)[0].tolist():
+        problems.append(
+            f"line {lines[rq]}, columns {prefix}qw..{prefix}qz: quaternion norm {norm[rq]:.6g} "
+            "is not 1 (tolerance 1e-3)"
+        )
+    return matrix_from_quat_wxyz(np.where(norm[:, None] > 0, vals, [1.0, 0, 0, 0]))
+
+
 def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset:
     # drop fully empty lines, keep line numbers
     numbered = [(i, r) for i, r in _rows(text, file) if any(c.strip() for c in r)]
@@ -320,110 +548,32 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         if h == "":
             problems.append(f"line {header_line}: a column has no name")
     n = robot.n_joints
-    joint_cols: dict[int, tuple[str, float]] = {}
-    pos_cols: dict[str, tuple[str, float]] = {}
-    rpy_cols: dict[str, tuple[str, float]] = {}
-    ignored: list[str] = []
-    for h in names:
-        if h in _QUAT or h == "id" or h == "" or h in PROVENANCE_COLUMNS:
-            continue
-        m = _STEMS.match(h)
-        if not m:
-            if h.startswith("q") and h[1:2].isdigit():
-                problems.append(f"line {header_line}: column {h!r}: expected qI_rad/qI_deg")
-            else:
-                ignored.append(h)
-            continue
-        stem, unit = m.group(1), m.group(2)
-        if unit is None:
-            problems.append(
-                f"line {header_line}: column {h!r} has no unit; write {stem}_rad, {stem}_deg, "
-                f"{stem}_m or {stem}_mm as fits"
-            )
-            continue
-        if stem.startswith("q"):
-            j = int(stem[1:])
-            allowed = (
-                ("rad", "deg")
-                if 1 <= j <= n and robot.joint_types[j - 1] == "revolute"
-                else ("m", "mm")
-            )
-            if j < 1 or unit not in ("rad", "deg", "m", "mm"):
-                problems.append(f"line {header_line}: column {h!r}: unknown unit {unit!r}")
-                continue
-            if j <= n and unit not in allowed:
-                problems.append(
-                    f"line {header_line}: column {h!r}: joint {j} is {robot.joint_types[j - 1]},"
-                    f" expected unit {' or '.join(allowed)}"
-                )
-                continue
-            if j in joint_cols:
-                problems.append(
-                    f"line {header_line}: joint {j} is given twice ({joint_cols[j][0]!r}, {h!r})"
-                )
-                continue
-            joint_cols[j] = (h, _UNIT_SCALE[unit])
-        elif stem in ("x", "y", "z"):
-            if unit not in ("m", "mm"):
-                problems.append(f"line {header_line}: column {h!r}: expected unit m or mm")
-                continue
-            if stem in pos_cols:
-                problems.append(f"line {header_line}: position {stem} is given twice")
-                continue
-            pos_cols[stem] = (h, _UNIT_SCALE[unit])
-        else:
-            if unit not in ("rad", "deg"):
-                problems.append(f"line {header_line}: column {h!r}: expected unit rad or deg")
-                continue
-            if stem in rpy_cols:
-                problems.append(f"line {header_line}: angle {stem} is given twice")
-                continue
-            rpy_cols[stem] = (h, _UNIT_SCALE[unit])
-    if joint_cols:
-        k = max(joint_cols)
-        if k != n or len(joint_cols) != n:
-            missing = [f"q{j}" for j in range(1, n + 1) if j not in joint_cols]
-            extra = [joint_cols[j][0] for j in joint_cols if j > n]
-            msg = f"line {header_line}: the model {robot.name!r} has {n} joints"
-            if missing:
-                msg += f"; missing joint column(s) {', '.join(m + '_rad' for m in missing)}"
-            if extra:
-                msg += f"; joint column(s) beyond the model: {', '.join(extra)}"
-            problems.append(msg)
-    else:
-        problems.append(f"line {header_line}: no joint columns (q1_rad .. q{n}_rad or q1_deg ..)")
-    for s in ("x", "y", "z"):
-        if s not in pos_cols:
-            problems.append(f"line {header_line}: missing position column {s}_m (or {s}_mm)")
-    has_quat = [c for c in _QUAT if c in names]
-    if rpy_cols and has_quat:
-        problems.append(f"line {header_line}: give either roll/pitch/yaw or qw/qx/qy/qz, not both")
-    if rpy_cols and len(rpy_cols) != 3:
-        problems.append(
-            f"line {header_line}: missing orientation column(s) "
-            + ", ".join(f"{s}_rad" for s in ("roll", "pitch", "yaw") if s not in rpy_cols)
-        )
-    if has_quat and len(has_quat) != 4:
-        problems.append(
-            f"line {header_line}: missing quaternion column(s) {', '.join(c for c in _QUAT if c not in names)}"
-        )
+    hd = _header(names, robot, header_line, problems)
     if problems:
         raise _fail(file, problems, "bad header")
-    if ignored:
+    if hd.ignored:
         warnings.warn(
-            f"{file}: ignoring column(s) {', '.join(repr(c) for c in ignored)}",
+            f"{file}: ignoring column(s) {', '.join(repr(c) for c in hd.ignored)}",
             DatasetWarning,
             stacklevel=3,
         )
-    col_index = {h: i for i, h in enumerate(names)}
-    numeric = [joint_cols[j][0] for j in range(1, n + 1)] + [pos_cols[s][0] for s in "xyz"]
-    if rpy_cols:
-        numeric += [rpy_cols[s][0] for s in ("roll", "pitch", "yaw")]
-    elif has_quat:
-        numeric += list(_QUAT)
+    # the numeric columns, in blocks
+    numeric: list[str] = []
+    block: dict[str, slice] = {}
+
+    def add(key: str, columns: Sequence[str]) -> None:
+        block[key] = slice(len(numeric), len(numeric) + len(columns))
+        numeric.extend(columns)
+
+    add("q", [hd.joints[j][0] for j in range(1, n + 1)])
+    for p in ("", _REF):
+        add(p + "xyz", [hd.pos[p][s][0] for s in "xyz" if s in hd.pos[p]])
+        add(p + "rpy", [hd.rpy[p][s][0] for s in _RPY if s in hd.rpy[p]])
+        add(p + "quat", [] if hd.rpy[p] else hd.quat[p])
     data_rows = numbered[1:]
     if not data_rows:
         raise InputError("no data rows after the header", file=file)
+    col_index = {h: i for i, h in enumerate(names)}
     vals = np.full((len(data_rows), len(numeric)), np.nan)
     ids: list[str] = []
     lines: list[int] = []
@@ -438,39 +588,25 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
-    q = vals[:, :n] * np.array([joint_cols[j][1] for j in range(1, n + 1)])
-    xyz = vals[:, n : n + 3] * np.array([pos_cols[s][1] for s in "xyz"])
-    N = len(data_rows)
-    has_orientation = bool(rpy_cols or has_quat)
-    if rpy_cols:
-        rpy = vals[:, n + 3 : n + 6] * np.array([rpy_cols[s][1] for s in ("roll", "pitch", "yaw")])
-        R = matrix_from_rpy_zyx(rpy)
-    elif has_quat:
-        quat = vals[:, n + 3 : n + 7]
-        norm = np.linalg.norm(quat, axis=1)
-        for rq in np.nonzero(np.abs(norm - 1.0) > 1e-3)[0]:
-            problems.append(
-                f"line {lines[rq]}, columns qw..qz: quaternion norm {norm[rq]:.6g} is not 1 (tolerance 1e-3)"
-            )
-        R = matrix_from_quat_wxyz(np.where(norm[:, None] > 0, quat, [1.0, 0, 0, 0]))
-    else:
-        R = np.broadcast_to(np.eye(3), (N, 3, 3))
-    # joint limits
-    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
-    for j in range(n):
-        h = joint_cols[j + 1][0]
-        bad = np.nonzero((q[:, j] < lo[j] - 1e-9) | (q[:, j] > hi[j] + 1e-9))[0]
-        if bad.size == 0:
-            continue
-        hint = ""
-        if h.endswith("_rad") and np.max(np.abs(q[:, j])) > 2 * math.pi + 1e-6:
-            hint = f" (degrees given as radians? name the column q{j + 1}_deg)"
-        for r in bad[:_MAX_LISTED]:
-            unit = "rad" if robot.joint_types[j] == "revolute" else "m"
-            problems.append(
-                f"line {lines[r]}, column {h!r}: {q[r, j]:.6g} {unit} is outside the joint "
-                f"limits [{lo[j]:.6g}, {hi[j]:.6g}]{hint}"
-            )
+    q = vals[:, block["q"]] * np.array([hd.joints[j][1] for j in range(1, n + 1)])
+    xyz = vals[:, block["xyz"]] * np.array([hd.pos[""][s][1] for s in "xyz"])
+    R = _rotations(vals[:, block["rpy"]] if hd.rpy[""] else vals[:, block["quat"]],
+                   hd.rpy[""], hd.quat[""], "", lines, problems)  # fmt: skip
+    has_orientation = R is not None
+    T = transform_from_rotation_translation(np.eye(3) if R is None else R, xyz)
+    if hd.has_reference:
+        # the measurement in the reference body's frame: T_ref^-1 @ T_meas
+        xyz_ref = vals[:, block[_REF + "xyz"]] * np.array([hd.pos[_REF][s][1] for s in "xyz"])
+        R_ref = _rotations(
+            vals[:, block[_REF + "rpy"]] if hd.rpy[_REF] else vals[:, block[_REF + "quat"]],
+            hd.rpy[_REF], hd.quat[_REF], _REF, lines, problems,
+        )  # fmt: skip
+        assert R_ref is not None  # the header check requires the reference orientation
+        T = invert_transform(transform_from_rotation_translation(R_ref, xyz_ref)) @ T
+        if not has_orientation:
+            T[:, :3, :3] = np.eye(3)
+        xyz = T[:, :3, 3]
+    notes = _check_limits(robot, q, hd, lines, problems)
     # reach, unless the base frame is identified (then the data may be in a camera frame)
     if not robot.identify_mask[5 * n : 5 * n + 3].any():
         reach = _reach(robot)
@@ -488,12 +624,49 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
                 )
     if problems:
         raise _fail(file, problems)
-    T = np.zeros((N, 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = xyz
-    T[:, 3, 3] = 1.0
+    for note in notes:
+        warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=3)
     return Dataset(q=q, T=T, has_orientation=has_orientation, ids=tuple(ids), lines=tuple(lines),
                    source=file, sha256=sha256)  # fmt: skip
+
+
+def _check_limits(
+    robot: Robot, q: Array, hd: _Header, lines: Sequence[int], problems: list[str]
+) -> list[str]:
+    """Joint values beyond the limits: errors beyond :func:`joint_limit_tolerance` (appended to
+    ``problems``); the warnings for values within it (returned)."""
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    tol = joint_limit_tolerance(robot)
+    notes: list[str] = []
+    for j in range(robot.n_joints):
+        h = hd.joints[j + 1][0]
+        revolute = robot.joint_types[j] == "revolute"
+        unit = "rad" if revolute else "m"
+        margin = np.maximum(lo[j] - q[:, j], q[:, j] - hi[j])
+        bad = np.nonzero(margin > tol[j])[0]
+        if bad.size:
+            hint = ""
+            if h.endswith("_rad") and np.max(np.abs(q[:, j])) > 2 * math.pi + 1e-6:
+                hint = f" (degrees given as radians? name the column {h[: -len('_rad')]}_deg)"
+            for r in bad[:_MAX_LISTED]:
+                problems.append(
+                    f"line {lines[r]}, column {h!r}: {q[r, j]:.6g} {unit} is outside the joint "
+                    f"limits [{lo[j]:.6g}, {hi[j]:.6g}]{hint}"
+                )
+        slight = np.nonzero((margin > 1e-9) & (margin <= tol[j]))[0]
+        if slight.size:
+            most = float(np.max(margin[slight]))
+            small, factor = ("deg", 180.0 / math.pi) if revolute else ("mm", 1e3)
+            shown = ", ".join(str(lines[r]) for r in slight[:20])
+            if slight.size > 20:
+                shown += f" and {slight.size - 20} more"
+            notes.append(
+                f"column {h!r}: {slight.size} value(s) beyond the joint limits "
+                f"[{lo[j]:.6g}, {hi[j]:.6g}] {unit} by up to {most:.3g} {unit} "
+                f"({most * factor:.3g} {small}), within the tolerance {tol[j]:.3g} {unit}; read "
+                f"as given: line(s) {shown}"
+            )
+    return notes
 
 
 def _reach(robot: Robot) -> float:
@@ -513,32 +686,68 @@ def dataset_to_csv_text(
     degrees: bool = False,
     mm: bool = False,
     orientation: str = "rpy",
+    joint_columns: str = "q",
+    reference: ArrayLike | None = None,
     extra: Mapping[str, ArrayLike] | None = None,
 ) -> str:
-    """CSV text of a dataset (full float precision)."""
+    """CSV text of a dataset (full float precision).
+
+    Parameters
+    ----------
+    dataset : Dataset
+    robot : Robot, optional
+        Gives the joint types (units ``_m`` / ``_mm`` for prismatic joints) and names; without
+        it every joint is written as revolute.
+    degrees, mm : bool
+        Angles in degrees, lengths in millimetres (default radians and metres).
+    orientation : {"rpy", "quat"}
+        ``roll, pitch, yaw`` or ``qw, qx, qy, qz`` columns (also for the reference body).
+    joint_columns : {"q", "names"}
+        Joint columns by position (``q1_rad`` ..) or by the robot's joint names
+        (``arm_1_joint_rad``, ``torso_lift_joint_m``); ``"names"`` needs ``robot``.
+    reference : array_like, shape (N, 4, 4), optional
+        Poses ``T_world_ref`` of a reference body, written as the ``ref_*`` columns; the rows
+        of ``dataset.T`` are then measured poses in the same world frame, and :func:`read_csv`
+        returns ``T_ref^-1 @ T`` [m].
+    extra : mapping of str to array_like, shape (N,), optional
+        More columns, written after the others.
+    """
     n = dataset.n_joints
+    choice(orientation, "orientation", ("rpy", "quat"))
+    choice(joint_columns, "joint_columns", ("q", "names"))
+    if joint_columns == "names":
+        if robot is None or robot.n_joints != n:
+            raise InputError("joint columns by name need the robot (with the dataset's joint "
+                             "count)", key="joint_columns")  # fmt: skip
+        stems = list(robot.joint_names or ())
+    else:
+        stems = [f"q{j + 1}" for j in range(n)]
     revolute = np.ones(n, dtype=bool) if robot is None else robot.revolute
-    ang_u, len_u = ("deg", "mm") if (degrees or mm) else ("rad", "m")
     ang_u = "deg" if degrees else "rad"
     len_u = "mm" if mm else "m"
     ang_s = 180.0 / math.pi if degrees else 1.0
     len_s = 1e3 if mm else 1.0
     header = ["id"]
-    header += [f"q{j + 1}_{ang_u if revolute[j] else len_u}" for j in range(n)]
-    header += [f"{s}_{len_u}" for s in "xyz"]
+    header += [f"{stems[j]}_{ang_u if revolute[j] else len_u}" for j in range(n)]
     cols = [dataset.q[:, j] * (ang_s if revolute[j] else len_s) for j in range(n)]
-    cols += [dataset.T[:, j, 3] * len_s for j in range(3)]
-    if dataset.has_orientation:
+
+    def pose(prefix: str, T: Array, with_orientation: bool) -> None:
+        header.extend(f"{prefix}{s}_{len_u}" for s in "xyz")
+        cols.extend(T[:, j, 3] * len_s for j in range(3))
+        if not with_orientation:
+            return
         if orientation == "rpy":
-            header += [f"{s}_{ang_u}" for s in ("roll", "pitch", "yaw")]
-            rpy = rpy_zyx_from_matrix(dataset.T[:, :3, :3]) * ang_s
-            cols += [rpy[:, j] for j in range(3)]
-        elif orientation == "quat":
-            header += list(_QUAT)
-            qu = quat_wxyz_from_matrix(dataset.T[:, :3, :3])
-            cols += [qu[:, j] for j in range(4)]
+            header.extend(f"{prefix}{s}_{ang_u}" for s in _RPY)
+            rpy = rpy_zyx_from_matrix(T[:, :3, :3]) * ang_s
+            cols.extend(rpy[:, j] for j in range(3))
         else:
-            raise ValueError(f"orientation: expected 'rpy' or 'quat', got {orientation!r}")
+            header.extend(prefix + c for c in _QUAT)
+            qu = quat_wxyz_from_matrix(T[:, :3, :3])
+            cols.extend(qu[:, j] for j in range(4))
+
+    pose("", dataset.T, dataset.has_orientation)
+    if reference is not None:
+        pose(_REF, float_array(reference, "reference", (len(dataset), 4, 4)), True)
     if extra:
         for k, v in extra.items():
             header.append(k)
@@ -560,10 +769,13 @@ def write_csv(
     degrees: bool = False,
     mm: bool = False,
     orientation: str = "rpy",
+    joint_columns: str = "q",
+    reference: ArrayLike | None = None,
     extra: Mapping[str, ArrayLike] | None = None,
 ) -> None:
     """Write a dataset CSV atomically; the options are those of :func:`dataset_to_csv_text`."""
     text = dataset_to_csv_text(
-        dataset, robot, degrees=degrees, mm=mm, orientation=orientation, extra=extra
-    )
+        dataset, robot, degrees=degrees, mm=mm, orientation=orientation,
+        joint_columns=joint_columns, reference=reference, extra=extra,
+    )  # fmt: skip
     write_text(path, text)
