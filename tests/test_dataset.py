@@ -6,6 +6,7 @@ format")."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import math
@@ -616,3 +617,356 @@ def test_bom_empty_and_header_only_files(tmp_path: Path, good_text: str) -> None
     for ending in ("", "\n", "\r\n", "\r"):
         err = read_error(write_bytes(tmp_path, (header + ending).encode()))
         assert "no data rows after the header" in str(err)
+
+
+# -- issue 10: data as real setups produce it ------------------------------------------------
+def lift_arm() -> Robot:
+    """A 6-joint arm with a prismatic first joint (a torso lift, limits [0, 0.35] m) and named
+    joints, like the arms of issue 10 (TALOS-style names)."""
+    nominal = aria()
+    links = np.vstack([[0.0, 0.1, 0.0, 0.0, 0.0], nominal.links[:5]])
+    limits = np.vstack([[0.0, 0.35], nominal.limits[:5]])
+    names = ["torso_lift_joint"] + [f"arm_left_{k}_joint" for k in range(1, 6)]
+    return Robot(links=links, joint_types=("prismatic",) + ("revolute",) * 5, limits=limits,
+                 name="lift arm", joint_names=names)  # fmt: skip
+
+
+def lift_dataset(seed: int, N: int = 8) -> tuple[Robot, Dataset]:
+    """The lift arm at ``N`` seeded joint values inside its limits, noise-free."""
+    rng = np.random.default_rng(seed)
+    robot = lift_arm()
+    lo, hi = robot.limits[:, 0], np.minimum(robot.limits[:, 1], 3.0)
+    return robot, Dataset.simulate(robot, rng.uniform(lo, hi, (N, 6)))
+
+
+def test_joint_columns_by_name_round_trip(tmp_path: Path) -> None:
+    """joint_columns="names" writes the model's joint names with their units (``_m`` for the
+    prismatic lift, ``_rad`` / ``_deg`` for the revolute joints) and reads back to the same
+    dataset: bitwise in rad/m, to 1e-12 in deg/mm."""
+    robot, ds = lift_dataset(21)
+    text = dataset_to_csv_text(ds, robot, joint_columns="names")
+    assert table(text)[0][1:7] == ["torso_lift_joint_m"] + [
+        f"arm_left_{k}_joint_rad" for k in range(1, 6)
+    ]
+    back = read_csv(write(tmp_path, text), robot)
+    np.testing.assert_array_equal(back.q, ds.q)
+    np.testing.assert_array_equal(back.T[:, :3, 3], ds.T[:, :3, 3])
+    text = dataset_to_csv_text(ds, robot, joint_columns="names", degrees=True, mm=True)
+    assert table(text)[0][1:3] == ["torso_lift_joint_mm", "arm_left_1_joint_deg"]
+    assert_same_poses(read_csv(write(tmp_path, text), robot), ds, 1e-12)
+
+
+def test_default_joint_names_and_column_order(tmp_path: Path) -> None:
+    """The default joint names (joint1 .. joint6 of a model without names) work as columns
+    (``joint3_deg``), in any column order and with units mixed per column; the values equal the
+    positional file's."""
+    robot, ds = table2_dataset(22)
+    plain = dataclasses.replace(aria(), joint_names=None)
+    assert plain.joint_names == tuple(f"joint{j}" for j in range(1, 7))
+    positional = read_csv(write(tmp_path, dataset_to_csv_text(ds, robot), "q.csv"), plain)
+    rows = table(dataset_to_csv_text(ds, plain, joint_columns="names"))
+    h = rows[0]
+    for r in rows[1:]:
+        r[h.index("joint3_rad")] = repr(math.degrees(float(r[h.index("joint3_rad")])))
+    text = rename_column(untable(rows), "joint3_rad", "joint3_deg")
+    rows = table(text)
+    order = [0, *range(len(rows[0]) - 1, 0, -1)]  # id first, the rest reversed
+    text = untable([[r[c] for c in order] for r in rows])
+    assert table(text)[0][-1] == "joint1_rad"
+    back = read_csv(write(tmp_path, text), plain)
+    assert_same_poses(back, positional, 1e-12)
+
+
+def test_mixed_joint_column_forms_is_an_error_naming_the_columns(tmp_path: Path) -> None:
+    """q1..qn and joint-name columns in one file: one error naming the columns of each form."""
+    robot, ds = lift_dataset(23)
+    text = rename_column(dataset_to_csv_text(ds, robot), "q3_rad", "arm_left_2_joint_rad")
+    err = read_error(write(tmp_path, text), robot)
+    assert err.problems == [
+        "line 1: joint columns are given both by position (q1_m, q2_rad, q4_rad, q5_rad, q6_rad) "
+        "and by joint name (arm_left_2_joint_rad); use one form for every joint"
+    ]
+
+
+def test_joint_by_name_given_twice(tmp_path: Path) -> None:
+    """The same joint by name in two units is given twice (every joint exactly once)."""
+    robot, ds = lift_dataset(24)
+    text = add_column(dataset_to_csv_text(ds, robot, joint_columns="names"),
+                      "arm_left_1_joint_deg", "10")  # fmt: skip
+    err = read_error(write(tmp_path, text), robot)
+    assert err.problems == [
+        "line 1: joint 2 is given twice ('arm_left_1_joint_rad', 'arm_left_1_joint_deg')"
+    ]
+
+
+def test_hints_use_the_joints_own_type(tmp_path: Path) -> None:
+    """A missing, mis-united or unit-less prismatic column is hinted with ``_m`` / ``_mm``, a
+    revolute one with ``_rad`` / ``_deg``, in both column forms (issue 10: the hint for a
+    prismatic column said ``q1_rad``)."""
+    robot, ds = lift_dataset(25)
+    by_q = dataset_to_csv_text(ds, robot)
+    by_name = dataset_to_csv_text(ds, robot, joint_columns="names")
+    cases = [
+        (drop_column(by_q, "q1_m"), ["line 1: the model 'lift arm' has 6 joints; missing joint "
+                                     "column(s) q1_m"]),
+        (drop_column(by_name, "torso_lift_joint_m"),
+         ["line 1: the model 'lift arm' has 6 joints; missing joint column(s) torso_lift_joint_m"]),
+        (drop_column(by_name, "arm_left_4_joint_rad"),
+         ["line 1: the model 'lift arm' has 6 joints; missing joint column(s) "
+          "arm_left_4_joint_rad"]),
+        (rename_column(by_q, "q1_m", "q1_rad"),
+         ["line 1: column 'q1_rad': joint 1 is prismatic, expected unit m or mm",
+          "line 1: the model 'lift arm' has 6 joints; missing joint column(s) q1_m"]),
+        (rename_column(by_name, "torso_lift_joint_m", "torso_lift_joint_rad"),
+         ["line 1: column 'torso_lift_joint_rad': joint 1 'torso_lift_joint' is prismatic, "
+          "expected unit m or mm",
+          "line 1: the model 'lift arm' has 6 joints; missing joint column(s) torso_lift_joint_m"]),
+        (rename_column(by_q, "q1_m", "q1"),
+         ["line 1: column 'q1' has no unit; write one of q1_m, q1_mm (joint 1 is prismatic)",
+          "line 1: the model 'lift arm' has 6 joints; missing joint column(s) q1_m"]),
+        (rename_column(by_name, "torso_lift_joint_m", "torso_lift_joint"),
+         ["line 1: column 'torso_lift_joint' has no unit; write one of torso_lift_joint_m, "
+          "torso_lift_joint_mm (joint 1 'torso_lift_joint' is prismatic)",
+          "line 1: the model 'lift arm' has 6 joints; missing joint column(s) torso_lift_joint_m"]),
+        (rename_column(by_name, "arm_left_2_joint_rad", "arm_left_2_joint_grad"),
+         ["line 1: column 'arm_left_2_joint_grad': unknown unit 'grad'; write one of "
+          "arm_left_2_joint_rad, arm_left_2_joint_deg (joint 3 'arm_left_2_joint' is revolute)",
+          "line 1: the model 'lift arm' has 6 joints; missing joint column(s) "
+          "arm_left_2_joint_rad"]),
+    ]  # fmt: skip
+    for text, problems in cases:
+        assert read_error(write(tmp_path, text), robot).problems == problems
+
+
+def test_no_joint_columns_names_both_forms(tmp_path: Path) -> None:
+    """A file without any joint column lists both spellings, each with the joint's own unit."""
+    robot, ds = lift_dataset(26)
+    text = dataset_to_csv_text(ds, robot)
+    for j in range(1, 7):
+        text = drop_column(text, f"q{j}_{'m' if j == 1 else 'rad'}")
+    err = read_error(write(tmp_path, text), robot)
+    (p,) = err.problems
+    assert "no joint columns" in p
+    assert "q1_m, q2_rad" in p and "torso_lift_joint_m, arm_left_1_joint_rad" in p
+
+
+def test_degrees_hint_names_the_joint_name_column(tmp_path: Path) -> None:
+    """Degrees under joint-name ``_rad`` columns: the hint names the ``_deg`` spelling of that
+    column."""
+    robot, ds = table2_dataset(27)
+    text = dataset_to_csv_text(ds, robot, degrees=True, joint_columns="names")
+    err = read_error(write(tmp_path, text.replace("_deg", "_rad")))
+    j1 = [p for p in err.problems if "column 'arm_joint_1_rad'" in p]
+    assert j1, err.problems
+    assert "degrees given as radians? name the column arm_joint_1_deg" in j1[0]
+
+
+def test_joint_name_columns_need_the_robot() -> None:
+    """joint_columns="names" without a robot, or an unknown joint_columns, is an InputError
+    naming the argument."""
+    robot, ds = table2_dataset(28)
+    with pytest.raises(InputError) as info:
+        dataset_to_csv_text(ds, joint_columns="names")
+    assert info.value.key == "joint_columns"
+    with pytest.raises(InputError) as info:
+        dataset_to_csv_text(ds, robot, joint_columns="joint")
+    assert info.value.key == "joint_columns"
+
+
+# reference body moving with the base
+def moving_reference(rng: np.random.Generator, N: int) -> np.ndarray:
+    """``N`` poses ``T_world_ref`` of a reference body on a base that wanders by up to 0.2 m
+    and 10 deg (the TALOS waist body of issue 10 wanders by about 0.2 m)."""
+    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+    T[:, :3, :3] = exp_so3(rng.uniform(-1, 1, (N, 3)) * np.deg2rad(10.0))
+    T[:, :3, 3] = np.array([1.5, -0.8, 0.3]) + rng.uniform(-0.1, 0.1, (N, 3))
+    return T
+
+
+def test_reference_body_moving_world_frame_calibrates_like_base_frame(tmp_path: Path) -> None:
+    """A virtual ARIA measured in a world frame in which its base (and the reference body on it)
+    moves from row to row: with the ``ref_*`` columns the dataset read is the base-frame data
+    (``T_ref^-1 @ T_meas``, 1e-12), and OLS identification from it gives the parameters of the
+    base-frame data (1e-9) and recovers the virtual robot (noise-free, 1e-9)."""
+    from conftest import random_joints
+    from kincal.identification import identify
+
+    rng = np.random.default_rng(29)
+    true = perturbed_aria(rng)
+    q = random_joints(true, rng, 30)
+    in_base = Dataset.simulate(true, q)
+    T_world_ref = moving_reference(rng, 30)
+    in_world = Dataset(q=q, T=T_world_ref @ in_base.T)
+    # the world-frame data alone are far from the base-frame data: the reference matters
+    assert np.min(np.linalg.norm(in_world.T[:, :3, 3] - in_base.T[:, :3, 3], axis=1)) > 0.5
+    text = dataset_to_csv_text(in_world, true, reference=T_world_ref)
+    assert table(text)[0][-6:] == ["ref_x_m", "ref_y_m", "ref_z_m",
+                                   "ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad"]  # fmt: skip
+    back = read_csv(write(tmp_path, text), aria())
+    assert_same_poses(back, in_base, 1e-12)
+    direct = identify(aria(), in_base, "ols")
+    via_ref = identify(aria(), back, "ols")
+    assert direct.success and via_ref.success
+    np.testing.assert_allclose(via_ref.x, direct.x, rtol=0, atol=1e-9)
+    mask = aria().identify_mask
+    np.testing.assert_allclose(via_ref.robot.parameters[mask], true.parameters[mask], rtol=0,
+                               atol=1e-9)  # fmt: skip
+
+
+@pytest.mark.parametrize("kw", [{"degrees": True, "mm": True}, {"orientation": "quat"}])
+def test_reference_columns_in_mm_deg_and_quaternion(tmp_path: Path, kw: dict[str, object]) -> None:
+    """The reference body's pose in mm and degrees, or as a quaternion ref_qw..ref_qz, gives the
+    same base-frame dataset (1e-12)."""
+    rng = np.random.default_rng(30)
+    robot, ds = table2_dataset(30)
+    T_world_ref = moving_reference(rng, 10)
+    text = dataset_to_csv_text(Dataset(q=ds.q, T=T_world_ref @ ds.T), robot,
+                               reference=T_world_ref, **kw)  # type: ignore[arg-type]  # fmt: skip
+    header = table(text)[0]
+    if kw.get("orientation") == "quat":
+        assert header[-4:] == ["ref_qw", "ref_qx", "ref_qy", "ref_qz"]
+    else:
+        assert header[-6:-3] == ["ref_x_mm", "ref_y_mm", "ref_z_mm"]
+    assert_same_poses(read_csv(write(tmp_path, text), aria()), ds, 1e-12)
+
+
+def test_reference_with_position_only_data(tmp_path: Path) -> None:
+    """Position-only measurements with a reference body: the positions are
+    ``R_ref^T (p - p_ref)`` and the rotations stay identity."""
+    rng = np.random.default_rng(31)
+    robot, ds = table2_dataset(31)
+    T_world_ref = moving_reference(rng, 10)
+    world = Dataset(q=ds.q, T=T_world_ref @ ds.T, has_orientation=False)
+    text = dataset_to_csv_text(world, robot, reference=T_world_ref)
+    assert "roll_rad" not in table(text)[0] and "ref_roll_rad" in table(text)[0]
+    back = read_csv(write(tmp_path, text), aria())
+    assert not back.has_orientation
+    np.testing.assert_allclose(back.T[:, :3, 3], ds.T[:, :3, 3], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(back.T[:, :3, :3], np.broadcast_to(np.eye(3), (10, 3, 3)))
+
+
+def test_incomplete_reference_columns_are_named(tmp_path: Path) -> None:
+    """A reference body without one position column, without orientation, with both orientation
+    forms, or with three of four quaternion components is a header error naming the columns."""
+    rng = np.random.default_rng(32)
+    robot, ds = table2_dataset(32)
+    T_world_ref = moving_reference(rng, 10)
+    world = Dataset(q=ds.q, T=T_world_ref @ ds.T)
+    rpy = dataset_to_csv_text(world, robot, reference=T_world_ref)
+    quat = dataset_to_csv_text(world, robot, reference=T_world_ref, orientation="quat")
+    assert read_error(write(tmp_path, drop_column(rpy, "ref_y_m"))).problems == [
+        "line 1: missing reference body position column ref_y_m (or ref_y_mm)"
+    ]
+    text = rpy
+    for c in ("ref_roll_rad", "ref_pitch_rad", "ref_yaw_rad"):
+        text = drop_column(text, c)
+    assert read_error(write(tmp_path, text)).problems == [
+        "line 1: the reference body needs its orientation: ref_roll_rad, ref_pitch_rad, "
+        "ref_yaw_rad (or _deg) or ref_qw, ref_qx, ref_qy, ref_qz"
+    ]
+    assert read_error(write(tmp_path, drop_column(rpy, "ref_pitch_rad"))).problems == [
+        "line 1: missing orientation column(s) ref_pitch_rad"
+    ]
+    assert read_error(write(tmp_path, drop_column(quat, "ref_qx"))).problems == [
+        "line 1: missing quaternion column(s) ref_qx"
+    ]
+    both = rpy
+    for c in ("ref_qw", "ref_qx", "ref_qy", "ref_qz"):
+        both = add_column(both, c, "0.5")
+    assert read_error(write(tmp_path, both)).problems == [
+        "line 1: give either ref_roll/pitch/yaw or ref_qw/qx/qy/qz, not both"
+    ]
+
+
+def test_reference_quaternion_norm_is_checked(tmp_path: Path) -> None:
+    """A reference quaternion whose norm is off by more than 1e-3 is named by line and columns."""
+    rng = np.random.default_rng(33)
+    robot, ds = table2_dataset(33)
+    T_world_ref = moving_reference(rng, 10)
+    text = dataset_to_csv_text(Dataset(q=ds.q, T=T_world_ref @ ds.T), robot,
+                               reference=T_world_ref, orientation="quat")  # fmt: skip
+    for c in ("ref_qw", "ref_qx", "ref_qy", "ref_qz"):
+        text = set_cell(text, 4, c, "0")
+    assert read_error(write(tmp_path, text)).problems == [
+        "line 4, columns ref_qw..ref_qz: quaternion norm 0 is not 1 (tolerance 1e-3)"
+    ]
+
+
+# joint values slightly outside the limits
+def test_prismatic_reading_just_beyond_its_limit_warns(tmp_path: Path) -> None:
+    """A prismatic reading of 0.35018 m against a 0.35 m limit (issue 10) is read as given with
+    a DatasetWarning naming the column, the line and the margin (0.18 mm), not an error."""
+    robot, ds = lift_dataset(34)
+    text = set_cell(dataset_to_csv_text(ds, robot, joint_columns="names"), 3,
+                    "torso_lift_joint_m", "0.35018")  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        back = read_csv(write(tmp_path, text), robot)
+    (w,) = caught
+    assert issubclass(w.category, DatasetWarning)
+    assert w.filename == __file__, "attributed to the caller of read_csv"
+    msg = str(w.message)
+    assert msg.endswith(
+        "column 'torso_lift_joint_m': 1 value(s) beyond the joint limits [0, 0.35] m by up to "
+        "0.00018 m (0.18 mm), within the tolerance 0.0035 m; read as given: line(s) 3"
+    )
+    assert back.q[1, 0] == 0.35018
+
+
+def test_slightly_beyond_limits_lists_every_row(tmp_path: Path, good_text: str) -> None:
+    """Two ARIA rows with q2 beyond 3.615 rad by 0.01 and 0.025 rad (tolerance 1 % of the range
+    4.585 rad, so 0.04585 rad): one warning naming both lines and the largest margin."""
+    text = set_cell(set_cell(good_text, 4, "q2_rad", "3.625"), 9, "q2_rad", "3.64")
+    with pytest.warns(DatasetWarning) as record:
+        read_csv(write(tmp_path, text), aria())
+    (w,) = record
+    assert str(w.message).endswith(
+        "column 'q2_rad': 2 value(s) beyond the joint limits [-0.97, 3.615] rad by up to 0.025 "
+        "rad (1.43 deg), within the tolerance 0.0459 rad; read as given: line(s) 4, 9"
+    )
+
+
+@pytest.mark.parametrize(("value", "error"), [("0.3534", False), ("0.3536", True),
+                                              ("-0.0034", False), ("-0.0036", True)])  # fmt: skip
+def test_limit_tolerance_boundary(tmp_path: Path, value: str, error: bool) -> None:
+    """The tolerance of the [0, 0.35] m lift is 1 % of its range, 3.5 mm (more than the 1 mm
+    floor): 3.4 mm beyond either limit warns, 3.6 mm is an error with the existing message."""
+    robot, ds = lift_dataset(35)
+    text = set_cell(dataset_to_csv_text(ds, robot), 5, "q1_m", value)
+    if error:
+        err = read_error(write(tmp_path, text), robot)
+        assert err.problems == [
+            f"line 5, column 'q1_m': {float(value):.6g} m is outside the joint limits [0, 0.35]"
+        ]
+    else:
+        with pytest.warns(DatasetWarning, match="within the tolerance 0.0035 m"):
+            read_csv(write(tmp_path, text), robot)
+
+
+def test_joint_limit_tolerance_rule() -> None:
+    """The documented rule: the larger of 1 % of the range and 0.01 rad (revolute) / 1 mm
+    (prismatic), per joint."""
+    from kincal.dataset import (
+        LIMIT_TOLERANCE_FRACTION,
+        LIMIT_TOLERANCE_M,
+        LIMIT_TOLERANCE_RAD,
+        joint_limit_tolerance,
+    )
+
+    assert (LIMIT_TOLERANCE_FRACTION, LIMIT_TOLERANCE_RAD, LIMIT_TOLERANCE_M) == (0.01, 0.01, 1e-3)
+    robot = Robot(links=np.zeros((4, 5)), limits=[[-0.2, 0.3], [-3.0, 3.0], [0.0, 0.05],
+                                                  [0.0, 0.5]],
+                  joint_types=("revolute", "revolute", "prismatic", "prismatic"))  # fmt: skip
+    np.testing.assert_allclose(joint_limit_tolerance(robot), [0.01, 0.06, 1e-3, 5e-3],
+                               rtol=1e-15)  # fmt: skip
+
+
+def test_limit_warning_is_not_given_when_the_file_fails(tmp_path: Path, good_text: str) -> None:
+    """A file refused for another cell gives the error only (no warning about a row that is
+    slightly beyond a limit)."""
+    text = set_cell(set_cell(good_text, 4, "q2_rad", "3.625"), 6, "x_m", "bad")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        err = read_error(write(tmp_path, text))
+    assert err.problems == ["line 6, column 'x_m': not a number: 'bad'"]
+    assert not caught
