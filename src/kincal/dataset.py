@@ -3,16 +3,21 @@
 CSV format (README, "Dataset CSV"): one row per measurement, a header naming every column with
 its unit.
 
-* joints ``q1_rad .. qn_rad`` or ``q1_deg .. qn_deg`` (prismatic joints ``_m`` / ``_mm``);
+* joints by position ``q1_rad .. qn_rad`` or ``q1_deg .. qn_deg``, or by the model's joint
+  names ``<joint name>_rad`` / ``_deg`` (prismatic joints ``_m`` / ``_mm``); one form per file,
+  every joint exactly once;
 * position ``x_m, y_m, z_m`` or ``x_mm, y_mm, z_mm``;
 * orientation ``roll_rad, pitch_rad, yaw_rad`` or ``roll_deg, ...`` (``R = Rz(yaw) Ry(pitch)
   Rx(roll)``) or a quaternion ``qw, qx, qy, qz``; none for position-only data;
+* optionally a reference body's pose in the same frame, ``ref_x_m ..`` with ``ref_roll_rad ..``
+  or ``ref_qw ..``: the measurement used is then ``T_ref^-1 @ T_meas``;
 * optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
   read silently; any other column is ignored with a warning naming it.
 
-Every bad cell is reported (file, line, column), not only the first. Lines end in LF, CRLF or
-(a whole file) CR; a CR inside a line, a NUL character or a malformed quoted cell is refused
-with its line and column; cells may be of any length.
+Every bad cell is reported (file, line, column), not only the first. Joint values beyond the
+limits by at most :func:`joint_limit_tolerance` are read as given with a :class:`DatasetWarning`.
+Lines end in LF, CRLF or (a whole file) CR; a CR inside a line, a NUL character or a malformed
+quoted cell is refused with its line and column; cells may be of any length.
 """
 
 from __future__ import annotations
