@@ -19,6 +19,7 @@ with ``repr`` so that every float survives the text round trip exactly
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -26,16 +27,26 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal.errors import InputError, KincalError
 from kincal.io.provenance import provenance_record
+from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, parse_urdf
+from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
 from kincal.spatial import rot_x, rot_y, rot_z, rpy_zyx_from_matrix
 
 __all__ = [
+    "EXPORT_CHECK_TOL",
     "PROVENANCE_TAG",
+    "ExportCheckError",
+    "check_joint_values",
+    "check_urdf_export",
     "constant_link_transforms",
+    "fk_deviation",
+    "require_fk_match",
     "number_text",
     "origin_text",
     "provenance_comment",
+    "urdf_chain_poses",
     "urdf_from_robot",
     "xyz_rpy_exact_from_transform",
 ]
@@ -48,6 +59,161 @@ _BASE_JOINT = "base_joint"
 _TOOL_JOINT = "tool_joint"
 #: the first words of the provenance comment written into every URDF
 PROVENANCE_TAG = "kincal provenance"
+#: the largest deviation an export may show when its output is read back: position [m] and
+#: rotation angle [rad] of ``T_base_tool`` over :func:`check_joint_values`
+EXPORT_CHECK_TOL = 1e-9
+#: how many random joint values (within the limits) each self-check adds to the corners
+EXPORT_CHECK_COUNT = 64
+
+
+class ExportCheckError(KincalError):
+    """An export whose output, read back, does not reproduce the model: nothing was written.
+
+    Raised by every export's self-check (``docs/export.md``, "Every export checks itself") when
+    the forward kinematics of what it would write differ from the model's by more than
+    :data:`EXPORT_CHECK_TOL`, or the output cannot be read back at all. The CLI exits 2.
+    """
+
+
+# -- the self-check: independent FK of written URDF text ---------------------------------------
+def check_joint_values(robot: Robot, rng: np.random.Generator | int | None = 0,
+                       count: int = EXPORT_CHECK_COUNT) -> Array:  # fmt: skip
+    """Joint values for a self-check, (count + 3, n): zeros, both limits, random within them.
+
+    Seeded (default ``rng=0``) so a check is reproducible; zero is clipped into the limits.
+    """
+    gen = np.random.default_rng(rng)
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    corners = np.array([np.clip(np.zeros(robot.n_joints), lo, hi), lo, hi])
+    q: Array = np.vstack([corners, gen.uniform(lo, hi, size=(count, robot.n_joints))])
+    return q
+
+
+def fk_deviation(T_a: ArrayLike, T_b: ArrayLike) -> tuple[float, float]:
+    """Largest position [m] and rotation-angle [rad] difference of two batches of transforms.
+
+    The angle is ``2 asin(||R_a - R_b||_F / (2 sqrt 2))``, exact to rounding for small angles
+    (an ``arccos`` of the trace would lose half the digits at 1e-9).
+    """
+    A = np.asarray(T_a, dtype=np.float64).reshape(-1, 4, 4)
+    B = np.asarray(T_b, dtype=np.float64).reshape(-1, 4, 4)
+    if A.shape != B.shape:
+        raise ValueError(f"T_a, T_b: expected equal shapes, got {A.shape} and {B.shape}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        return math.inf, math.inf
+    dp = float(np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1).max(initial=0.0))
+    fro = np.linalg.norm(A[:, :3, :3] - B[:, :3, :3], axis=(1, 2))
+    dr = float((2.0 * np.arcsin(np.minimum(fro / (2.0 * math.sqrt(2.0)), 1.0))).max(initial=0.0))
+    return dp, dr
+
+
+def _joint_motion(j: UrdfJoint, q: Array) -> Array:
+    """``Rot(axis, q)`` (Rodrigues) or ``Trans(axis q)`` of one URDF joint, (N, 4, 4)."""
+    N = q.shape[0]
+    T = np.tile(np.eye(4), (N, 1, 1))
+    u = j.axis
+    if j.type == "prismatic":
+        T[:, :3, 3] = q[:, None] * u[None, :]
+        return T
+    Ku = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    T[:, :3, :3] = (np.eye(3)[None] + np.sin(q)[:, None, None] * Ku[None]
+                    + (1.0 - np.cos(q))[:, None, None] * (Ku @ Ku)[None])  # fmt: skip
+    return T
+
+
+def urdf_chain_poses(
+    urdf_text: str,
+    frm: str,
+    to: str,
+    joint_values: Mapping[str, ArrayLike],
+    *,
+    file: str | None = None,
+) -> Array:
+    """``T_frm_to`` of a URDF text for batches of joint values, straight from its XML.
+
+    Independent of how kincal built the text: every joint on the path from link ``frm`` down to
+    link ``to`` contributes ``origin @ Rot(axis, q)`` (``origin @ Trans(axis q)``, ``origin`` for
+    a fixed joint), as the URDF specification defines it.
+
+    Parameters
+    ----------
+    urdf_text : str
+    frm, to : str
+        Link names; ``frm`` must be an ancestor of ``to``.
+    joint_values : mapping of str to array_like, shape (N,)
+        A value [rad, m] for every movable joint on the path.
+
+    Returns
+    -------
+    ndarray, shape (N, 4, 4)
+
+    Raises
+    ------
+    InputError
+        Unreadable XML, no path from ``frm`` to ``to``, a movable joint on the path without a
+        value, or a joint type that is not revolute, continuous, prismatic or fixed.
+    """
+    model = parse_urdf(urdf_text, file)
+    by_child: dict[str, UrdfJoint] = {}
+    for j in model.joints.values():
+        by_child.setdefault(j.child, j)
+    path: list[UrdfJoint] = []
+    link = to
+    while link != frm:
+        if link not in by_child or len(path) > len(model.joints):
+            raise InputError(f"link {frm!r} is not an ancestor of link {to!r}", file=file)
+        path.append(by_child[link])
+        link = by_child[link].parent
+    values = {k: np.atleast_1d(np.asarray(v, dtype=np.float64)) for k, v in joint_values.items()}
+    N = max((v.shape[0] for v in values.values()), default=1)
+    T = np.tile(np.eye(4), (N, 1, 1))
+    for j in reversed(path):
+        if j.type == "fixed":
+            T = T @ j.origin
+            continue
+        if j.type not in MOVABLE_TYPES or j.mimic is not None:
+            raise InputError(f"joint {j.name!r} ({j.type}) cannot be on a serial chain",
+                             file=file)  # fmt: skip
+        if j.name not in values:
+            raise InputError(f"movable joint {j.name!r} on the chain {frm!r} -> {to!r} has no "
+                             "value", file=file)  # fmt: skip
+        T = T @ j.origin @ _joint_motion(j, np.broadcast_to(values[j.name], (N,)))
+    return T
+
+
+def check_urdf_export(robot: Robot, urdf_text: str, *, frm: str = "base_link",
+                      to: str = "tool") -> tuple[float, float]:  # fmt: skip
+    """Read back a :func:`urdf_from_robot` text; raise unless its FK is the model's.
+
+    Compares :func:`urdf_chain_poses` (``frm`` -> ``to``) with ``forward_kinematics`` on
+    :func:`check_joint_values`. Returns the largest position [m] and angle [rad] deviation.
+
+    Raises
+    ------
+    ExportCheckError
+        A deviation above :data:`EXPORT_CHECK_TOL`, or a text that cannot be read back.
+    """
+    assert robot.joint_names is not None  # set by Robot.__post_init__
+    q = check_joint_values(robot)
+    try:
+        T = urdf_chain_poses(urdf_text, frm, to, dict(zip(robot.joint_names, q.T, strict=True)))
+    except InputError as exc:
+        raise ExportCheckError(f"URDF self-check: the written text does not read back ({exc}); "
+                               "nothing written") from None  # fmt: skip
+    return require_fk_match("URDF", T, forward_kinematics(robot, q), q.shape[0])
+
+
+def require_fk_match(what: str, T_out: Array, T_model: Array, count: int) -> tuple[float, float]:
+    """:func:`fk_deviation` of ``T_out`` from ``T_model``, or :class:`ExportCheckError` above
+    :data:`EXPORT_CHECK_TOL` (``what`` names the export, ``count`` the joint values)."""
+    dp, dr = fk_deviation(T_out, T_model)
+    if not (dp <= EXPORT_CHECK_TOL and dr <= EXPORT_CHECK_TOL):
+        raise ExportCheckError(
+            f"{what} self-check failed: read back, the output's forward kinematics differ from "
+            f"the model's by {dp:.3g} m / {dr:.3g} rad (allowed {EXPORT_CHECK_TOL:g}) over "
+            f"{count} joint values; nothing written"
+        )
+    return dp, dr
 
 
 # -- small numeric helpers ------------------------------------------------------------------

@@ -1,0 +1,232 @@
+"""Round trips URDF -> import -> perturbed parameters -> ``export --into`` -> patched URDF FK.
+
+Every FK of a patched URDF is computed by yourdfpy, an independent URDF implementation, from the
+base link to the tool link of the import, and compared with ``forward_kinematics`` of the
+perturbed model (link parameters, base and tool) over random joint values within the limits:
+1e-12 m / 1e-12 (rotation matrix entries).
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from conftest import REAL_DATA
+from kincal.cli import app
+from kincal.errors import InputError
+from kincal.io.model_file import load_robot, save_robot
+from kincal.io.urdf import import_urdf, import_urdf_text, update_urdf_joints
+from kincal.io.urdf.export import ExportCheckError, fk_deviation
+from kincal.io.urdf.patch import plan_urdf_update
+from kincal.kinematics import forward_kinematics
+from kincal.model import Robot
+from kincal.simulation import perturb_parameters
+
+yourdfpy = pytest.importorskip("yourdfpy")
+
+TOL = 1e-12
+ERD = REAL_DATA / "example_robot_data_urdf"
+if not ERD.exists():
+    ERD = Path("/work/shared/data/real/example_robot_data_urdf")
+ARIA_DIR = ERD.parent / "aria_ros_urdf"
+
+#: (file, base link, tip link, tool link) of every real URDF chain (as in test_urdf_import.py)
+REAL_CHAINS = [
+    ("ur5_robot.urdf", "world", "wrist_3_link", "tool0"),
+    ("ur10_robot.urdf", "base_link", "tool0", None),
+    ("panda.urdf", "panda_link0", "panda_link8", "panda_hand_tcp"),
+    ("kinova.urdf", "base", "j2s6s200_end_effector", None),
+    ("talos_full_v2.urdf", "base_link", "arm_left_7_link", "wrist_left_ft_tool_link"),
+    ("aria_v2.urdf", "Link_0", "Link_6", "eef_link"),
+]
+IDS = [c[0].split(".")[0] for c in REAL_CHAINS]
+
+#: the largest deviations measured, printed by test_report_round_trip_deviation (-s)
+MAX_DEV: dict[str, float] = {}
+
+
+def _real(file: str) -> Path:
+    p = (ARIA_DIR if file.startswith("aria") else ERD) / file
+    if not p.exists():
+        pytest.skip(f"real URDF {p} not available")
+    return p
+
+
+def _yourdfpy_fk(text: str, names: tuple[str, ...], q: np.ndarray, frm: str, to: str) -> np.ndarray:
+    u = yourdfpy.URDF.load(io.BytesIO(text.encode("utf-8")), load_meshes=False,
+                           build_scene_graph=True, load_collision_meshes=False)  # fmt: skip
+    out = np.empty((q.shape[0], 4, 4))
+    for k in range(q.shape[0]):
+        cfg = dict.fromkeys(u.actuated_joint_names, 0.0)
+        cfg.update(zip(names, (float(v) for v in q[k]), strict=True))
+        u.update_cfg(cfg)
+        out[k] = u.get_transform(frame_to=to, frame_from=frm)
+    return out
+
+
+def _within_limits(robot: Robot, rng: np.random.Generator, N: int) -> np.ndarray:
+    return rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(N, robot.n_joints))
+
+
+def _perturbed(robot: Robot, rng: np.random.Generator, *, tool: bool = True) -> Robot:
+    """Every identified link parameter perturbed (5 mm / 5 deg), and the base and the tool."""
+    r = perturb_parameters(robot, rng=rng)
+    p = r.parameters.copy()
+    nb = 5 * robot.n_joints
+    p[nb : nb + 3] += rng.uniform(-0.05, 0.05, 3)
+    p[nb + 3 : nb + 6] += rng.uniform(-0.1, 0.1, 3)
+    if tool:
+        p[nb + 6 : nb + 9] += rng.uniform(-0.02, 0.02, 3)
+        p[nb + 9 : nb + 12] += rng.uniform(-0.1, 0.1, 3)
+    return r.with_parameters(p)
+
+
+@pytest.mark.parametrize(("file", "base", "tip", "tool"), REAL_CHAINS, ids=IDS)
+def test_round_trip_patched_urdf_equals_perturbed_model(
+    file: str, base: str, tip: str, tool: str | None
+) -> None:
+    """URDF -> import -> perturb (links, base, tool) -> rewrite -> yourdfpy FK base -> tool link
+    equals the perturbed model's FK to 1e-12; the nominal model rewrites the file's own FK."""
+    path = _real(file)
+    rng = np.random.default_rng(zlib.crc32(file.encode()))
+    text = path.read_text(encoding="utf-8")
+    nominal = import_urdf(path, base=base, tip=tip, tool=tool)
+    tool_link = tool if tool is not None else tip
+    names = tuple(nominal.joint_names or ())
+    for case, robot in (("nominal", nominal), ("perturbed", _perturbed(nominal, rng))):
+        new = update_urdf_joints(text, robot, file=str(path))
+        q = _within_limits(robot, rng, 100)
+        T = _yourdfpy_fk(new, names, q, base, tool_link)
+        dev = float(np.abs(T - forward_kinematics(robot, q)).max())
+        MAX_DEV[f"{IDS[[c[0] for c in REAL_CHAINS].index(file)]}, {case}"] = dev
+        assert dev < TOL, case
+        # and the rewritten file imports back to the same FK
+        back = import_urdf_text(new, base=base, tip=tip, tool=tool)
+        np.testing.assert_allclose(forward_kinematics(back, q), forward_kinematics(robot, q),
+                                   rtol=0, atol=TOL)  # fmt: skip
+
+
+@pytest.mark.parametrize(("file", "base", "tip", "tool"), REAL_CHAINS, ids=IDS)
+def test_nominal_rewrite_keeps_every_link_frame(
+    file: str, base: str, tip: str, tool: str | None
+) -> None:
+    """Rewriting a URDF with its own imported model keeps every link frame in place (1e-12):
+    the metadata-driven reference puts meshes back where the maker drew them."""
+    path = _real(file)
+    text = path.read_text(encoding="utf-8")
+    nominal = import_urdf(path, base=base, tip=tip, tool=tool)
+    plan = plan_urdf_update(text, nominal, file=str(path))
+    assert plan.writes_base and plan.writes_tool
+    assert plan.base_link == base and plan.tool_link == (tool or tip)
+    assert float(plan.link_offset_position.max()) < TOL
+    assert float(plan.link_offset_angle.max()) < TOL
+
+
+def test_base_link_not_frame_0_parent_through_cli(tmp_path: Path) -> None:
+    """UR5 imported from link 'world' (a fixed joint, then the shoulder 89 mm up): frame 0 is
+    not the first joint's parent link; ``kincal import urdf`` -> perturb -> ``export --into``
+    writes the base and the tool, and yourdfpy FK world -> tool0 is the model's to 1e-12."""
+    src = _real("ur5_robot.urdf")
+    target = tmp_path / "ur5.urdf"
+    shutil.copy(src, target)
+    model = tmp_path / "ur5.yaml"
+    runner = CliRunner()
+    res = runner.invoke(app, ["import", "urdf", str(target), "--base", "world", "--tip",
+                              "wrist_3_link", "--tool", "tool0", "--out", str(model)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    nominal = load_robot(model)
+    # the old assumption (frame 0 = parent link of the first joint) would be this far off
+    assert float(np.linalg.norm(nominal.T_base_0[:3, 3])) > 0.05
+    robot = _perturbed(nominal, np.random.default_rng(31))
+    save_robot(robot, model)
+    res = runner.invoke(app, ["export", "--robot", str(model), "--into", str(target)])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "ur5.urdf.bak").read_bytes() == src.read_bytes()
+    q = _within_limits(robot, np.random.default_rng(32), 100)
+    new = target.read_text(encoding="utf-8")
+    T = _yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "world", "tool0")
+    dev = float(np.abs(T - forward_kinematics(robot, q)).max())
+    MAX_DEV["ur5 via CLI"] = dev
+    assert dev < TOL
+    assert "wrist_3_link-tool0_fixed_joint" in res.output
+
+
+def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
+    """UR5 with tip wrist_3_link and no tool link: the child link of the last joint is the tool
+    frame; a model whose tool still lies on it is written exactly, a moved tool is refused."""
+    path = _real("ur5_robot.urdf")
+    text = path.read_text(encoding="utf-8")
+    nominal = import_urdf(path, base="world", tip="wrist_3_link")
+    rng = np.random.default_rng(41)
+    p = nominal.parameters.copy()
+    n = nominal.n_joints
+    keep = np.zeros(p.size, dtype=bool)
+    keep[: 5 * (n - 1)] = True  # links 1..n-1
+    keep[5 * (n - 1) : 5 * (n - 1) + 2] = True  # theta_n, d_n slide/turn along the last axis
+    keep[5 * n : 5 * n + 6] = True  # the base
+    p[keep] += rng.uniform(-1, 1, int(keep.sum())) * 0.01
+    on_axis = nominal.with_parameters(p)
+    new = update_urdf_joints(text, on_axis)
+    q = _within_limits(on_axis, rng, 50)
+    T = _yourdfpy_fk(new, tuple(on_axis.joint_names or ()), q, "world", "wrist_3_link")
+    assert float(np.abs(T - forward_kinematics(on_axis, q)).max()) < TOL
+    moved = on_axis.with_parameters(np.r_[p[:-6], p[-6:] + [0.01, 0, 0, 0, 0, 0]])
+    with pytest.raises(InputError, match="fixed tool joint"):
+        update_urdf_joints(text, moved)
+
+
+def test_mismatched_joint_override_is_refused() -> None:
+    """--joints naming joints off the imported base -> tool chain is refused, not half written."""
+    path = _real("panda.urdf")
+    text = path.read_text(encoding="utf-8")
+    robot = import_urdf(path, base="panda_link0", tip="panda_link8", tool="panda_hand_tcp")
+    names = list(robot.joint_names or ())
+    with pytest.raises(InputError, match="not a chain"):
+        update_urdf_joints(text, robot, [names[0], names[2], names[1], *names[3:]])
+    with pytest.raises(InputError, match="base link"):
+        update_urdf_joints(text, robot, names, base_link="panda_link3")
+
+
+def test_self_check_catches_a_wrong_rewrite(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A plan whose joint 3 origin is off by 1 um is caught by the read-back check."""
+    import kincal.io.urdf.patch as patch
+
+    path = _real("talos_full_v2.urdf")
+    text = path.read_text(encoding="utf-8")
+    robot = import_urdf(path, base="base_link", tip="arm_left_7_link",
+                        tool="wrist_left_ft_tool_link")  # fmt: skip
+    real_plan = patch.plan_urdf_update
+
+    def off(*args: object, **kwargs: object) -> patch.UrdfJointUpdate:
+        plan = real_plan(*args, **kwargs)  # type: ignore[arg-type]
+        plan.origins[2, 0, 3] += 1e-6
+        return plan
+
+    monkeypatch.setattr(patch, "plan_urdf_update", off)
+    with pytest.raises(ExportCheckError, match="self-check failed"):
+        update_urdf_joints(text, robot)
+
+
+def test_fk_deviation_measures_small_angles_exactly() -> None:
+    """fk_deviation reads a 1e-11 rad turn as 1e-11 (no arccos loss) and a 2 um shift as 2e-6."""
+    T = np.tile(np.eye(4), (3, 1, 1))
+    U = T.copy()
+    a = 1e-11
+    U[1, :3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    U[2, :3, 3] = [0.0, 2e-6, 0.0]
+    dp, dr = fk_deviation(T, U)
+    assert dp == pytest.approx(2e-6, rel=1e-12)
+    assert dr == pytest.approx(a, rel=1e-6)
+
+
+def test_report_round_trip_deviation(capsys: pytest.CaptureFixture[str]) -> None:
+    """Print the largest FK deviations measured above (run with -s to see them)."""
+    with capsys.disabled():
+        for k, v in MAX_DEV.items():
+            print(f"\n  max |T_yourdfpy(patched) - T_model| {k}: {v:.3g}")
