@@ -173,3 +173,68 @@ def test_display_units_are_mm_and_deg() -> None:
     assert rows[0]["AP_x_mm"] == pytest.approx(2.0)
     assert rows[0]["AP_P_mm"] == pytest.approx(2.0)
     assert rows[1]["RP_l_mm"] == 0.0
+
+
+# -- every export checks itself; provenance from calibrate to every format --------------------
+def test_export_refuses_a_corrupted_output(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A writer that corrupts its output (one URDF origin, one YAML/JSON number, one table cell)
+    is caught by the read-back: ExportCheckError, for every format."""
+    import kincal.io.export as export_mod
+    from kincal.io.export import ExportCheckError
+
+    robot = _odd_robot()
+    render = export_mod._render
+
+    def corrupt(robot: Robot, fmt: str, prov: object, mark: bool) -> str:
+        text = render(robot, fmt, prov, mark)  # type: ignore[arg-type]
+        if fmt == "table":  # d1 printed 1 um too large
+            v = float(robot.links[0, 1]) * 1e3
+            return text.replace(f"{v:.3f}", f"{v + 0.002:.3f}", 1)
+        if fmt == "urdf":  # joint 2's origin x moved by 1 um
+            m = re.search(r'name="arm_joint_2".*?xyz="([^ "]+)', text, re.S)
+            assert m is not None
+            return text[: m.start(1)] + repr(float(m.group(1)) + 1e-6) + text[m.end(1) :]
+        shown = repr(float(robot.links[1, 2]))  # a2, exact in YAML and JSON
+        assert shown in text
+        return text.replace(shown, repr(float(robot.links[1, 2]) + 1e-6), 1)
+
+    monkeypatch.setattr(export_mod, "_render", corrupt)
+    for fmt in EXPORT_FORMATS:
+        with pytest.raises(ExportCheckError, match="self-check failed"):
+            export_robot(robot, fmt, calibration_sha256=SHA)  # type: ignore[arg-type]
+    # without the corruption each passes
+    monkeypatch.setattr(export_mod, "_render", render)
+    for fmt in EXPORT_FORMATS:
+        export_robot(robot, fmt, calibration_sha256=SHA)  # type: ignore[arg-type]
+
+
+def test_table_check_tolerates_only_its_rounding() -> None:
+    """check_export accepts the table as printed and refuses a cell off by one printed unit,
+    a wrong '*' and a missing base line."""
+    from kincal.io.export import ExportCheckError, check_export
+
+    robot = _odd_robot()
+    text = parameter_table(robot)
+    check_export(robot, "table", text)
+    lines = text.splitlines()
+    row = lines[2].split()  # joint 1: theta, d identified; a, alpha, beta '*'
+    assert row[0] == "1" and row[3] == "*"
+    bad = text.replace(lines[2], lines[2].replace(row[1], f"{float(row[1]) + 1e-4:.4f}", 1))
+    with pytest.raises(ExportCheckError, match="theta1"):
+        check_export(robot, "table", bad)
+    with pytest.raises(ExportCheckError, match=r"a1.*identify mask"):
+        check_export(robot, "table", text.replace(lines[2], lines[2].replace("*", "0.000", 1)))
+    with pytest.raises(ExportCheckError, match="no base line"):
+        check_export(robot, "table", "\n".join(ln for ln in lines if "# base" not in ln))
+
+
+def test_provenance_from_read_only_calibration_metadata() -> None:
+    """The sha256 ``kincal calibrate`` records as metadata.calibration.input_sha256 (a read-only
+    mapping on the Robot) reaches the provenance of every export."""
+    import dataclasses
+
+    r = dataclasses.replace(aria(), metadata={"calibration": {"input_sha256": SHA}})
+    assert not isinstance(r.metadata, dict)
+    assert provenance_record(r)["calibration_input_sha256"] == SHA
+    for fmt in EXPORT_FORMATS:
+        assert SHA in export_robot(r, fmt), fmt  # type: ignore[arg-type]

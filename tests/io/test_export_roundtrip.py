@@ -8,10 +8,14 @@ perturbed model (link parameters, base and tool) over random joint values within
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
+import re
 import shutil
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,13 +23,15 @@ from typer.testing import CliRunner
 
 from conftest import REAL_DATA
 from kincal.cli import app
+from kincal.dataset import Dataset, dataset_to_csv_text
 from kincal.errors import InputError
 from kincal.io.model_file import load_robot, save_robot
-from kincal.io.urdf import import_urdf, import_urdf_text, update_urdf_joints
+from kincal.io.urdf import import_urdf, import_urdf_text, update_urdf_joints, urdf_from_robot
 from kincal.io.urdf.export import ExportCheckError, fk_deviation
 from kincal.io.urdf.patch import plan_urdf_update
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
+from kincal.robots import aria
 from kincal.simulation import perturb_parameters
 
 yourdfpy = pytest.importorskip("yourdfpy")
@@ -176,7 +182,9 @@ def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
     q = _within_limits(on_axis, rng, 50)
     T = _yourdfpy_fk(new, tuple(on_axis.joint_names or ()), q, "world", "wrist_3_link")
     assert float(np.abs(T - forward_kinematics(on_axis, q)).max()) < TOL
-    moved = on_axis.with_parameters(np.r_[p[:-6], p[-6:] + [0.01, 0, 0, 0, 0, 0]])
+    moved = on_axis.with_parameters(
+        np.r_[p[:-6], p[-6:] + np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])]
+    )
     with pytest.raises(InputError, match="fixed tool joint"):
         update_urdf_joints(text, moved)
 
@@ -211,6 +219,129 @@ def test_self_check_catches_a_wrong_rewrite(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setattr(patch, "plan_urdf_update", off)
     with pytest.raises(ExportCheckError, match="self-check failed"):
         update_urdf_joints(text, robot)
+
+
+def _calibrated_model_dir(tmp_path: Path, model: Path, true: Robot, seed: int) -> Path:
+    """``kincal calibrate`` on noise-free data of ``true`` at 40 random poses; returns DIR."""
+    q = _within_limits(true, np.random.default_rng(seed), 40)
+    data = tmp_path / "data.csv"
+    data.write_text(dataset_to_csv_text(Dataset.simulate(true, q), true), encoding="utf-8")
+    out = tmp_path / "cal"
+    res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", str(model), "--out",
+                                   str(out), "--method", "ols"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_calibrate_then_every_export_carries_the_input_sha256(tmp_path: Path) -> None:
+    """``kincal import urdf`` (the maker's ARIA URDF) -> ``kincal calibrate DATA.csv --robot
+    MODEL.yaml --out DIR`` -> ``kincal export --robot DIR/model.yaml`` as urdf, yaml, json,
+    table and ``--into`` a copy of the URDF: each output names the sha256 of DATA.csv, and the
+    patched URDF's FK (yourdfpy) is the calibrated model's to 1e-12."""
+    src = _real("aria_v2.urdf")
+    runner = CliRunner()
+    model = tmp_path / "aria_import.yaml"
+    res = runner.invoke(app, ["import", "urdf", str(src), "--base", "Link_0", "--tip", "Link_6",
+                              "--tool", "eef_link", "--out", str(model)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    true = perturb_parameters(load_robot(model), rng=np.random.default_rng(51))
+    cal = _calibrated_model_dir(tmp_path, model, true, 52)
+    sha = hashlib.sha256((tmp_path / "data.csv").read_bytes()).hexdigest()
+    for fmt in ("urdf", "yaml", "json", "table"):
+        out = tmp_path / f"export.{fmt}"
+        res = runner.invoke(app, ["export", "--robot", str(cal / "model.yaml"), "--format", fmt,
+                                  "--out", str(out)])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        text = out.read_text(encoding="utf-8")
+        assert sha in text, fmt
+        if fmt == "yaml":
+            assert load_robot(out).metadata["provenance"]["calibration_input_sha256"] == sha
+        if fmt == "json":
+            assert json.loads(text)["metadata"]["provenance"]["calibration_input_sha256"] == sha
+    target = tmp_path / "aria_v2.urdf"
+    shutil.copy(src, target)
+    res = runner.invoke(app, ["export", "--robot", str(cal / "model.yaml"), "--into", str(target)])
+    assert res.exit_code == 0, res.output
+    new = target.read_text(encoding="utf-8")
+    assert f"calibration_input_sha256: {sha}" in new
+    robot = load_robot(cal / "model.yaml")
+    q = _within_limits(robot, np.random.default_rng(53), 50)
+    T = _yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "Link_0", "eef_link")
+    assert float(np.abs(T - forward_kinematics(robot, q)).max()) < TOL
+
+
+def test_calibrate_then_export_sha256_without_real_data(tmp_path: Path) -> None:
+    """The data-free twin: built-in ARIA as MODEL.yaml -> calibrate -> every ``--format`` and
+    ``--into`` a kincal-exported URDF (``--joints``) name the sha256 of DATA.csv."""
+    model = tmp_path / "aria.yaml"
+    save_robot(aria(), model)
+    cal = _calibrated_model_dir(tmp_path, model, perturb_parameters(aria(), rng=71), 72)
+    sha = hashlib.sha256((tmp_path / "data.csv").read_bytes()).hexdigest()
+    runner = CliRunner()
+    for fmt in ("urdf", "yaml", "json", "table"):
+        res = runner.invoke(app, ["export", "--robot", str(cal / "model.yaml"), "--format", fmt])
+        assert res.exit_code == 0, res.output
+        assert sha in res.stdout, fmt
+    target = tmp_path / "aria.urdf"
+    target.write_text(urdf_from_robot(aria()), encoding="utf-8")
+    joints = ",".join(aria().joint_names or ())
+    res = runner.invoke(app, ["export", "--robot", str(cal / "model.yaml"), "--into", str(target),
+                              "--joints", joints])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert f"calibration_input_sha256: {sha}" in target.read_text(encoding="utf-8")
+
+
+def test_into_refuses_a_corrupted_rewrite_and_leaves_the_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A writer that corrupts one origin of the rewritten URDF by 1 um: ``export --into`` exits
+    2 naming the self-check, the target is byte-identical and no .bak is written."""
+    import kincal.io.urdf.patch as patch
+
+    src = _real("panda.urdf")
+    target = tmp_path / "panda.urdf"
+    shutil.copy(src, target)
+    model = tmp_path / "panda.yaml"
+    robot = _perturbed(import_urdf(target, base="panda_link0", tip="panda_link8",
+                                   tool="panda_hand_tcp"), np.random.default_rng(61))  # fmt: skip
+    save_robot(robot, model)
+    real = patch.update_urdf_joints
+
+    def corrupt(*args: Any, **kwargs: Any) -> str:
+        text = real(*args, **kwargs)
+        m = re.search(r'name="panda_joint4".*?xyz="([^ "]+)', text, re.S)
+        assert m is not None
+        return text[: m.start(1)] + repr(float(m.group(1)) + 1e-6) + text[m.end(1) :]
+
+    monkeypatch.setattr(patch, "update_urdf_joints", corrupt)
+    res = CliRunner().invoke(app, ["export", "--robot", str(model), "--into", str(target)])
+    assert res.exit_code == 2, res.output
+    assert "self-check failed" in res.output and "nothing written" in res.output
+    assert target.read_bytes() == src.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["panda.urdf", "panda.yaml"]
+    monkeypatch.setattr(patch, "update_urdf_joints", real)
+    res = CliRunner().invoke(app, ["export", "--robot", str(model), "--into", str(target)])
+    assert res.exit_code == 0, res.output
+
+
+def test_export_format_refuses_a_corrupted_output_through_cli(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``kincal export --format urdf --out F`` with a writer that corrupts the URDF: exit 2,
+    F not created (the data-free twin of the --into refusal)."""
+    import kincal.io.export as export_mod
+
+    render = export_mod._render
+
+    def corrupt(robot: Robot, fmt: str, prov: Any, mark: bool) -> str:
+        return render(robot, fmt, prov, mark).replace('rpy="0.0 0.0 0.0"', 'rpy="0.0 0.0 1e-6"', 1)
+
+    monkeypatch.setattr(export_mod, "_render", corrupt)
+    out = tmp_path / "aria.urdf"
+    res = CliRunner().invoke(app, ["export", "--robot", "aria", "--format", "urdf", "--out",
+                                   str(out)])  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "self-check failed" in res.output and not out.exists()
 
 
 def test_fk_deviation_measures_small_angles_exactly() -> None:

@@ -1,7 +1,10 @@
 """``kincal export``: the calibrated model for the controller (URDF, YAML, JSON, table).
 
-An output that cannot be written (missing or read-only folder, full disk, permission, a
-destination that is not a regular file) exits 2 naming it, with nothing written.
+Every export checks its own output before writing it (``docs/export.md``, "Every export checks
+itself"): read back, its forward kinematics must equal the model's to 1e-9 m / rad, else the
+command exits 2 with nothing written. An output that cannot be written (missing or read-only
+folder, full disk, permission, a destination that is not a regular file) exits 2 naming it,
+with nothing written.
 """
 
 from __future__ import annotations
@@ -13,9 +16,50 @@ import typer
 from kincal._files import write_text
 from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
 from kincal.errors import InputError
-from kincal.io.export import EXPORT_FORMATS, export_robot, provenance_record
+from kincal.io.export import EXPORT_FORMATS, ExportCheckError, export_robot, provenance_record
+from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
 
 __all__ = ["export"]
+
+
+def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> None:
+    model = load_robot_or_fail(model_spec)
+    chain = imported_chain(model)
+    names: list[str] | None = None
+    if joints:
+        names = [j.strip() for j in joints.split(",") if j.strip()]
+        if len(names) != model.n_joints:
+            fail(f"--joints: the model has {model.n_joints} joints, got {len(names)} names")
+    elif chain is None:
+        fail("--into needs --joints NAME1,...,NAMEn: the model has no metadata.urdf (it was not "
+             "made by kincal import urdf), so its URDF joints are not known")  # fmt: skip
+    check_output_or_fail(into, "--into")
+    if out is not None:
+        check_output_or_fail(out)
+    try:
+        prov = provenance_record(model, source=model_spec)
+        text = into.read_bytes().decode("utf-8")
+        plan = plan_urdf_update(text, model, names, file=str(into))
+        backup = update_urdf_file(into, model, names, out=out, provenance=prov)
+    except ExportCheckError as exc:
+        fail(f"--into {into}: {exc}")
+    except UnicodeDecodeError as exc:
+        fail(f"--into: {into}: not UTF-8 text: {exc.reason}")
+    except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"--into: cannot read {into}: {exc.strerror}")
+    where = out if out is not None else into
+    console.print(f"updated joints {', '.join(plan.rewritten)} in {where}"
+                  + (f" (original kept as {backup})" if backup else ""))  # fmt: skip
+    if plan.writes_base and plan.writes_tool:
+        console.print(f"{plan.base_link} -> {plan.tool_link} is the model's base -> tool; "
+                      "read back: FK equal to 1e-9")  # fmt: skip
+    else:
+        console.print(
+            f"no metadata.urdf: frame 0 taken as link {plan.base_link} (T_parent_0 = I); the "
+            "model's base and tool are not written; read back: FK of the joints equal to 1e-9"
+        )
 
 
 def export(
@@ -25,39 +69,30 @@ def export(
     into: Path | None = typer.Option(
         None,
         "--into",
-        help="Rewrite the named joints' origins of this existing URDF (keeps a .bak).",
+        help="Rewrite the model's joint origins (and base and tool, for a model from "
+        "kincal import urdf) in this existing URDF (keeps a .bak).",
     ),
     joints: str | None = typer.Option(
-        None, "--joints", help="With --into: comma-separated URDF joint names, base to tool."
+        None,
+        "--joints",
+        help="With --into: comma-separated URDF joint names, base to tool (default: the "
+        "imported model's metadata.urdf joints).",
     ),
 ) -> None:
-    """Export a model with its provenance (kincal version, source, calibration sha256, date)."""
-    model = load_robot_or_fail(robot)
-    calib = model.metadata.get("calibration", {}) if isinstance(model.metadata, dict) else {}
-    sha = calib.get("input_sha256") if isinstance(calib, dict) else None
-    if into is not None:
-        from kincal.io.urdf import update_urdf_file
+    """Export a model with its provenance (kincal version, source, calibration sha256, date).
 
-        if not joints:
-            fail("--into needs --joints NAME1,...,NAMEn")
-        names = [j.strip() for j in joints.split(",") if j.strip()]
-        if len(names) != model.n_joints:
-            fail(f"--joints: the model has {model.n_joints} joints, got {len(names)} names")
-        check_output_or_fail(into, "--into")
-        if out is not None:
-            check_output_or_fail(out)
-        try:
-            prov = provenance_record(model, source=robot, calibration_sha256=sha)
-            backup = update_urdf_file(into, model, names, out=out, provenance=prov)
-        except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
-            fail(str(exc))
-        where = out if out is not None else into
-        console.print(f"updated joints {', '.join(names)} in {where}"
-                      + (f" (original kept as {backup})" if backup else ""))  # fmt: skip
+    Every output is read back and checked against the model before it is written.
+    """
+    if into is not None:
+        _into(robot, into, joints, out)
         return
+    model = load_robot_or_fail(robot)
     if fmt not in EXPORT_FORMATS:
         fail(f"--format: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
-    text = export_robot(model, fmt, source=robot, calibration_sha256=sha)  # type: ignore[arg-type]
+    try:
+        text = export_robot(model, fmt, source=robot)  # type: ignore[arg-type]
+    except ExportCheckError as exc:
+        fail(str(exc))
     if out is None:
         typer.echo(text, nl=False)
         return

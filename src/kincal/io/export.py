@@ -4,14 +4,19 @@ Every export records its provenance (:func:`provenance_record`): the kincal vers
 model, the sha256 of the calibration input (the measurement file the parameters were identified
 from) and the date (UTC, ISO 8601). The parameter table is printed as the paper prints
 Tables 1, 3 and 4, in degrees and millimetres, with ``*`` for parameters that are not
-identified. This module also turns validation statistics into millimetres and degrees for
-display (SI inside, display units only here at the edge).
+identified. Every export checks its own output (:func:`check_export`): the text is read back
+(URDF by an independent walk of its XML, YAML and JSON through the model file reader, the table
+by parsing its cells) and compared with the model; a difference raises
+:class:`ExportCheckError` before anything is written. This module also turns validation
+statistics into millimetres and degrees for display (SI inside, display units only here at the
+edge).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping
 from datetime import datetime
 from typing import Any, Literal
@@ -19,13 +24,25 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from kincal.io.model_file import robot_to_dict
+from kincal.errors import InputError
+from kincal.io.model_file import loads_robot, robot_from_dict, robot_to_dict
 from kincal.io.provenance import provenance_record
 from kincal.io.urdf import urdf_from_robot
+from kincal.io.urdf.export import (
+    EXPORT_CHECK_TOL,
+    ExportCheckError,
+    check_joint_values,
+    check_urdf_export,
+    require_fk_match,
+)
+from kincal.kinematics import forward_kinematics
 from kincal.model import Robot
 
 __all__ = [
+    "EXPORT_CHECK_TOL",
     "EXPORT_FORMATS",
+    "ExportCheckError",
+    "check_export",
     "display_error_statistics",
     "display_pose_accuracy",
     "export_robot",
@@ -44,6 +61,12 @@ def _with_provenance(robot: Robot, prov: Mapping[str, Any]) -> dict[str, Any]:
     meta["provenance"] = dict(prov)
     data["metadata"] = meta
     return data
+
+
+#: the table's display scale (SI -> deg, mm) and decimals, per column theta, d, a, alpha, beta
+_TABLE_SCALE = (180.0 / math.pi, 1e3, 1e3, 180.0 / math.pi, 180.0 / math.pi)
+_TABLE_DECIMALS = (4, 3, 3, 4, 4)
+_FRAME_RE = re.compile(r"^# (base|tool): xyz \[mm\] = \(([^)]*)\), rpy \[deg\] = \(([^)]*)\)$")
 
 
 def _cell(value: float, decimals: int, width: int) -> str:
@@ -68,8 +91,7 @@ def parameter_table(
     mask = robot.identify_mask
     head = ["i", "theta [deg]", "d [mm]", "a [mm]", "alpha [deg]", "beta [deg]"]
     widths = [3, 12, 11, 11, 12, 11]
-    scale = [180.0 / math.pi, 1e3, 1e3, 180.0 / math.pi, 180.0 / math.pi]
-    decimals = [4, 3, 3, 4, 4]
+    scale, decimals = _TABLE_SCALE, _TABLE_DECIMALS
     lines = [
         f"# {robot.name}: Hayati/mDH parameters (paper Tables 1, 3, 4)"
         + ("; * = not identified" if mark_unidentified else "")
@@ -102,8 +124,9 @@ def export_robot(
     calibration_sha256: str | None = None,
     date: datetime | str | None = None,
     mark_unidentified: bool = True,
+    check: bool = True,
 ) -> str:
-    """The text of ``robot`` in one export format, with its provenance.
+    """The text of ``robot`` in one export format, with its provenance, checked.
 
     Parameters
     ----------
@@ -117,11 +140,25 @@ def export_robot(
         Provenance, see :func:`provenance_record`.
     mark_unidentified : bool
         For ``table``: ``*`` for parameters that are not identified.
+    check : bool
+        Read the text back and compare it with the model (:func:`check_export`).
+
+    Raises
+    ------
+    ExportCheckError
+        The text, read back, is not the model (``check``): nothing should be written.
     """
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"fmt: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
     prov = provenance_record(robot, source=source, calibration_sha256=calibration_sha256,
                              date=date)  # fmt: skip
+    text = _render(robot, fmt, prov, mark_unidentified)
+    if check:
+        check_export(robot, fmt, text, provenance=prov, mark_unidentified=mark_unidentified)
+    return text
+
+
+def _render(robot: Robot, fmt: str, prov: Mapping[str, Any], mark_unidentified: bool) -> str:
     if fmt == "urdf":
         return urdf_from_robot(robot, provenance=prov)
     if fmt == "table":
@@ -131,6 +168,121 @@ def export_robot(
         return yaml.safe_dump(_with_provenance(robot, prov), sort_keys=False,
                               default_flow_style=None, width=100)  # fmt: skip
     return json.dumps(_with_provenance(robot, prov), indent=2, allow_nan=False) + "\n"
+
+
+# -- the self-check -------------------------------------------------------------------------
+def _check_model_file(robot: Robot, fmt: str, text: str, prov: Mapping[str, Any] | None) -> None:
+    what = fmt.upper()
+    try:
+        back = loads_robot(text) if fmt == "yaml" else robot_from_dict(json.loads(text))
+    except (InputError, ValueError) as exc:
+        raise ExportCheckError(f"{what} self-check: the written text does not load back "
+                               f"({exc}); nothing written") from None  # fmt: skip
+    same = (back.n_joints == robot.n_joints and back.joint_types == robot.joint_types
+            and back.joint_names == robot.joint_names
+            and np.array_equal(back.limits, robot.limits)
+            and np.array_equal(back.identify_mask, robot.identify_mask))  # fmt: skip
+    if not same:
+        raise ExportCheckError(f"{what} self-check failed: the model read back has other joints, "
+                               "limits or identify mask; nothing written")  # fmt: skip
+    q = check_joint_values(robot)
+    require_fk_match(what, forward_kinematics(back, q), forward_kinematics(robot, q), q.shape[0])
+    got = back.metadata.get("provenance")
+    if prov is None:
+        return
+    if not isinstance(got, Mapping) or dict(got) != dict(prov):
+        raise ExportCheckError(f"{what} self-check failed: metadata.provenance read back is "
+                               f"{got!r}, not {dict(prov)!r}; nothing written")  # fmt: skip
+
+
+def _check_value(shown: str, value: float, decimals: int, where: str) -> None:
+    try:
+        v = float(shown)
+    except ValueError:
+        raise ExportCheckError(f"table self-check failed: {where} prints {shown!r}, not a "
+                               "number; nothing written") from None  # fmt: skip
+    if not abs(v - value) <= 0.5 * 10.0**-decimals * (1.0 + 1e-9) + 1e-12 * abs(value):
+        raise ExportCheckError(f"table self-check failed: {where} prints {shown}, the model has "
+                               f"{value:.{decimals + 3}f}; nothing written")  # fmt: skip
+
+
+def _check_table(robot: Robot, text: str, mark_unidentified: bool) -> None:
+    lines = text.splitlines()
+    rows = [ln.split() for ln in lines if ln.strip() and not ln.startswith("#")][1:]
+    if len(rows) != robot.n_joints or any(len(r) != 6 for r in rows):
+        raise ExportCheckError(f"table self-check failed: {len(rows)} rows of parameters for "
+                               f"{robot.n_joints} joints; nothing written")  # fmt: skip
+    names = ("theta", "d", "a", "alpha", "beta")
+    mask = robot.identify_mask
+    for i, row in enumerate(rows):
+        if row[0] != str(i + 1):
+            raise ExportCheckError(f"table self-check failed: row {i + 1} is numbered "
+                                   f"{row[0]!r}; nothing written")  # fmt: skip
+        for j in range(5):
+            where = f"{names[j]}{i + 1}"
+            hidden = mark_unidentified and not mask[5 * i + j]
+            if (row[j + 1] == "*") != hidden:
+                raise ExportCheckError(f"table self-check failed: {where} prints {row[j + 1]!r} "
+                                       "against the identify mask; nothing written")  # fmt: skip
+            if not hidden:
+                _check_value(row[j + 1], float(robot.links[i, j]) * _TABLE_SCALE[j],
+                             _TABLE_DECIMALS[j], where)  # fmt: skip
+    frames = {m.group(1): m for m in (_FRAME_RE.match(ln) for ln in lines) if m is not None}
+    for label, frame in (("base", robot.base), ("tool", robot.tool)):
+        m = frames.get(label)
+        if m is None:
+            raise ExportCheckError(f"table self-check failed: no {label} line; nothing written")
+        cells = [c.strip() for c in (m.group(2) + "," + m.group(3)).split(",")]
+        if len(cells) != 6:
+            raise ExportCheckError(f"table self-check failed: the {label} line has "
+                                   f"{len(cells)} numbers, not 6; nothing written")  # fmt: skip
+        for k in range(6):
+            value = float(frame[k]) * (1e3 if k < 3 else 180.0 / math.pi)
+            _check_value(cells[k], value, 3 if k < 3 else 4, f"{label}[{k}]")
+
+
+def check_export(
+    robot: Robot,
+    fmt: ExportFormat,
+    text: str,
+    *,
+    provenance: Mapping[str, Any] | None = None,
+    mark_unidentified: bool = True,
+) -> None:
+    """Read an export back and compare it with ``robot``; raise if they differ.
+
+    * ``urdf``: the chain ``base_link`` -> ``tool`` walked straight from the XML
+      (:func:`kincal.io.urdf.export.urdf_chain_poses`, not the code that wrote it);
+    * ``yaml`` / ``json``: loaded through the model file reader; joints, limits and mask equal,
+      ``metadata.provenance`` equal to ``provenance``;
+    * ``table``: every printed cell within half a unit of its last printed decimal of the
+      model's value (the table is rounded for people: 0.001 mm, 0.0001 deg), ``*`` exactly on
+      the parameters outside the identify mask, base and tool lines likewise.
+
+    The forward kinematics (``urdf``, ``yaml``, ``json``) are compared on the zero, lower and
+    upper limit configurations and 64 seeded random joint values within the limits; a position
+    or rotation-angle difference above :data:`EXPORT_CHECK_TOL` (1e-9 m / rad) fails. The
+    kincal version and the calibration sha256 of ``provenance`` must appear in the text.
+
+    Raises
+    ------
+    ExportCheckError
+        The message says what differs; the caller writes nothing.
+    """
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"fmt: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
+    prov = dict(provenance) if provenance is not None else None
+    if fmt == "urdf":
+        check_urdf_export(robot, text)
+    elif fmt == "table":
+        _check_table(robot, text, mark_unidentified)
+    else:
+        _check_model_file(robot, fmt, text, prov)
+    for key in ("kincal_version", "calibration_input_sha256"):
+        v = None if prov is None else prov.get(key)
+        if v is not None and str(v) not in text:
+            raise ExportCheckError(f"{fmt} self-check failed: the provenance {key} {v} is not "
+                                   "in the output; nothing written")  # fmt: skip
 
 
 # -- validation statistics for display ------------------------------------------------------

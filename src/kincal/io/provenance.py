@@ -1,7 +1,8 @@
 """Provenance of every export: kincal version, source model, calibration input sha256, date.
 
 Read from the arguments, else from the robot's metadata (``source_model``,
-``calibration_input_sha256``, directly or under ``provenance``).
+``calibration_input_sha256``, directly or under ``provenance``; the sha256 also from
+``calibration.input_sha256``, where ``kincal calibrate`` records it in ``model.yaml``).
 """
 
 from __future__ import annotations
@@ -19,15 +20,24 @@ __all__ = ["provenance_record"]
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 
 
+#: where else in the metadata a provenance value may be: (mapping, key) pairs
+_ALIASES: dict[str, tuple[tuple[str, str], ...]] = {
+    "calibration_input_sha256": (("calibration", "input_sha256"),),
+}
+
+
 def _metadata_value(robot: Robot | None, key: str) -> Any:
+    """``key`` from the robot's metadata (any mapping: it is read-only on a Robot)."""
     if robot is None:
         return None
     meta = robot.metadata
-    if key in meta:
+    if meta.get(key) is not None:
         return meta[key]
-    prov = meta.get("provenance")
-    if isinstance(prov, Mapping):
-        return prov.get(key)
+    places = (("provenance", key), *_ALIASES.get(key, ()))
+    for outer, inner in places:
+        sub = meta.get(outer)
+        if isinstance(sub, Mapping) and sub.get(inner) is not None:
+            return sub[inner]
     return None
 
 
@@ -44,7 +54,8 @@ def provenance_record(
     ----------
     robot : Robot, optional
         Missing values are taken from its metadata (``source_model``,
-        ``calibration_input_sha256``, directly or under ``provenance``).
+        ``calibration_input_sha256``, directly or under ``provenance``; the sha256 also from
+        ``calibration.input_sha256``, as ``kincal calibrate`` writes it).
     source : str, optional
         The source model (file path or built-in name).
     calibration_sha256 : str, optional

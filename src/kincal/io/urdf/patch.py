@@ -135,9 +135,7 @@ class UrdfJointUpdate:
 TOOL_ON_CHILD_TOL = 1e-12
 
 
-def _fixed_path(
-    joints: Mapping[str, UrdfJoint], top: str, bottom: str
-) -> list[UrdfJoint] | str:
+def _fixed_path(joints: Mapping[str, UrdfJoint], top: str, bottom: str) -> list[UrdfJoint] | str:
     """The joints from link ``top`` down to link ``bottom`` if all are fixed, else a reason."""
     by_child: dict[str, UrdfJoint] = {}
     for j in joints.values():
