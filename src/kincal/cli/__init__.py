@@ -8,7 +8,7 @@ from __future__ import annotations
 import typer
 
 from kincal._version import __version__
-from kincal.cli import acquire, calibrate, design, export, importers, study
+from kincal.cli import acquire, calibrate, design, export, importers, report, study
 
 __all__ = ["app", "main"]
 
@@ -47,6 +47,7 @@ app.command(name="export")(export.export)
 app.add_typer(importers.app, name="import")
 app.command(name="acquire")(acquire.acquire)
 app.command(name="requirement")(study.requirement)
+app.command(name="report")(report.report)
 
 
 def main() -> None:

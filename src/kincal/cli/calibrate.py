@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import shlex
 import warnings
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
 from kincal.model import Robot, identify_mask_from_spec
 from kincal.quality import FitQuality, assess_fit, diagnose_data, frame_hint
+from kincal.robots import BUILTIN
 from kincal.spatial import pose_error
 from kincal.validation import error_summary
 
@@ -189,13 +192,23 @@ def calibrate(
     if best is not None and n_bootstrap:
         boot = bootstrap(model, ds, best.method, resamples=n_bootstrap, rng=0,
                          drop_unidentifiable=drop_unidentifiable, **options)  # fmt: skip
+    command = ["kincal", "calibrate", str(data), "--robot", robot, "--method", method,
+               "--sigma-pos-mm", f"{sigma_pos_mm:g}", "--sigma-rot-deg", f"{sigma_rot_deg:g}",
+               "--opt1-span-mm", f"{opt1_span_mm:g}", "--opt1-span-deg", f"{opt1_span_deg:g}",
+               "--out", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
+    command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
+    command += ["--identify", identify_names] if identify_names else []
+    command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
         "kincal_version": __version__,
+        "command": shlex.join(command),
+        "nominal_model": _nominal_record(robot, model, identify_names),
         "input": {
             "file": str(data),
             "sha256": ds.sha256,
             "rows": len(ds),
             "has_orientation": ds.has_orientation,
+            "path_absolute": str(data.absolute()),
         },
         "robot": model.name,
         "units": "SI: metres, radians",
@@ -204,7 +217,9 @@ def calibrate(
         "(eq. 19); with --accept, the converged one with the lowest cost",
         "standard_errors": "standard_error is scaled by the a-posteriori variance factor (the "
         "one written to model.yaml); standard_error_formal uses the declared sigmas",
-        "results": {r.method: r.to_dict() for r in results},
+        "results": {
+            r.method: {**r.to_dict(), "correlation": _matrix(r.correlation)} for r in results
+        },
         "quality": {m: q.to_dict() for m, q in quality.items()},
         "hints": hints,
         "bootstrap": None if boot is None else boot.to_dict(),
@@ -250,6 +265,31 @@ def calibrate(
         f"best: {best.method.upper()} (converged, quality {best_quality.status}, lowest cost); wrote "
         f"{out / 'calibration.json'} and {out / 'model.yaml'}"
     )
+    console.print(escape(f"report: kincal report {shlex.quote(str(out))} [--validate HELDOUT.csv]"),
+                  highlight=False, soft_wrap=True)  # fmt: skip
+
+
+def _matrix(a: np.ndarray) -> list[list[float | None]]:
+    """A matrix for JSON (NaN and inf as null)."""
+    return [[float(v) if math.isfinite(v) else None for v in row] for row in np.asarray(a)]
+
+
+def _nominal_record(spec: str, model: Robot, identify_names: str | None) -> dict[str, Any]:
+    """What ``kincal report`` needs to find the nominal model again, and to check it is the same.
+
+    ``sha256`` is of the model as used (``dumps_robot`` after ``--identify``); ``file_sha256``
+    of the model file as read (None for a built-in model).
+    """
+    path = None if spec.lower() in BUILTIN else Path(spec)
+    return {
+        "spec": spec,
+        "builtin": path is None,
+        "file": None if path is None else str(path.absolute()),
+        "file_sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
+        "identify": identify_names,
+        "name": model.name,
+        "sha256": hashlib.sha256(dumps_robot(model).encode("utf-8")).hexdigest(),
+    }
 
 
 def _print_summary(
