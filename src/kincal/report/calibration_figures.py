@@ -158,7 +158,13 @@ def figure_error_array(ps: PoseSet, requirement_mm: float, requirement_deg: floa
     out[list(ps.outliers)] = True
     x = np.arange(1, len(ps) + 1)
     with _rc():
-        fig = _figure(11.0, 2.1 * len(rows) + 0.8)
+        from matplotlib.figure import Figure
+
+        # a fixed layout: the constrained layout engine takes seconds on 16 axes
+        h = 2.1 * len(rows) + 1.0
+        fig = Figure(figsize=(MAX_WIDTH_IN, h))
+        fig.subplots_adjust(left=0.085, right=0.99, bottom=0.55 / h, top=1.0 - 0.6 / h,
+                            wspace=0.3, hspace=0.12)  # fmt: skip
         axs = fig.subplots(len(rows), 4, squeeze=False, sharex=True)
         for r, (title, v, unit) in enumerate(rows):
             lim = requirement_mm if unit == "mm" else requirement_deg
