@@ -353,3 +353,32 @@ def test_headless_chromium(report_html: Path, tmp_path: Path) -> None:
     assert got["images"] >= 6 and got["decoded"] == got["images"], got
     assert got["scaled"] == 0, got
     assert got["minFontPx"] >= 12.0, got
+
+
+def test_position_only_with_dropped_parameters(tmp_path: Path) -> None:
+    """Position-only data (mm): the parameters position data cannot see are dropped and named in
+    the identifiability notes; the error arrays have the two position rows only and the verdict
+    judges the position alone."""
+    rng = np.random.default_rng(7)
+    true = perturbed_aria(rng, length=1e-3, angle=np.deg2rad(0.5))
+    files = []
+    for name, n in (("cal.csv", 40), ("val.csv", 20)):
+        q = random_joints(true, rng, n)
+        full = measured(true, q, rng)
+        ds = Dataset(q=full.q, T=full.T, has_orientation=False)
+        path = tmp_path / name
+        path.write_text(dataset_to_csv_text(ds, true, mm=True), "utf-8")
+        files.append(path)
+    out = tmp_path / "cal"
+    res = run("calibrate", files[0], "--robot", "aria", "--method", "ols", "--out", out,
+              "--drop-unidentifiable")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    rep = calibration_report(out, validate=[files[1]])
+    assert rep.dropped, "position-only data should leave some of the 24 parameters unidentifiable"
+    assert [r[0] for r in array_rows(rep.calibration)] == ["position before", "position after"]
+    assert rep.verdict is not None and {c.part for c in rep.verdict.checks} == {"position"}
+    res = run("report", out, "--validate", files[1])
+    assert res.exit_code == 0, res.output
+    text = (out / "report.html").read_text("utf-8")
+    assert "Dropped as unidentifiable" in text and all(d in text for d in rep.dropped)
+    assert "orientation before" not in text
