@@ -106,6 +106,9 @@ def _summary(rep: CalibrationReport) -> str:
         ob, oa = cal.statistics("orientation", "before"), cal.statistics("orientation", "after")
         fit += (f"; the orientation error {_n(ob.norm_max, '.3g')} deg max before and "
                 f"{_n(oa.norm_max, '.3g')} deg max after")  # fmt: skip
+    if rep.outlier_labels:
+        fit += (f". {len(rep.outlier_labels)} row(s) named outliers and left out of the fit: "
+                + "; ".join(_e(x) for x in rep.outlier_labels))  # fmt: skip
     return (
         f"<p>Robot <b>{_e(rep.robot_name)}</b>, identified with <b>{_e(rep.method.upper())}</b> "
         f"({len(rep.parameters)} parameters). Fit-quality gate: "
