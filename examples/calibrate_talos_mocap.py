@@ -19,7 +19,8 @@ Steps, each timed:
    fit-quality gate :func:`kincal.quality.assess_fit`: (a) frames only, (b) frames + joint
    offsets, (c) ``default+base+tool``; and their 5-fold held-out RMSE.
 
-Run: ``python examples/calibrate_talos_mocap.py`` (prints the tables; a test runs it).
+Run: ``python examples/calibrate_talos_mocap.py [--out DIR]`` (prints the tables, writes the
+dataset CSVs ``talos_1354.csv``, ``talos_1418.csv`` into DIR; a test runs it).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -94,7 +96,10 @@ def convert_session(session_csv: Path, robot: Robot, out_csv: Path) -> Dataset:
     """
     with session_csv.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    q = np.array([[float(r[name]) for name in robot.joint_names] for r in rows])
+    names = robot.joint_names
+    if names is None:
+        raise ValueError("the model has no joint names: import it from the URDF")
+    q = np.array([[float(r[name]) for name in names] for r in rows])
     T_rel = invert_transform(_body_poses(rows, "waist")) @ _body_poses(rows, "endeffector")
     ids = tuple(f"plateau{r['plateau']}" for r in rows)
     write_csv(out_csv, Dataset(q=q, T=T_rel, ids=ids), robot, orientation="quat")
@@ -227,11 +232,11 @@ def calibrate_session(session: str, tmp: Path) -> dict[str, Any]:
         "sets": {}, "times_s": times,
     }  # fmt: skip
     for label, spec in parameter_sets(robot).items():
-        res = timed(times, f"fit_{label}", lambda spec=spec: fit(robot, clean, spec, noise))
+        res = timed(times, f"fit_{label}", partial(fit, robot, clean, spec, noise))
         gate = assess_fit(res)
         live = res.row_weights > 0.5
         pos, ang = _rms_mm_deg(res.errors[live])
-        cv = timed(times, f"kfold_{label}", lambda spec=spec: kfold(robot, clean, spec, noise))
+        cv = timed(times, f"kfold_{label}", partial(kfold, robot, clean, spec, noise))
         out["sets"][label] = {
             "spec": spec, "n_params": len(res.names), "status": res.status,
             "gate": gate.status, "gate_message": gate.message(),
@@ -276,4 +281,11 @@ def main(tmp: Path | None = None) -> dict[str, dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, help="folder for talos_1354.csv, talos_1418.csv")
+    args = parser.parse_args()
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    main(args.out)
