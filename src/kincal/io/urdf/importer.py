@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from kincal.errors import InputError
 from kincal.io.urdf.export import constant_link_transforms, xyz_rpy_exact_from_transform
-from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, UrdfModel, parse_urdf
+from kincal.io.urdf.parse import MOVABLE_TYPES, UrdfJoint, UrdfModel, parse_urdf, read_urdf_text
 from kincal.model import PARALLEL_TOL_RAD, JointType, Robot, default_identify_mask
 from kincal.spatial import invert_transform, matrix_z_to_vector
 
@@ -385,11 +385,6 @@ def import_urdf(
         return import_urdf_text(path_or_text, base=base, tip=tip, tool=tool, name=name,
                                 parallel_tol=parallel_tol)  # fmt: skip
     src = Path(path_or_text)
-    try:
-        text = src.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read URDF: {exc.strerror}", file=str(src)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text: {exc.reason}", file=str(src)) from None
+    text = read_urdf_text(src)
     return import_urdf_text(text, base=base, tip=tip, tool=tool, name=name, file=str(src),
                             parallel_tol=parallel_tol)  # fmt: skip

@@ -9,8 +9,10 @@ fixed-axis ``rpy``, kincal's ``rpy_zyx``); axes are normalised, default ``1 0 0`
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,7 +20,14 @@ from numpy.typing import NDArray
 from kincal.errors import InputError
 from kincal.spatial import transform_from_xyz_rpy
 
-__all__ = ["MOVABLE_TYPES", "UrdfJoint", "UrdfModel", "parse_urdf", "read_joints"]
+__all__ = [
+    "MOVABLE_TYPES",
+    "UrdfJoint",
+    "UrdfModel",
+    "parse_urdf",
+    "read_joints",
+    "read_urdf_text",
+]
 
 Array = NDArray[np.float64]
 
@@ -149,3 +158,14 @@ def parse_urdf(urdf_text: str, file: str | None = None) -> UrdfModel:
 def read_joints(urdf_text: str, file: str | None = None) -> dict[str, UrdfJoint]:
     """The joints of a URDF text by name (see :func:`parse_urdf`)."""
     return parse_urdf(urdf_text, file).joints
+
+
+def read_urdf_text(path: str | os.PathLike[str]) -> str:
+    """A URDF file's text, bytes decoded as they are (line endings such as CRLF are kept)."""
+    src = Path(path)
+    try:
+        return src.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read URDF: {exc.strerror}", file=str(src)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text: {exc.reason}", file=str(src)) from None

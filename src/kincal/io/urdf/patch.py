@@ -33,7 +33,7 @@ from kincal.io.urdf.export import (
     urdf_chain_poses,
 )
 from kincal.io.urdf.importer import import_urdf_text
-from kincal.io.urdf.parse import UrdfJoint, read_joints
+from kincal.io.urdf.parse import UrdfJoint, read_joints, read_urdf_text
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.model import Robot
 from kincal.spatial import (
@@ -641,13 +641,7 @@ def update_urdf_file(
     backup's path, or None when writing to a different ``out``.
     """
     src = Path(path)
-    try:
-        # bytes decoded as they are: line endings (CRLF in the maker's file) are kept
-        text = src.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read URDF: {exc.strerror}", file=str(src)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text: {exc.reason}", file=str(src)) from None
+    text = read_urdf_text(src)  # line endings (CRLF in the maker's file) are kept
     kw: dict[str, Any] = {"T_parent_0": T_parent_0, "base_link": base_link,
                           "tool_link": tool_link, "reference": reference, "file": str(src)}  # fmt: skip
     new = update_urdf_joints(text, robot, joint_names, provenance=provenance, check=False, **kw)
