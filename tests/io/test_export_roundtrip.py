@@ -187,6 +187,11 @@ def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
     )
     with pytest.raises(InputError, match="fixed tool joint"):
         update_urdf_joints(text, moved)
+    turned = on_axis.with_parameters(  # a tool turned by 2 rad about x: not an axis flip
+        np.r_[p[:-6], p[-6:] + np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0])]
+    )
+    with pytest.raises(InputError, match="fixed tool joint"):
+        update_urdf_joints(text, turned)
 
 
 def test_mismatched_joint_override_is_refused() -> None:

@@ -387,7 +387,8 @@ def plan_urdf_update(
         # the wanted C_k: the original link frame, seen from reference frame k, carried to this
         # robot's frame k and expressed relative to its frame k-1 turned by joint k (K_k)
         Y = K[k] @ invert_transform(T_B_frame_ref) @ T_B_L_orig[k]
-        if k == n - 1 and tool_link is not None and not tail:
+        tool_is_child = k == n - 1 and tool_link is not None and not tail
+        if tool_is_child:
             # no fixed joint to hold the tool: the child link is the tool frame itself
             Y = K[k] @ robot.T_n_tool
         M = matrix_z_to_vector(j.axis)
@@ -400,7 +401,7 @@ def plan_urdf_update(
         else:
             C[:3, 3] = Y[:3, 3]
         angle = rotation_angle(C[:3, :3].T @ Y[:3, :3])
-        if angle > 0.5 * np.pi:
+        if angle > 0.5 * np.pi and not tool_is_child:  # (a tool off the axis: refused below)
             raise InputError(
                 f"URDF joint {j.name!r} turns about {j.axis.tolist()} in its frame, which points "
                 f"against kincal joint {k + 1}'s axis z{k} at zero joint values "
