@@ -772,7 +772,7 @@ def _warnings(
             (
                 "down-weighted by the robust fit: "
                 if robust
-                else "outlier rows, left out of the fit: "
+                else "outlier rows (named; those beyond 10x the median residual are left out): "
             )
             + "; ".join(labels)
         )
