@@ -20,6 +20,7 @@ from kincal.identification import (
     METHODS,
     CalibrationResult,
     analyze_identifiability,
+    bootstrap,
     identify,
     initial_frames,
 )
@@ -617,3 +618,16 @@ def test_bad_rows_that_cannot_be_told_from_good_ones_are_refused() -> None:
     quality = assess_fit(r)
     assert not (r.success and quality.ok)
     assert quality.status == "poor_fit" and r.variance_factor > 1e3
+
+
+def test_bootstrap_draws_only_the_rows_the_fit_keeps(tmp_path: Path) -> None:
+    """A 10 cm outlier among 40 poses is left out of the fit; the pose bootstrap draws from the
+    rows the fit keeps, so its spread matches the scaled standard errors (it was 3-6 times
+    larger with the outlier drawn back in)."""
+    _, dirty, k = outlier_case(0, tmp_path)
+    res = identify(aria(), dirty)
+    assert res.row_weights[k] == 0.0
+    boot = bootstrap(aria(), dirty, "ols", resamples=40, rng=5)
+    ratio = boot.standard_errors / res.standard_errors
+    assert boot.failed == 0
+    assert 0.5 < float(np.median(ratio)) < 1.5, ratio

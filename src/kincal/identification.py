@@ -1003,16 +1003,19 @@ def bootstrap(
 
     Its spread is the parameter uncertainty the data themselves show, model errors included,
     without trusting the declared sigmas; compare it with the scaled and formal standard errors
-    of :func:`identify`. ``identify_options`` go to :func:`identify` (``sigma_pos``, ...).
+    of :func:`identify`. The rows are drawn from those the full fit keeps (gross outliers it
+    leaves out stay out). ``identify_options`` go to :func:`identify` (``sigma_pos``, ...).
     """
     integer(resamples, "resamples", low=2)
     gen = np.random.default_rng(rng)
     names = robot.identified_names
-    n = len(dataset)
+    # the rows the fit itself keeps: a gross outlier it leaves out must not be drawn back in
+    kept = np.flatnonzero(identify(robot, dataset, method, **identify_options).row_weights > 0)
+    n = kept.size
     xs: list[Array] = []
     failed = 0
     for _ in range(resamples):
-        rows = gen.integers(0, n, n)
+        rows = kept[gen.integers(0, n, n)]
         try:
             res = identify(
                 robot, dataset.subset(rows), method, detect_outliers=False, **identify_options

@@ -318,8 +318,11 @@ def assess_fit(
     if dof > 0:
         limit = max(limit, float(stats.chi2.isf(1e-3, dof)) / dof)
     rms_ratio = math.sqrt(vf) if np.isfinite(vf) else math.inf
+    fit_ok = bool(np.isfinite(vf) and vf <= limit)
     checks.append(FitCheck(
-        "poor_fit", bool(np.isfinite(vf) and vf <= limit), vf, limit,
+        "poor_fit", fit_ok, vf, limit,
+        f"chi-square per degree of freedom {vf:.3g} <= {limit:.3g} (residuals {rms_ratio:.3g} "
+        "times the declared noise)" if fit_ok else
         f"poor_fit: chi-square per degree of freedom {vf:.3g} > {limit:.3g} (residuals "
         f"{rms_ratio:.3g} times the declared noise): check the sigmas, the measurement frame, "
         "the joint readings, or model errors the geometry cannot absorb",
@@ -331,19 +334,27 @@ def assess_fit(
     moved = np.abs(result.x - result.x0) / tol
     worst = int(np.argmax(np.where(link, moved, -np.inf))) if link.any() else -1
     value = float(moved[worst]) if worst >= 0 else 0.0
+    largest = (
+        f"largest: {names[worst]}, {value:.3g} tolerances" if worst >= 0 else "no link parameter"
+    )
     far = [n for n, m, lk in zip(names, moved, link, strict=True) if lk and m > PLAUSIBLE_MULTIPLE]
     checks.append(FitCheck(
         "implausible_parameters", not far, value, PLAUSIBLE_MULTIPLE,
         f"implausible_parameters: {', '.join(far)} moved more than {PLAUSIBLE_MULTIPLE:g} "
-        f"manufacturing tolerances from nominal (largest: {names[worst] if worst >= 0 else '-'}, "
-        f"{value:.3g} tolerances): check units, the robot model and the data",
+        f"manufacturing tolerances from nominal ({largest}): check units, the robot model and "
+        "the data" if far else
+        f"every link parameter within {PLAUSIBLE_MULTIPLE:g} manufacturing tolerances of "
+        f"nominal ({largest})",
     ))  # fmt: skip
     cond = result.identifiability.condition_number
     se_frac = result.standard_errors / tol
     loose = [n for n, f in zip(names, se_frac, strict=True) if not f <= MAX_SE_FRACTION]
     worst_se = float(np.nanmax(se_frac)) if se_frac.size else 0.0
+    cond_ok = bool(cond <= MAX_CONDITION and not loose)
     checks.append(FitCheck(
-        "ill_conditioned", bool(cond <= MAX_CONDITION and not loose), cond, MAX_CONDITION,
+        "ill_conditioned", cond_ok, cond, MAX_CONDITION,
+        f"condition number {cond:.3g} <= {MAX_CONDITION:g}, largest standard error "
+        f"{worst_se:.3g} tolerances <= {MAX_SE_FRACTION:g}" if cond_ok else
         f"ill_conditioned: condition number {cond:.3g} (limit {MAX_CONDITION:g}), largest "
         f"standard error {worst_se:.3g} tolerances (limit {MAX_SE_FRACTION:g})"
         + (f" for {', '.join(loose)}" if loose else "")
