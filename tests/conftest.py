@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,25 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"  # ../shared beside the 
 if not SHARED.exists():  # a clone elsewhere on this machine
     SHARED = Path("/work/shared")
 REAL_DATA = SHARED / "data" / "real"
+
+#: (file, base link, tip link, tool link) of every real URDF chain the tests import
+REAL_URDF_CHAINS = [
+    ("ur5_robot.urdf", "world", "wrist_3_link", "tool0"),
+    ("ur10_robot.urdf", "base_link", "tool0", None),
+    ("panda.urdf", "panda_link0", "panda_link8", "panda_hand_tcp"),
+    ("kinova.urdf", "base", "j2s6s200_end_effector", None),
+    ("talos_full_v2.urdf", "base_link", "arm_left_7_link", "wrist_left_ft_tool_link"),
+    ("aria_v2.urdf", "Link_0", "Link_6", "eef_link"),
+]
+
+
+def real_urdf(file: str) -> Path:
+    """Path of a real URDF of ``REAL_URDF_CHAINS`` under shared/; the test skips without it."""
+    folder = "aria_ros_urdf" if file.startswith("aria") else "example_robot_data_urdf"
+    p = REAL_DATA / folder / file
+    if not p.exists():
+        pytest.skip(f"real URDF {p} not available")
+    return p
 
 
 def reference_fk(robot: Robot, q: np.ndarray) -> np.ndarray:
@@ -86,3 +107,26 @@ def rng() -> np.random.Generator:
 
 __all__ = ["REAL_DATA", "perturbed_aria", "random_joints", "random_robot", "reference_fk",
            "transform_from_xyz_rpy"]  # fmt: skip
+
+
+def joints_within_limits(robot: Robot, rng: np.random.Generator, N: int) -> np.ndarray:
+    """``N`` joint vectors drawn uniformly within the robot's limits, shape (N, n)."""
+    return rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(N, robot.n_joints))
+
+
+def yourdfpy_fk(
+    source: str | Path, joint_names: Sequence[str], q: np.ndarray, frm: str, to: str
+) -> np.ndarray:
+    """FK by yourdfpy, an independent URDF reader: ``T_frm_to`` at each joint vector of ``q``
+    (``joint_names`` in column order, every other joint at 0); ``source`` is a path or text."""
+    yourdfpy = pytest.importorskip("yourdfpy")
+    load = str(source) if isinstance(source, Path) else io.BytesIO(source.encode("utf-8"))
+    u = yourdfpy.URDF.load(load, load_meshes=False, build_scene_graph=True,
+                           load_collision_meshes=False)  # fmt: skip
+    out = np.empty((q.shape[0], 4, 4))
+    for k in range(q.shape[0]):
+        cfg = dict.fromkeys(u.actuated_joint_names, 0.0)
+        cfg.update(zip(joint_names, (float(v) for v in q[k]), strict=True))
+        u.update_cfg(cfg)
+        out[k] = u.get_transform(frame_to=to, frame_from=frm)
+    return out

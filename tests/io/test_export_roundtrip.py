@@ -9,7 +9,6 @@ perturbed model (link parameters, base and tool) over random joint values within
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import re
 import shutil
@@ -21,7 +20,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import REAL_DATA
+from conftest import REAL_URDF_CHAINS, joints_within_limits, real_urdf, yourdfpy_fk
 from kincal.cli import app
 from kincal.dataset import Dataset, dataset_to_csv_text
 from kincal.errors import InputError
@@ -37,47 +36,11 @@ from kincal.simulation import perturb_parameters
 yourdfpy = pytest.importorskip("yourdfpy")
 
 TOL = 1e-12
-ERD = REAL_DATA / "example_robot_data_urdf"
-if not ERD.exists():
-    ERD = Path("/work/shared/data/real/example_robot_data_urdf")
-ARIA_DIR = ERD.parent / "aria_ros_urdf"
-
-#: (file, base link, tip link, tool link) of every real URDF chain (as in test_urdf_import.py)
-REAL_CHAINS = [
-    ("ur5_robot.urdf", "world", "wrist_3_link", "tool0"),
-    ("ur10_robot.urdf", "base_link", "tool0", None),
-    ("panda.urdf", "panda_link0", "panda_link8", "panda_hand_tcp"),
-    ("kinova.urdf", "base", "j2s6s200_end_effector", None),
-    ("talos_full_v2.urdf", "base_link", "arm_left_7_link", "wrist_left_ft_tool_link"),
-    ("aria_v2.urdf", "Link_0", "Link_6", "eef_link"),
-]
+REAL_CHAINS = REAL_URDF_CHAINS
 IDS = [c[0].split(".")[0] for c in REAL_CHAINS]
 
 #: the largest deviations measured, printed by test_report_round_trip_deviation (-s)
 MAX_DEV: dict[str, float] = {}
-
-
-def _real(file: str) -> Path:
-    p = (ARIA_DIR if file.startswith("aria") else ERD) / file
-    if not p.exists():
-        pytest.skip(f"real URDF {p} not available")
-    return p
-
-
-def _yourdfpy_fk(text: str, names: tuple[str, ...], q: np.ndarray, frm: str, to: str) -> np.ndarray:
-    u = yourdfpy.URDF.load(io.BytesIO(text.encode("utf-8")), load_meshes=False,
-                           build_scene_graph=True, load_collision_meshes=False)  # fmt: skip
-    out = np.empty((q.shape[0], 4, 4))
-    for k in range(q.shape[0]):
-        cfg = dict.fromkeys(u.actuated_joint_names, 0.0)
-        cfg.update(zip(names, (float(v) for v in q[k]), strict=True))
-        u.update_cfg(cfg)
-        out[k] = u.get_transform(frame_to=to, frame_from=frm)
-    return out
-
-
-def _within_limits(robot: Robot, rng: np.random.Generator, N: int) -> np.ndarray:
-    return rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(N, robot.n_joints))
 
 
 def _perturbed(robot: Robot, rng: np.random.Generator, *, tool: bool = True) -> Robot:
@@ -99,7 +62,7 @@ def test_round_trip_patched_urdf_equals_perturbed_model(
 ) -> None:
     """URDF -> import -> perturb (links, base, tool) -> rewrite -> yourdfpy FK base -> tool link
     equals the perturbed model's FK to 1e-12; the nominal model rewrites the file's own FK."""
-    path = _real(file)
+    path = real_urdf(file)
     rng = np.random.default_rng(zlib.crc32(file.encode()))
     text = path.read_text(encoding="utf-8")
     nominal = import_urdf(path, base=base, tip=tip, tool=tool)
@@ -107,8 +70,8 @@ def test_round_trip_patched_urdf_equals_perturbed_model(
     names = tuple(nominal.joint_names or ())
     for case, robot in (("nominal", nominal), ("perturbed", _perturbed(nominal, rng))):
         new = update_urdf_joints(text, robot, file=str(path))
-        q = _within_limits(robot, rng, 100)
-        T = _yourdfpy_fk(new, names, q, base, tool_link)
+        q = joints_within_limits(robot, rng, 100)
+        T = yourdfpy_fk(new, names, q, base, tool_link)
         dev = float(np.abs(T - forward_kinematics(robot, q)).max())
         MAX_DEV[f"{IDS[[c[0] for c in REAL_CHAINS].index(file)]}, {case}"] = dev
         assert dev < TOL, case
@@ -124,7 +87,7 @@ def test_nominal_rewrite_keeps_every_link_frame(
 ) -> None:
     """Rewriting a URDF with its own imported model keeps every link frame in place (1e-12):
     the metadata-driven reference puts meshes back where the maker drew them."""
-    path = _real(file)
+    path = real_urdf(file)
     text = path.read_text(encoding="utf-8")
     nominal = import_urdf(path, base=base, tip=tip, tool=tool)
     plan = plan_urdf_update(text, nominal, file=str(path))
@@ -138,7 +101,7 @@ def test_base_link_not_frame_0_parent_through_cli(tmp_path: Path) -> None:
     """UR5 imported from link 'world' (a fixed joint, then the shoulder 89 mm up): frame 0 is
     not the first joint's parent link; ``kincal import urdf`` -> perturb -> ``export --into``
     writes the base and the tool, and yourdfpy FK world -> tool0 is the model's to 1e-12."""
-    src = _real("ur5_robot.urdf")
+    src = real_urdf("ur5_robot.urdf")
     target = tmp_path / "ur5.urdf"
     shutil.copy(src, target)
     model = tmp_path / "ur5.yaml"
@@ -154,9 +117,9 @@ def test_base_link_not_frame_0_parent_through_cli(tmp_path: Path) -> None:
     res = runner.invoke(app, ["export", "--robot", str(model), "--into", str(target)])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "ur5.urdf.bak").read_bytes() == src.read_bytes()
-    q = _within_limits(robot, np.random.default_rng(32), 100)
+    q = joints_within_limits(robot, np.random.default_rng(32), 100)
     new = target.read_text(encoding="utf-8")
-    T = _yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "world", "tool0")
+    T = yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "world", "tool0")
     dev = float(np.abs(T - forward_kinematics(robot, q)).max())
     MAX_DEV["ur5 via CLI"] = dev
     assert dev < TOL
@@ -166,7 +129,7 @@ def test_base_link_not_frame_0_parent_through_cli(tmp_path: Path) -> None:
 def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
     """UR5 with tip wrist_3_link and no tool link: the child link of the last joint is the tool
     frame; a model whose tool still lies on it is written exactly, a moved tool is refused."""
-    path = _real("ur5_robot.urdf")
+    path = real_urdf("ur5_robot.urdf")
     text = path.read_text(encoding="utf-8")
     nominal = import_urdf(path, base="world", tip="wrist_3_link")
     rng = np.random.default_rng(41)
@@ -179,8 +142,8 @@ def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
     p[keep] += rng.uniform(-1, 1, int(keep.sum())) * 0.01
     on_axis = nominal.with_parameters(p)
     new = update_urdf_joints(text, on_axis)
-    q = _within_limits(on_axis, rng, 50)
-    T = _yourdfpy_fk(new, tuple(on_axis.joint_names or ()), q, "world", "wrist_3_link")
+    q = joints_within_limits(on_axis, rng, 50)
+    T = yourdfpy_fk(new, tuple(on_axis.joint_names or ()), q, "world", "wrist_3_link")
     assert float(np.abs(T - forward_kinematics(on_axis, q)).max()) < TOL
     moved = on_axis.with_parameters(
         np.r_[p[:-6], p[-6:] + np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])]
@@ -196,7 +159,7 @@ def test_tool_without_fixed_joint_is_refused_or_exact() -> None:
 
 def test_mismatched_joint_override_is_refused() -> None:
     """--joints naming joints off the imported base -> tool chain is refused, not half written."""
-    path = _real("panda.urdf")
+    path = real_urdf("panda.urdf")
     text = path.read_text(encoding="utf-8")
     robot = import_urdf(path, base="panda_link0", tip="panda_link8", tool="panda_hand_tcp")
     names = list(robot.joint_names or ())
@@ -210,7 +173,7 @@ def test_self_check_catches_a_wrong_rewrite(monkeypatch: pytest.MonkeyPatch) -> 
     """A plan whose joint 3 origin is off by 1 um is caught by the read-back check."""
     import kincal.io.urdf.patch as patch
 
-    path = _real("talos_full_v2.urdf")
+    path = real_urdf("talos_full_v2.urdf")
     text = path.read_text(encoding="utf-8")
     robot = import_urdf(path, base="base_link", tip="arm_left_7_link",
                         tool="wrist_left_ft_tool_link")  # fmt: skip
@@ -228,7 +191,7 @@ def test_self_check_catches_a_wrong_rewrite(monkeypatch: pytest.MonkeyPatch) -> 
 
 def _calibrated_model_dir(tmp_path: Path, model: Path, true: Robot, seed: int) -> Path:
     """``kincal calibrate`` on noise-free data of ``true`` at 40 random poses; returns DIR."""
-    q = _within_limits(true, np.random.default_rng(seed), 40)
+    q = joints_within_limits(true, np.random.default_rng(seed), 40)
     data = tmp_path / "data.csv"
     data.write_text(dataset_to_csv_text(Dataset.simulate(true, q), true), encoding="utf-8")
     out = tmp_path / "cal"
@@ -243,7 +206,7 @@ def test_calibrate_then_every_export_carries_the_input_sha256(tmp_path: Path) ->
     MODEL.yaml --out DIR`` -> ``kincal export --robot DIR/model.yaml`` as urdf, yaml, json,
     table and ``--into`` a copy of the URDF: each output names the sha256 of DATA.csv, and the
     patched URDF's FK (yourdfpy) is the calibrated model's to 1e-12."""
-    src = _real("aria_v2.urdf")
+    src = real_urdf("aria_v2.urdf")
     runner = CliRunner()
     model = tmp_path / "aria_import.yaml"
     res = runner.invoke(app, ["import", "urdf", str(src), "--base", "Link_0", "--tip", "Link_6",
@@ -270,8 +233,8 @@ def test_calibrate_then_every_export_carries_the_input_sha256(tmp_path: Path) ->
     new = target.read_text(encoding="utf-8")
     assert f"calibration_input_sha256: {sha}" in new
     robot = load_robot(cal / "model.yaml")
-    q = _within_limits(robot, np.random.default_rng(53), 50)
-    T = _yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "Link_0", "eef_link")
+    q = joints_within_limits(robot, np.random.default_rng(53), 50)
+    T = yourdfpy_fk(new, tuple(robot.joint_names or ()), q, "Link_0", "eef_link")
     assert float(np.abs(T - forward_kinematics(robot, q)).max()) < TOL
 
 
@@ -303,7 +266,7 @@ def test_into_refuses_a_corrupted_rewrite_and_leaves_the_file(
     2 naming the self-check, the target is byte-identical and no .bak is written."""
     import kincal.io.urdf.patch as patch
 
-    src = _real("panda.urdf")
+    src = real_urdf("panda.urdf")
     target = tmp_path / "panda.urdf"
     shutil.copy(src, target)
     model = tmp_path / "panda.yaml"

@@ -7,7 +7,6 @@ values within the limits; the tolerance is 1e-12 m / 1e-12 (rotation matrix entr
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import REAL_DATA
+from conftest import REAL_URDF_CHAINS, joints_within_limits, real_urdf, yourdfpy_fk
 from kincal.cli import app
 from kincal.dataset import Dataset
 from kincal.errors import InputError
@@ -29,52 +28,7 @@ from kincal.model import Robot, default_identify_mask, identify_mask_from_spec
 yourdfpy = pytest.importorskip("yourdfpy")
 
 TOL = 1e-12
-ERD = REAL_DATA / "example_robot_data_urdf"
-if not ERD.exists():
-    ERD = Path("/work/shared/data/real/example_robot_data_urdf")
-ARIA_DIR = ERD.parent / "aria_ros_urdf"
-
-#: (file, base link, tip link, tool link) of every real URDF chain
-REAL_CHAINS = [
-    ("ur5_robot.urdf", "world", "wrist_3_link", "tool0"),
-    ("ur10_robot.urdf", "base_link", "tool0", None),
-    ("panda.urdf", "panda_link0", "panda_link8", "panda_hand_tcp"),
-    ("kinova.urdf", "base", "j2s6s200_end_effector", None),
-    ("talos_full_v2.urdf", "base_link", "arm_left_7_link", "wrist_left_ft_tool_link"),
-    ("aria_v2.urdf", "Link_0", "Link_6", "eef_link"),
-]
-
-
-def _path(file: str) -> Path:
-    return (ARIA_DIR if file.startswith("aria") else ERD) / file
-
-
-def _real(file: str) -> Path:
-    p = _path(file)
-    if not p.exists():
-        pytest.skip(f"real URDF {p} not available")
-    return p
-
-
-def _yourdfpy_fk(source: str | Path, robot: Robot, q: np.ndarray, frm: str, to: str) -> np.ndarray:
-    if isinstance(source, Path):
-        u = yourdfpy.URDF.load(str(source), load_meshes=False, build_scene_graph=True,
-                               load_collision_meshes=False)  # fmt: skip
-    else:
-        u = yourdfpy.URDF.load(io.BytesIO(source.encode("utf-8")), load_meshes=False,
-                               build_scene_graph=True, load_collision_meshes=False)  # fmt: skip
-    out = np.empty((q.shape[0], 4, 4))
-    for k in range(q.shape[0]):
-        cfg = dict.fromkeys(u.actuated_joint_names, 0.0)
-        cfg.update(zip(robot.joint_names or (), (float(v) for v in q[k]), strict=True))
-        u.update_cfg(cfg)
-        out[k] = u.get_transform(frame_to=to, frame_from=frm)
-    return out
-
-
-def _joints_within_limits(robot: Robot, rng: np.random.Generator, N: int) -> np.ndarray:
-    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
-    return rng.uniform(lo, hi, size=(N, robot.n_joints))
+REAL_CHAINS = REAL_URDF_CHAINS
 
 
 def _assert_fk_equal(T_a: np.ndarray, T_b: np.ndarray) -> None:
@@ -87,10 +41,13 @@ def _assert_fk_equal(T_a: np.ndarray, T_b: np.ndarray) -> None:
 @pytest.mark.parametrize(("file", "base", "tip", "tool"), REAL_CHAINS)
 def test_real_urdf_fk_equals_yourdfpy(file: str, base: str, tip: str, tool: str | None) -> None:
     """The imported model's FK equals yourdfpy's base -> tip/tool transform to 1e-12 (50 q)."""
-    path = _real(file)
+    path = real_urdf(file)
     robot = import_urdf(path, base=base, tip=tip, tool=tool)
-    q = _joints_within_limits(robot, np.random.default_rng(10), 50)
-    _assert_fk_equal(forward_kinematics(robot, q), _yourdfpy_fk(path, robot, q, base, tool or tip))
+    q = joints_within_limits(robot, np.random.default_rng(10), 50)
+    _assert_fk_equal(
+        forward_kinematics(robot, q),
+        yourdfpy_fk(path, robot.joint_names or (), q, base, tool or tip),
+    )
 
 
 @pytest.mark.parametrize(("file", "base", "tip", "tool"), REAL_CHAINS)
@@ -98,7 +55,7 @@ def test_real_urdf_names_limits_metadata(file: str, base: str, tip: str, tool: s
     """Joint names and limits are the URDF's; metadata records file, sha256, links and joints."""
     import xml.etree.ElementTree as ET
 
-    path = _real(file)
+    path = real_urdf(file)
     robot = import_urdf(path, base=base, tip=tip, tool=tool)
     root = ET.parse(path).getroot()
     joints = {j.get("name"): j for j in root.findall("joint")}
@@ -123,7 +80,7 @@ def test_real_urdf_model_file_round_trip(
     """The imported model survives the model file bitwise (parameters, names, metadata)."""
     from kincal.io.model_file import save_robot
 
-    robot = import_urdf(_real(file), base=base, tip=tip, tool=tool)
+    robot = import_urdf(real_urdf(file), base=base, tip=tip, tool=tool)
     save_robot(robot, tmp_path / "m.yaml")
     back = load_robot(tmp_path / "m.yaml")
     assert back.equals(robot)
@@ -156,13 +113,13 @@ def test_real_urdf_default_base_tool_full_rank(
     (``position_only=True``) drops exactly ``POSITION_ONLY_LOST`` and the tool orientation,
     and is full rank and maximal for positions too.
     """
-    robot = import_urdf(_real(file), base=base, tip=tip, tool=tool)
+    robot = import_urdf(real_urdf(file), base=base, tip=tip, tool=tool)
     mask = identify_mask_from_spec("default+base+tool", robot)
     n = robot.n_joints
     n_p = sum(t == "prismatic" for t in robot.joint_types)
     assert int(mask.sum()) == 4 * (n - n_p) + 2 * n_p + 6
     rng = np.random.default_rng(11)
-    q = _joints_within_limits(robot, rng, 60)
+    q = joints_within_limits(robot, rng, 60)
     ds = Dataset.simulate(robot, q)
     J = identification_jacobian(robot, q, "all")
     if position_only:
@@ -194,7 +151,7 @@ def test_talos_non_z_axes_present() -> None:
     """The TALOS torso + left arm chain has joint axes along x and y (not only z) in the URDF."""
     from kincal.io.urdf import parse_urdf
 
-    path = _real("talos_full_v2.urdf")
+    path = real_urdf("talos_full_v2.urdf")
     model = parse_urdf(path.read_text(encoding="utf-8"))
     robot = import_urdf(path, base="base_link", tip="arm_left_7_link")
     axes = {tuple(np.round(model.joints[j].axis, 12)) for j in robot.joint_names or ()}
@@ -230,8 +187,10 @@ def _urdf(joints: list[dict[str, str]], name: str = "synthetic", extra: str = ""
 
 def _check_synthetic(text: str, tip: str, seed: int, base: str = "l0") -> Robot:
     robot = import_urdf_text(text, base=base, tip=tip)
-    q = _joints_within_limits(robot, np.random.default_rng(seed), 40)
-    _assert_fk_equal(forward_kinematics(robot, q), _yourdfpy_fk(text, robot, q, base, tip))
+    q = joints_within_limits(robot, np.random.default_rng(seed), 40)
+    _assert_fk_equal(
+        forward_kinematics(robot, q), yourdfpy_fk(text, robot.joint_names or (), q, base, tip)
+    )
     return robot
 
 
@@ -307,7 +266,7 @@ def test_synthetic_prismatic_then_parallel_axis_gets_beta() -> None:
     assert "beta1" in names and not {"d1", "d2"} <= set(names)
     mask = identify_mask_from_spec("default+base+tool", robot)
     assert int(mask.sum()) == 4 * 4 + 2 * 1 + 6
-    q = _joints_within_limits(robot, np.random.default_rng(5), 60)
+    q = joints_within_limits(robot, np.random.default_rng(5), 60)
     info = analyze_identifiability(robot.with_identify(mask), Dataset.simulate(robot, q))
     assert info.rank == int(mask.sum())
 
@@ -352,8 +311,10 @@ def test_base_link_not_first_and_tool_link() -> None:
     ])  # fmt: skip
     robot = import_urdf_text(text, base="l1", tip="l3", tool="l5")
     assert robot.joint_names == ("j2", "j3")
-    q = _joints_within_limits(robot, np.random.default_rng(8), 30)
-    _assert_fk_equal(forward_kinematics(robot, q), _yourdfpy_fk(text, robot, q, "l1", "l5"))
+    q = joints_within_limits(robot, np.random.default_rng(8), 30)
+    _assert_fk_equal(
+        forward_kinematics(robot, q), yourdfpy_fk(text, robot.joint_names or (), q, "l1", "l5")
+    )
 
 
 def test_continuous_joint_limits() -> None:
@@ -463,7 +424,7 @@ def test_cli_import_then_calibrate_default_base_tool(tmp_path: Path) -> None:
     p = nominal.parameters.copy()
     p[mask] += rng.normal(0.0, 1e-3, int(mask.sum()))
     true = nominal.with_parameters(p)
-    q = _joints_within_limits(nominal, rng, 60)
+    q = joints_within_limits(nominal, rng, 60)
     data = tmp_path / "data.csv"
     write_csv(data, Dataset.simulate(true, q), true)
     out = tmp_path / "cal"
@@ -509,5 +470,7 @@ def test_parallel_tol_option_reaches_the_mask() -> None:
     assert robot.links[0, 1] == 0.0 and angle == pytest.approx(1e-3, rel=1e-9)
     assert "beta1" in robot.identified_names and "d1" not in robot.identified_names
     assert robot.metadata["urdf"]["parallel_tol_rad"] == 1e-2
-    q = _joints_within_limits(robot, np.random.default_rng(13), 20)
-    _assert_fk_equal(forward_kinematics(robot, q), _yourdfpy_fk(text, robot, q, "l0", "l3"))
+    q = joints_within_limits(robot, np.random.default_rng(13), 20)
+    _assert_fk_equal(
+        forward_kinematics(robot, q), yourdfpy_fk(text, robot.joint_names or (), q, "l0", "l3")
+    )
