@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -10,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REAL_DATA, random_joints
+from conftest import REAL_DATA, random_joints, yourdfpy_fk
 from kincal.errors import InputError
 from kincal.io.urdf import (
     constant_link_transforms,
@@ -35,23 +34,6 @@ MAKER_JOINTS = [f"Joint_{i}" for i in range(1, 7)]
 
 #: the largest FK deviation seen per case, printed by test_report_max_deviation (-s)
 MAX_DEV: dict[str, float] = {}
-
-
-def _load(text: str) -> object:
-    return yourdfpy.URDF.load(io.BytesIO(text.encode("utf-8")), load_meshes=False,
-                              build_scene_graph=True)  # fmt: skip
-
-
-def _urdf_fk(text: str, names: list[str], q: np.ndarray, to: str, frm: str) -> np.ndarray:
-    u = _load(text)
-    actuated = list(u.actuated_joint_names)  # type: ignore[attr-defined]
-    out = np.empty((q.shape[0], 4, 4))
-    for k in range(q.shape[0]):
-        cfg = dict.fromkeys(actuated, 0.0)
-        cfg.update(zip(names, (float(v) for v in q[k]), strict=True))
-        u.update_cfg(cfg)  # type: ignore[attr-defined]
-        out[k] = u.get_transform(frame_to=to, frame_from=frm)  # type: ignore[attr-defined]
-    return out
 
 
 def _perturbed_aria_all(rng: np.random.Generator) -> Robot:
@@ -93,7 +75,7 @@ def test_urdf_fk_equals_kincal_fk(case: str) -> None:
     lo, hi = robot.limits[:, 0], robot.limits[:, 1]
     q = np.clip(q, lo, hi)
     text = urdf_from_robot(robot)
-    T_urdf = _urdf_fk(text, list(robot.joint_names or ()), q, "tool", "base_link")
+    T_urdf = yourdfpy_fk(text, list(robot.joint_names or ()), q, "base_link", "tool")
     dev = float(np.abs(T_urdf - forward_kinematics(robot, q)).max())
     MAX_DEV[f"urdf_from_robot[{case}]"] = dev
     assert dev < 1e-12
@@ -107,7 +89,7 @@ def test_urdf_link_frames_are_turned_kincal_frames() -> None:
     F = link_frames(robot, q)
     text = urdf_from_robot(robot)
     for i in (1, 3, 6):
-        T = _urdf_fk(text, list(robot.joint_names or ()), q, f"link_{i}", "base_link")
+        T = yourdfpy_fk(text, list(robot.joint_names or ()), q, "base_link", f"link_{i}")
         Rz = np.zeros((q.shape[0], 4, 4))
         c, s = np.cos(q[:, i - 1]), np.sin(q[:, i - 1])
         Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -s, s, c
@@ -210,14 +192,14 @@ def test_update_maker_urdf_reproduces_kincal_fk(case: str) -> None:
     new = update_urdf_joints(text, robot, MAKER_JOINTS)
     plan = plan_urdf_update(text, robot, MAKER_JOINTS)
     q = np.clip(random_joints(robot, rng, 200), robot.limits[:, 0], robot.limits[:, 1])
-    T_urdf = _urdf_fk(new, MAKER_JOINTS, q, "Link_6", "Link_0")
+    T_urdf = yourdfpy_fk(new, MAKER_JOINTS, q, "Link_0", "Link_6")
     T_0_6 = np.linalg.inv(robot.T_base_0) @ link_frames(robot, q)[:, -1]
     dev = float(np.abs(T_urdf - plan.T_parent_0 @ T_0_6 @ plan.T_n_child).max())
     MAX_DEV[f"update_urdf_joints[maker, {case}]"] = dev
     assert dev < 1e-12
     # the tool: eef_link keeps its fixed offset from Link_6
-    T_eef = _urdf_fk(new, MAKER_JOINTS, q[:3], "eef_link", "Link_6")
-    T_eef0 = _urdf_fk(text, MAKER_JOINTS, q[:3], "eef_link", "Link_6")
+    T_eef = yourdfpy_fk(new, MAKER_JOINTS, q[:3], "Link_6", "eef_link")
+    T_eef0 = yourdfpy_fk(text, MAKER_JOINTS, q[:3], "Link_6", "eef_link")
     np.testing.assert_allclose(T_eef, T_eef0, rtol=0, atol=1e-15)
 
 
@@ -327,7 +309,7 @@ def test_update_kincal_urdf_with_another_model() -> None:
     new = update_urdf_joints(urdf_from_robot(aria()), robot, names)
     plan = plan_urdf_update(urdf_from_robot(aria()), robot, names)
     q = random_joints(robot, rng, 50)
-    T = _urdf_fk(new, names, q, "link_6", "link_0")
+    T = yourdfpy_fk(new, names, q, "link_0", "link_6")
     T_0_6 = np.linalg.inv(robot.T_base_0) @ link_frames(robot, q)[:, -1]
     np.testing.assert_allclose(T, plan.T_parent_0 @ T_0_6 @ plan.T_n_child, rtol=0, atol=1e-12)
     # and the same robot gives back its own origins (the fix-ups are the identity)
@@ -371,7 +353,7 @@ def test_update_inserts_missing_origin_and_ignores_comments_and_transmissions() 
     assert ob is not None and set(ob.attrib) == {"xyz", "rpy"}
     plan = plan_urdf_update(_SMALL, robot, ["a", "b"])
     q = np.array([[0.3, 0.1], [-0.7, 0.05], [0.9, 0.19]])
-    T = _urdf_fk(new, ["a", "b"], q, "c", "p")
+    T = yourdfpy_fk(new, ["a", "b"], q, "p", "c")
     T_0_n = link_frames(robot, q)[:, -1]
     np.testing.assert_allclose(T, plan.T_parent_0 @ T_0_n @ plan.T_n_child, rtol=0, atol=1e-12)
 
