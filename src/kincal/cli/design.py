@@ -22,6 +22,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from kincal._files import staged_folder, write_files, write_text
+from kincal.cli import design_tolerance
 from kincal.cli._common import (
     check_folder_or_fail,
     check_output_or_fail,
@@ -324,3 +325,6 @@ def evaluate(
         fail(f"--out-dir: {exc}")
     console.print(f"wrote {out_dir / 'evaluation.json'}, {out_dir / 'errors.png'}, "
                   f"{out_dir / 'design.png'}")  # fmt: skip
+
+
+app.command("tolerance")(design_tolerance.tolerance)  # in its own module
