@@ -192,3 +192,12 @@ def test_required_tolerance_for_the_study_and_its_figure() -> None:
     text_csv = st.csv_text(["robot: ARIA"])
     rows = [ln for ln in text_csv.splitlines() if not ln.startswith("#")]
     assert len(rows) == 1 + len(st.levels) and text_csv.startswith("# robot: ARIA")
+
+
+def test_encoder_noise_enters_both_methods_alike() -> None:
+    """A perfect fixture with encoder noise (1e-4 rad): the calibration is no longer exact, and
+    the linearised and full calibrations agree on the same noise draws."""
+    st = tolerance_study(aria_table2(), aria(), levels=[ToleranceLevel(0.0, 0.0)], robots=3,
+                         seed=8, joint_noise=1e-4, check_robots=3, region_poses=40)  # fmt: skip
+    assert np.all(st.position_max > 1e-5)
+    assert st.check["position_rel_diff"] < 0.02 and st.check["rotation_rel_diff"] < 0.02
