@@ -201,3 +201,18 @@ def test_encoder_noise_enters_both_methods_alike() -> None:
                          seed=8, joint_noise=1e-4, check_robots=3, region_poses=40)  # fmt: skip
     assert np.all(st.position_max > 1e-5)
     assert st.check["position_rel_diff"] < 0.02 and st.check["rotation_rel_diff"] < 0.02
+
+
+def test_sentence_of_a_plate_scale_sweep() -> None:
+    """Levels that vary only the plate scale are reported as a plate-scale tolerance."""
+    levels = tolerance_levels(0.0, 0.0, [0.0, 1e-4, 1e-3])
+    lim = largest_tolerance(levels, [0.0, 0.4, 1.3])
+    assert lim.plate_scale == pytest.approx(1e-4 + 0.9e-3 * 0.6 / 0.9)
+    assert lim.sentence("the plate") == (
+        "the plate must be made to a plate scale within +-700 ppm (exact slots otherwise)"
+    )
+    lim = largest_tolerance(tolerance_levels([0.0, 2e-4], [0.0, 1e-3], [0.0, 1e-4]), [0.0, 0.5])
+    assert (
+        lim.sentence("F") == "F must be made to +-0.2 mm / +-0.057 deg per slot (plate scale "
+        "+-100 ppm) or looser (every level studied meets the requirement)"
+    )
