@@ -9,8 +9,14 @@ its unit.
 * position ``x_m, y_m, z_m`` or ``x_mm, y_mm, z_mm``;
 * orientation ``roll_rad, pitch_rad, yaw_rad`` or ``roll_deg, ...`` (``R = Rz(yaw) Ry(pitch)
   Rx(roll)``) or a quaternion ``qw, qx, qy, qz``; none for position-only data;
+* or, instead of the position and orientation, several measured points per row: markers
+  ``m1_x_m, m1_y_m, m1_z_m, m2_x_m, ..`` (or ``_mm``, per column), marker 1 the tool point,
+  the others points fixed on the same end-effector body at unknown offsets (identified by
+  :func:`kincal.markers.identify_markers`); a marker whose three cells are empty is occluded
+  in that row (docs/conventions.md, "Several markers per row");
 * optionally a reference body's pose in the same frame, ``ref_x_m ..`` with ``ref_roll_rad ..``
-  or ``ref_qw ..``: the measurement used is then ``T_ref^-1 @ T_meas``;
+  or ``ref_qw ..``: the measurement used is then ``T_ref^-1 @ T_meas`` (each marker
+  ``T_ref^-1 @ m_k``);
 * optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
   read silently; any other column is ignored with a warning naming it.
 
@@ -104,6 +110,13 @@ class Dataset:
         File the data came from.
     sha256 : str, optional
         sha256 of that file.
+    markers : ndarray, shape (N, K, 3), optional
+        Several measured points per row (``m1_x_m ..``): marker ``k`` (0-based here, ``m{k+1}``
+        in the CSV) in the measurement frame [m], NaN where occluded. Marker 1 is the tool
+        point, so ``T[:, :3, 3]`` is marker 1 (NaN where it is occluded) and the data are
+        position-only (``has_orientation`` False). Identified by
+        :func:`kincal.markers.identify_markers`; :func:`kincal.identification.identify` refuses
+        such a dataset.
     """
 
     q: Array
@@ -113,6 +126,7 @@ class Dataset:
     lines: tuple[int, ...] | None = None
     source: str | None = None
     sha256: str | None = None
+    markers: Array | None = None
 
     def __post_init__(self) -> None:
         q = np.array(self.q, dtype=np.float64)
@@ -121,8 +135,28 @@ class Dataset:
             raise ValueError(f"q: expected shape (N, n), got {q.shape}")
         if T.shape != (q.shape[0], 4, 4):
             raise ValueError(f"T: expected shape ({q.shape[0]}, 4, 4), got {T.shape}")
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
+        if not np.all(np.isfinite(q)):
             raise ValueError("q, T: every value must be finite")
+        if self.markers is None:
+            if not np.all(np.isfinite(T)):
+                raise ValueError("q, T: every value must be finite")
+        else:
+            M = np.array(self.markers, dtype=np.float64)
+            if M.ndim != 3 or M.shape[0] != q.shape[0] or M.shape[2] != 3 or M.shape[1] < 1:
+                raise ValueError(f"markers: expected shape ({q.shape[0]}, K, 3), got {M.shape}")
+            seen = np.isfinite(M).all(axis=2)
+            if np.any(np.isfinite(M).any(axis=2) & ~seen):
+                raise ValueError("markers: a marker is given (finite) or occluded (NaN) as a whole")
+            if not np.all(seen.any(axis=1)):
+                raise ValueError("markers: every row needs at least one visible marker")
+            if self.has_orientation:
+                raise ValueError("markers: marker data are position-only (has_orientation False)")
+            # T is marker 1 (NaN where it is occluded), with identity rotation
+            if not (np.all(np.isfinite(T[seen[:, 0]])) and np.allclose(
+                    T[seen[:, 0], :3, 3], M[seen[:, 0], 0], rtol=0.0, atol=1e-12)):  # fmt: skip
+                raise ValueError("T: with markers, T[:, :3, 3] is marker 1 where it is visible")
+            M.setflags(write=False)
+            object.__setattr__(self, "markers", M)
         for name, seq in (("ids", self.ids), ("lines", self.lines)):
             if seq is not None and len(seq) != q.shape[0]:
                 raise ValueError(f"{name}: expected {q.shape[0]} entries, got {len(seq)}")
@@ -143,6 +177,26 @@ class Dataset:
         """Number of joint columns."""
         return int(self.q.shape[1])
 
+    @property
+    def n_markers(self) -> int:
+        """Number of marker columns groups ``m1 .. mK`` (0 without markers)."""
+        return 0 if self.markers is None else int(self.markers.shape[1])
+
+    @classmethod
+    def from_markers(
+        cls, q: ArrayLike, markers: ArrayLike, *, ids: Sequence[str] | None = None,
+        lines: Sequence[int] | None = None, source: str | None = None, sha256: str | None = None,
+    ) -> Dataset:  # fmt: skip
+        """A marker dataset: joint values (N, n) and marker points (N, K, 3) [m], NaN = occluded."""
+        M = np.array(markers, dtype=np.float64)
+        if M.ndim != 3 or M.shape[2] != 3:
+            raise ValueError(f"markers: expected shape (N, K, 3), got {M.shape}")
+        T = np.tile(np.eye(4), (M.shape[0], 1, 1))
+        T[:, :3, 3] = M[:, 0]
+        return cls(q=q, T=T, has_orientation=False, ids=None if ids is None else tuple(ids),
+                   lines=None if lines is None else tuple(lines), source=source, sha256=sha256,
+                   markers=M)  # fmt: skip
+
     def row_label(self, k: int) -> str:
         """How row ``k`` is named in messages: its CSV line and id where known."""
         parts = []
@@ -162,6 +216,7 @@ class Dataset:
             ids=None if self.ids is None else tuple(self.ids[i] for i in idx),
             lines=None if self.lines is None else tuple(self.lines[i] for i in idx),
             source=self.source, sha256=self.sha256,
+            markers=None if self.markers is None else self.markers[idx],
         )  # fmt: skip
 
     @classmethod
@@ -182,7 +237,11 @@ _RPY = ("roll", "pitch", "yaw")
 _STEMS = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw)(?:_(.*))?$")
 _POSE_STEMS = re.compile(r"^(x|y|z|roll|pitch|yaw)(?:_(.*))?$")
 #: joint names that are column stems of their own; such a joint is read by position only
-_RESERVED = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw|id|qw|qx|qy|qz|ref_.*)$")
+_RESERVED = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw|id|qw|qx|qy|qz|ref_.*|m\d+_[xyz])$")
+#: a marker column ``m<k>_<x|y|z>_<unit>`` (docs/conventions.md, "Several markers per row")
+_MARKER = re.compile(r"^m(\d+)_(x|y|z)(?:_(.*))?$")
+#: at most this many markers per row
+MAX_MARKERS = 64
 
 #: Tolerance of the joint-limit check (README, "Dataset CSV"): a value beyond a limit by at most
 #: ``max(LIMIT_TOLERANCE_FRACTION * (upper - lower), LIMIT_TOLERANCE_RAD)`` (revolute) or
@@ -370,6 +429,7 @@ class _Header:
     rpy: dict[str, dict[str, tuple[str, float]]]
     quat: dict[str, list[str]]  # prefix -> the quaternion columns present
     ignored: list[str]
+    markers: dict[int, dict[str, tuple[str, float]]]  # 1-based marker -> x/y/z -> (column, scale)
 
     @property
     def has_reference(self) -> bool:
@@ -388,6 +448,7 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
     pos: dict[str, dict[str, tuple[str, float]]] = {"": {}, _REF: {}}
     rpy: dict[str, dict[str, tuple[str, float]]] = {"": {}, _REF: {}}
     ignored: list[str] = []
+    markers: dict[int, dict[str, tuple[str, float]]] = {}
 
     def joint_column(h: str, j: int, unit: str | None, label: str, form: str) -> None:
         jt = robot.joint_types[j - 1]
@@ -419,6 +480,21 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
         named = _joint_name_match(h, by_name)
         if named is not None:
             joint_column(h, named[0], named[1], joint_names[named[0] - 1], "name")
+            continue
+        mk = _MARKER.match(h)
+        if mk:
+            k, s, unit = int(mk.group(1)), mk.group(2), mk.group(3)
+            spell = f"m{k}_{s}_m or m{k}_{s}_mm"
+            if unit is None or unit not in ("m", "mm"):
+                what = "has no unit" if unit is None else f"unknown unit {unit!r}"
+                problems.append(f"{L}: marker column {h!r} {what}; write {spell}")
+            elif not 1 <= k <= MAX_MARKERS:
+                problems.append(f"{L}: marker column {h!r}: markers are numbered 1..{MAX_MARKERS}")
+            elif s in markers.setdefault(k, {}):
+                problems.append(f"{L}: marker {k} {s} is given twice "
+                                f"({markers[k][s][0]!r}, {h!r})")  # fmt: skip
+            else:
+                markers[k][s] = (h, _UNIT_SCALE[unit])
             continue
         prefix = _REF if h.startswith(_REF) and _POSE_STEMS.match(h[len(_REF) :]) else ""
         m = (_POSE_STEMS if prefix else _STEMS).match(h[len(prefix) :])
@@ -484,7 +560,25 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
         )
     # the measured pose and the reference body's pose
     quat = {p: [c for c in (p + q for q in _QUAT) if c in names] for p in ("", _REF)}
+    if markers:
+        numbers = sorted(markers)
+        gaps = [k for k in range(1, numbers[-1] + 1) if k not in markers]
+        if gaps:
+            problems.append(f"{L}: markers are numbered 1..K without gaps; missing marker(s) "
+                            + ", ".join(f"m{k}_x_m, m{k}_y_m, m{k}_z_m" for k in gaps))  # fmt: skip
+        for k in numbers:
+            lack = [f"m{k}_{s}_m" for s in "xyz" if s not in markers[k]]
+            if lack:
+                problems.append(f"{L}: missing marker column(s) {_listing(lack)} (or _mm)")
+        given = [c for c, _ in pos[""].values()] + [c for c, _ in rpy[""].values()] + quat[""]
+        if given:
+            problems.append(
+                f"{L}: marker columns (m1_x_m ..) replace the measured pose; remove "
+                f"{_listing(given)} (marker 1 is the tool point, marker data are position-only)"
+            )
     for p in ("", _REF):
+        if p == "" and markers:
+            continue
         if p == _REF and not (pos[p] or rpy[p] or quat[p]):
             continue
         for s in ("x", "y", "z"):
@@ -506,7 +600,8 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
                 f"{L}: the reference body needs its orientation: ref_roll_rad, ref_pitch_rad, "
                 "ref_yaw_rad (or _deg) or ref_qw, ref_qx, ref_qy, ref_qz"
             )
-    return _Header(joints=joints, form=form, pos=pos, rpy=rpy, quat=quat, ignored=ignored)
+    return _Header(joints=joints, form=form, pos=pos, rpy=rpy, quat=quat, ignored=ignored,
+                   markers=markers)  # fmt: skip
 
 
 def _joint_hint(robot: Robot, j: int, form: str) -> str:
@@ -580,6 +675,8 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         raise InputError("no data rows after the header", file=file)
     col_index = {h: i for i, h in enumerate(names)}
     vals = np.full((len(data_rows), len(numeric)), np.nan)
+    K = len(hd.markers)
+    mvals = np.full((len(data_rows), K, 3), np.nan)
     ids: list[str] = []
     lines: list[int] = []
     for r, (line, row) in enumerate(data_rows):
@@ -590,9 +687,22 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             continue
         for c, h in enumerate(numeric):
             vals[r, c] = number_cell(row[col_index[h]], line, h, problems)
+        for k in range(K):
+            cols = [hd.markers[k + 1][s][0] for s in "xyz"]
+            cells = [row[col_index[h]] for h in cols]
+            if all(c.strip() == "" for c in cells):
+                continue  # occluded: all three cells empty
+            for i, (h, c) in enumerate(zip(cols, cells, strict=True)):
+                mvals[r, k, i] = number_cell(c, line, h, problems) * hd.markers[k + 1]["xyz"[i]][1]
+        if K and not np.isfinite(mvals[r]).all(axis=1).any() and not any(
+            p.startswith(f"line {line},") for p in problems
+        ):
+            problems.append(f"line {line}: every marker is occluded (all marker cells empty)")
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
+    if K:
+        return _marker_dataset(robot, hd, vals, block, mvals, ids, lines, file, sha256)
     q = vals[:, block["q"]] * np.array([hd.joints[j][1] for j in range(1, n + 1)])
     xyz = vals[:, block["xyz"]] * np.array([hd.pos[""][s][1] for s in "xyz"])
     R = _rotations(vals[:, block["rpy"]] if hd.rpy[""] else vals[:, block["quat"]],
@@ -633,6 +743,42 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=3)
     return Dataset(q=q, T=T, has_orientation=has_orientation, ids=tuple(ids), lines=tuple(lines),
                    source=file, sha256=sha256)  # fmt: skip
+
+
+def _marker_dataset(
+    robot: Robot, hd: _Header, vals: Array, block: Mapping[str, slice], M: Array,
+    ids: list[str], lines: list[int], file: str, sha256: str | None,
+) -> Dataset:  # fmt: skip
+    """The dataset of a file with marker columns: markers (in the reference body's frame)."""
+    problems: list[str] = []
+    n = robot.n_joints
+    q = vals[:, block["q"]] * np.array([hd.joints[j][1] for j in range(1, n + 1)])
+    if hd.has_reference:
+        xyz_ref = vals[:, block[_REF + "xyz"]] * np.array([hd.pos[_REF][s][1] for s in "xyz"])
+        R_ref = _rotations(
+            vals[:, block[_REF + "rpy"]] if hd.rpy[_REF] else vals[:, block[_REF + "quat"]],
+            hd.rpy[_REF], hd.quat[_REF], _REF, lines, problems,
+        )  # fmt: skip
+        if R_ref is not None:
+            # m_ref = R_ref^T (m - p_ref), row by row (NaN stays NaN)
+            M = np.einsum("nji,nkj->nki", R_ref, M - xyz_ref[:, None, :])
+    notes = _check_limits(robot, q, hd, lines, problems)
+    if not robot.identify_mask[5 * n : 5 * n + 3].any():
+        reach = _reach(robot)
+        dist = np.linalg.norm(M - robot.base[:3], axis=2)  # NaN where occluded
+        far = np.nan_to_num(dist, nan=0.0) > 1.5 * reach + 0.1
+        for r, k in zip(*np.nonzero(far), strict=True):
+            if len(problems) > 2 * _MAX_LISTED:
+                break
+            problems.append(
+                f"line {lines[r]}, columns m{k + 1}_x/y/z: position {dist[r, k]:.6g} m from the "
+                f"base is beyond the arm's reach (~{reach:.3g} m)"
+            )
+    if problems:
+        raise _fail(file, problems)
+    for note in notes:
+        warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=4)
+    return Dataset.from_markers(q, M, ids=ids, lines=lines, source=file, sha256=sha256)
 
 
 def _check_limits(
@@ -750,9 +896,21 @@ def dataset_to_csv_text(
             qu = quat_wxyz_from_matrix(T[:, :3, :3])
             cols.extend(qu[:, j] for j in range(4))
 
-    pose("", dataset.T, dataset.has_orientation)
+    cells: list[list[str]] = []  # marker cells, empty where occluded
+    if dataset.markers is None:
+        pose("", dataset.T, dataset.has_orientation)
     if reference is not None:
-        pose(_REF, float_array(reference, "reference", (len(dataset), 4, 4)), True)
+        T_ref = float_array(reference, "reference", (len(dataset), 4, 4))
+        pose(_REF, T_ref, True)
+    if dataset.markers is not None:
+        M = dataset.markers
+        if reference is not None:
+            M = np.einsum("nij,nkj->nki", T_ref[:, :3, :3], M) + T_ref[:, None, :3, 3]
+        for k in range(M.shape[1]):
+            header.extend(f"m{k + 1}_{s}_{len_u}" for s in "xyz")
+        cells = [["" if not np.isfinite(v) else repr(float(v * len_s)) for v in M[r].ravel()]
+                 for r in range(len(dataset))]  # fmt: skip
+    n_pose = len(cols)
     if extra:
         for k, v in extra.items():
             header.append(k)
@@ -762,7 +920,8 @@ def dataset_to_csv_text(
     w.writerow(header)
     ids = dataset.ids if dataset.ids is not None else tuple(str(i) for i in range(len(dataset)))
     for row in range(len(dataset)):
-        w.writerow([ids[row], *(repr(float(c[row])) for c in cols)])
+        values = [repr(float(c[row])) for c in cols]
+        w.writerow([ids[row], *values[:n_pose], *(cells[row] if cells else []), *values[n_pose:]])
     return buf.getvalue()
 
 

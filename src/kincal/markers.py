@@ -1,0 +1,588 @@
+"""Several markers per row: points of one end-effector body at unknown offsets, identified together.
+
+A dataset with marker columns (``m1_x_m .. mK_z_m``, :attr:`kincal.dataset.Dataset.markers`)
+measures ``K`` points per row, some occluded. Marker 1 is the tool point (the robot's
+``tool_x, tool_y, tool_z``); marker ``k >= 2`` sits at an unknown offset ``p_k`` in the tool
+frame, three nuisance parameters ``marker<k>_x, marker<k>_y, marker<k>_z`` [m] identified with
+the robot's identified parameters (docs/conventions.md, "Several markers per row"). The model
+of marker ``k`` in row ``i`` is
+
+    ``x_ik = p_tool(q_i) + R_tool(q_i) p_k``        (``p_1 = 0``)
+
+and its residual ``(m_ik - x_ik) / sigma_pos``; occluded cells give no residual (the row's
+other markers still count). The Jacobian of a robot parameter ``c`` is the tool point's column
+moved to the marker, ``dx/dc = J_p[:, c] - [R_tool p_k]_x J_phi[:, c]`` (``J`` of
+:func:`kincal.jacobian.identification_jacobian`, rows ``(dp, dphi)``), and that of ``p_k`` is
+``R_tool``.
+
+:func:`identify_markers` is a pipeline like :func:`kincal.identification.identify`: check;
+start (closed-form base frame and marker offsets, :func:`initial_offsets`); identifiability at
+the start; solve (``ols`` Gauss-Newton, ``opt1`` bounded, ``opt2`` Levenberg-Marquardt); rank,
+first-order optimality and variance factor at the solution; standard errors. It returns a
+:class:`MarkerCalibration`: the robot part as a :class:`~kincal.identification.CalibrationResult`
+(its ``errors`` and ``residuals`` are per observation, one per visible marker cell) and the
+marker offsets with their standard errors. No outlier elimination is run on marker data.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal, cast
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize
+
+from kincal._checks import choice, integer, number
+from kincal.dataset import Dataset
+from kincal.errors import IdentifiabilityError, InputError
+from kincal.identification import CORRELATION_WARNING, STATUS_MESSAGES, CalibrationResult
+from kincal.jacobian import identification_jacobian
+from kincal.kinematics import forward_kinematics, link_frames
+from kincal.model import Robot
+from kincal.observability import RANK_RTOL, analyze_columns, keep_order
+from kincal.registration import register_points
+from kincal.spatial import rpy_zyx_from_matrix
+from kincal.units import SIGMA_POS, SIGMA_ROT
+
+__all__ = [
+    "MARKER_METHODS",
+    "MARKER_SPAN_M",
+    "MarkerCalibration",
+    "MarkerProblem",
+    "identify_markers",
+    "initial_offsets",
+    "marker_parameter_names",
+]
+
+Array = NDArray[np.float64]
+Status = Literal["converged", "max_iterations", "not_converged", "rank_deficient",
+                 "numerical_failure"]  # fmt: skip
+MARKER_METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
+#: OPT1's interval of a marker offset: its closed-form start +- this [m]
+MARKER_SPAN_M = 0.05
+#: OLS tries this many growing dampings of a step that raises the cost
+_DAMPING_TRIES = 12
+
+
+def marker_parameter_names(n_markers: int) -> tuple[str, ...]:
+    """``marker2_x, marker2_y, marker2_z, ..., marker<K>_z``: the offsets of markers 2..K."""
+    return tuple(f"marker{k}_{s}" for k in range(2, n_markers + 1) for s in "xyz")
+
+
+def _skew(v: Array) -> Array:
+    """Skew matrices (M, 3, 3) of vectors (M, 3): ``skew(v) @ w = v x w``."""
+    S = np.zeros((*v.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+class MarkerProblem:
+    """The stacked, weighted marker problem (pure functions of the parameter vector).
+
+    The vector is ``x = [robot's identified parameters, p_2, ..., p_K]`` [m, rad]; the robot's
+    are in its identify-mask order (``robot.identified_names``), the offsets in the tool frame.
+
+    Parameters
+    ----------
+    robot : Robot
+        Its identify mask says which robot parameters are unknown; its values are the point of
+        the non-identified ones.
+    dataset : Dataset
+        With ``markers`` (N, K, 3).
+    sigma_pos : float
+        Position noise std of one marker coordinate [m].
+    """
+
+    def __init__(self, robot: Robot, dataset: Dataset, sigma_pos: float) -> None:
+        if dataset.markers is None:
+            raise InputError("the dataset has no marker columns (m1_x_m ..)", key="dataset")
+        if dataset.n_joints != robot.n_joints:
+            raise InputError(f"dataset has {dataset.n_joints} joints, the model {robot.name!r} "
+                             f"{robot.n_joints}", key="dataset")  # fmt: skip
+        self.robot = robot
+        self.data = dataset
+        self.K = dataset.n_markers
+        self.full0 = robot.parameters
+        self.mask = robot.identify_mask.copy()
+        self.P = int(self.mask.sum())
+        self.names = robot.identified_names + marker_parameter_names(self.K)
+        seen = np.isfinite(dataset.markers).all(axis=2)
+        self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
+        self.measured: Array = dataset.markers[self.row, self.marker]
+        self.w = 1.0 / sigma_pos
+        self.n_obs = int(self.row.size)
+
+    def model(self, x: Array) -> Robot:
+        """The robot at parameter vector ``x`` (offsets left out)."""
+        p = self.full0.copy()
+        p[self.mask] = x[: self.P]
+        return self.robot.with_parameters(p)
+
+    def offsets(self, x: Array) -> Array:
+        """Marker offsets (K, 3) in the tool frame [m]; row 0 (marker 1, the tool point) is 0."""
+        return np.vstack([np.zeros((1, 3)), x[self.P :].reshape(self.K - 1, 3)])
+
+    def points(self, x: Array) -> Array:
+        """Model points of the observations (M, 3) [m]."""
+        T = forward_kinematics(self.model(x), self.data.q)[self.row]
+        v = np.einsum("mij,mj->mi", T[:, :3, :3], self.offsets(x)[self.marker])
+        out: Array = T[:, :3, 3] + v
+        return out
+
+    def errors(self, x: Array) -> Array:
+        """Measured minus model point per observation (M, 3) [m]."""
+        out: Array = self.measured - self.points(x)
+        return out
+
+    def residuals(self, x: Array) -> Array:
+        """Weighted residuals (3 M,), observation-major."""
+        r: Array = (self.errors(x) * self.w).ravel()
+        return r
+
+    def point_jacobian(self, x: Array) -> Array:
+        """Jacobian of the model points (M, 3, P + 3 (K - 1)) [m per unit]."""
+        robot = self.model(x)
+        q = self.data.q
+        T = forward_kinematics(robot, q)[self.row]
+        J = identification_jacobian(robot, q)[self.row]  # (M, 6, P): (dp, dphi) of the tool
+        v = np.einsum("mij,mj->mi", T[:, :3, :3], self.offsets(x)[self.marker])
+        out = np.zeros((self.n_obs, 3, self.P + 3 * (self.K - 1)))
+        out[:, :, : self.P] = J[:, :3, :] - _skew(v) @ J[:, 3:, :]
+        for k in range(1, self.K):
+            at = self.marker == k
+            c = self.P + 3 * (k - 1)
+            out[at, :, c : c + 3] = T[at, :3, :3]
+        return out
+
+    def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
+        """Weighted residuals (3 M,) and their Jacobian (3 M, P + 3 (K - 1))."""
+        r = self.residuals(x)
+        Jr = (-self.w * self.point_jacobian(x)).reshape(r.size, -1)
+        return r, Jr
+
+
+# ----------------------------------------------------------------------------------------
+# closed-form start
+def _params_from_T(T: Array) -> Array:
+    return np.concatenate([T[:3, 3], rpy_zyx_from_matrix(T[:3, :3])])
+
+
+def initial_offsets(
+    robot: Robot, dataset: Dataset, *, iterations: int = 8
+) -> tuple[Robot, Array]:
+    """Closed-form start: the base frame (when all of ``base_*`` is identified), the tool point
+    (when ``tool_x, tool_y, tool_z`` are) and the marker offsets.
+
+    Each marker's point in the flange frame is the linear least-squares solution of
+    ``R_F,i w_k = m_ik - p_F,i`` over its visible rows (flange pose ``F`` of the current model);
+    marker 1 gives the tool translation, marker ``k >= 2`` its offset
+    ``p_k = R_tool^T (w_k - t_tool)``. With the base identified, a Kabsch registration of the
+    model points onto the measured ones and the least squares alternate ``iterations`` times.
+
+    Returns
+    -------
+    (Robot, ndarray (K, 3))
+        The robot with the started frames, and the offsets [m] (row 0 is 0).
+    """
+    if dataset.markers is None:
+        raise InputError("the dataset has no marker columns (m1_x_m ..)", key="dataset")
+    n = robot.n_joints
+    mask = robot.identify_mask
+    base_all = bool(mask[5 * n : 5 * n + 6].all())
+    tool_t = bool(mask[5 * n + 6 : 5 * n + 9].all())
+    M = dataset.markers
+    K = M.shape[1]
+    seen = np.isfinite(M).all(axis=2)
+    offsets = np.zeros((K, 3))
+    r = robot
+    for _ in range(iterations if base_all else 1):
+        if base_all:
+            T = forward_kinematics(r, dataset.q)
+            model_pts = T[:, None, :3, 3] + np.einsum("nij,kj->nki", T[:, :3, :3], offsets)
+            reg = register_points(model_pts[seen], M[seen])
+            G = np.eye(4)
+            G[:3, :3] = reg.R
+            G[:3, 3] = reg.t
+            r = r.with_base(_params_from_T(G @ r.T_base_0))
+        F = link_frames(r, dataset.q)[:, -1]
+        w = np.zeros((K, 3))
+        for k in range(K):
+            rows = seen[:, k]
+            if np.count_nonzero(rows) < 2:
+                continue
+            A = F[rows, :3, :3].reshape(-1, 3)
+            b = (M[rows, k] - F[rows, :3, 3]).reshape(-1)
+            w[k] = np.linalg.lstsq(A, b, rcond=None)[0]
+        tool = r.tool.copy()
+        if tool_t and np.count_nonzero(seen[:, 0]) >= 2:
+            tool[:3] = w[0]
+            r = r.with_tool(tool)
+        R_tool = r.T_n_tool[:3, :3]
+        for k in range(1, K):
+            if np.count_nonzero(seen[:, k]) >= 2:
+                offsets[k] = R_tool.T @ (w[k] - r.tool[:3])
+    return r, offsets
+
+
+# ----------------------------------------------------------------------------------------
+# solvers (scaled variables z = x * scale)
+def _lowers(prob: MarkerProblem, x: Array, cost: float) -> bool:
+    r = prob.residuals(x)
+    return bool(np.all(np.isfinite(r)) and float(r @ r) <= cost * (1.0 + 1e-9))
+
+
+def _gn_step(r: Array, J: Array, scale: Array) -> Array:
+    dz, *_ = np.linalg.lstsq(J / scale, -r, rcond=None)
+    return np.asarray(dz / scale)
+
+
+def _solve_ols(
+    prob: MarkerProblem, x0: Array, scale: Array, max_iter: int, xtol: float
+) -> tuple[Array, str, int]:
+    """Gauss-Newton with minimum-norm steps; a step that raises the cost is Levenberg-damped."""
+    x = x0.copy()
+    for it in range(1, max_iter + 1):
+        r, J = prob.residuals_and_jacobian(x)
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+            return x, "numerical_failure", it
+        dx = _gn_step(r, J, scale)
+        if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm((x + dx) * scale)):
+            return x + dx, "converged", it
+        cost = float(r @ r)
+        if not _lowers(prob, x + dx, cost):
+            Js = J / scale
+            A, g = Js.T @ Js, Js.T @ r
+            lam = 1e-6 * float(np.max(np.diag(A)))
+            for _ in range(_DAMPING_TRIES):
+                dx = np.asarray(np.linalg.solve(A + lam * np.eye(A.shape[0]), -g) / scale)
+                if _lowers(prob, x + dx, cost):
+                    break
+                lam *= 10.0
+            else:
+                return x, "not_converged", it
+        x = x + dx
+    return x, "max_iterations", max_iter
+
+
+def _solve_scipy(
+    prob: MarkerProblem, x0: Array, scale: Array, max_iter: int, xtol: float,
+    bounds: tuple[Array, Array] | None,
+) -> tuple[Array, str, int]:  # fmt: skip
+    """``opt1`` (trust-region reflective within ``bounds``) or ``opt2`` (Levenberg-Marquardt)."""
+    cache: dict[str, Any] = {}
+
+    def evaluate(z: Array) -> tuple[Array, Array]:
+        if cache.get("key") != z.tobytes():
+            r, J = prob.residuals_and_jacobian(z / scale)
+            cache.update(key=z.tobytes(), r=r, J=J / scale)
+        return cache["r"], cache["J"]
+
+    kwargs: dict[str, Any] = {"method": "lm"}
+    if bounds is not None:
+        kwargs = {"method": "trf", "bounds": (bounds[0] * scale, bounds[1] * scale)}
+    res = optimize.least_squares(
+        lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], xtol=xtol,
+        ftol=1e-15, gtol=1e-15, max_nfev=max_iter, **kwargs,
+    )  # fmt: skip
+    status = "converged" if res.status > 0 else "max_iterations"
+    if not np.all(np.isfinite(res.x)):
+        status = "numerical_failure"
+    return np.asarray(res.x / scale), status, int(res.nfev)
+
+
+# ----------------------------------------------------------------------------------------
+# result
+@dataclass(frozen=True, eq=False)
+class MarkerCalibration:
+    """Result of :func:`identify_markers`.
+
+    Attributes
+    ----------
+    result : CalibrationResult
+        The robot part: ``robot`` (tool = marker 1), its identified ``names``, ``x``,
+        ``standard_errors`` (the robot block of the joint covariance), ``identifiability`` of
+        the whole stacked problem, and ``errors`` (M, 6) / ``residuals`` (3 M,) per observation
+        (one per visible marker cell; orientation columns zero). ``errors_before`` is the
+        nominal robot with the closed-form offsets.
+    names : tuple of str
+        Every identified parameter: the robot's, then ``marker2_x .. marker<K>_z``.
+    x, standard_errors, standard_errors_formal : ndarray, shape (P + 3 (K - 1),)
+        [m, rad]; scaled by the variance factor / from the declared sigma alone.
+    covariance, correlation : ndarray, shape (P + 3 (K - 1), P + 3 (K - 1))
+    offsets : ndarray, shape (K, 3)
+        Marker offsets in the tool frame [m]; row 0 is marker 1, the tool point itself (0).
+    offsets_start : ndarray, shape (K, 3)
+        Their closed-form start [m].
+    offset_standard_errors, offset_standard_errors_formal : ndarray, shape (K, 3)
+        [m]; row 0 is 0 (marker 1 is the tool point by definition).
+    observation_row, observation_marker : ndarray of int, shape (M,)
+        Dataset row and marker (0-based) of each observation.
+    n_markers : int
+    """
+
+    result: CalibrationResult
+    names: tuple[str, ...]
+    x: Array
+    standard_errors: Array
+    standard_errors_formal: Array
+    covariance: Array
+    correlation: Array
+    offsets: Array
+    offsets_start: Array
+    offset_standard_errors: Array
+    offset_standard_errors_formal: Array
+    observation_row: NDArray[np.intp]
+    observation_marker: NDArray[np.intp]
+    n_markers: int
+
+    @property
+    def robot(self) -> Robot:
+        """The calibrated robot (its tool is marker 1)."""
+        return self.result.robot
+
+    @property
+    def success(self) -> bool:
+        """As the robot part's ``success``."""
+        return self.result.success
+
+    def marker_table(self) -> list[dict[str, Any]]:
+        """One entry per marker: offset in the tool frame and its standard errors [m]."""
+        return [
+            {"marker": k + 1, "offset_m": [float(v) for v in self.offsets[k]],
+             "offset_start_m": [float(v) for v in self.offsets_start[k]],
+             "standard_error_m": [float(v) for v in self.offset_standard_errors[k]],
+             "standard_error_formal_m": [float(v) for v in self.offset_standard_errors_formal[k]],
+             "observations": int(np.count_nonzero(self.observation_marker == k)),
+             "note": "the tool point (tool_x, tool_y, tool_z of the model)" if k == 0 else
+             "a measurement fixture in the tool frame, not part of the controller model"}
+            for k in range(self.n_markers)
+        ]  # fmt: skip
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record (SI): the robot part's record with a ``markers`` block."""
+        rec = self.result.to_dict()
+        e = np.linalg.norm(self.result.errors[:, :3], axis=1)
+        rec["markers"] = {
+            "n_markers": self.n_markers,
+            "observations": int(self.observation_row.size),
+            "offsets": self.marker_table(),
+            "parameters": [
+                {"name": n, "identified": float(v), "standard_error": float(s),
+                 "standard_error_formal": float(f)}
+                for n, v, s, f in zip(self.names, self.x, self.standard_errors,
+                                      self.standard_errors_formal, strict=True)
+                if n.startswith("marker")
+            ],  # fmt: skip
+            "residual_rms_per_marker_m": [
+                float(np.sqrt(np.mean(e[self.observation_marker == k] ** 2)))
+                if np.any(self.observation_marker == k) else None
+                for k in range(self.n_markers)
+            ],  # fmt: skip
+            "note": "errors and residuals are per observation (one per visible marker cell); "
+            "markers 2..K are measurement fixtures, not part of the controller model",
+        }
+        return rec
+
+
+# ----------------------------------------------------------------------------------------
+# the pipeline
+def _check(method: str, sigma_pos: float, max_iter: int, xtol: float, dataset: Dataset) -> None:
+    choice(method, "method", MARKER_METHODS)
+    number(sigma_pos, "sigma_pos", low=0.0, strict=True, unit="m")
+    integer(max_iter, "max_iter", low=1)
+    number(xtol, "xtol", low=0.0, strict=True)
+    if dataset.markers is None:
+        raise InputError("the dataset has no marker columns (m1_x_m ..); use "
+                         "kincal.identification.identify", key="dataset")  # fmt: skip
+
+
+def _order(robot: Robot, K: int) -> NDArray[np.intp]:
+    """Robot parameters in their keep order, then the marker offsets."""
+    P = int(robot.identify_mask.sum())
+    return np.concatenate([keep_order(robot), np.arange(P, P + 3 * (K - 1))]).astype(np.intp)
+
+
+def identify_markers(
+    robot: Robot,
+    dataset: Dataset,
+    method: str = "ols",
+    *,
+    sigma_pos: float = SIGMA_POS,
+    offsets: NDArray[np.float64] | None = None,
+    span_length: float = 0.010,
+    span_angle: float = float(np.deg2rad(10.0)),
+    drop_unidentifiable: bool = False,
+    max_iter: int = 100,
+    xtol: float = 1e-13,
+    rtol: float = RANK_RTOL,
+) -> MarkerCalibration:
+    """Identify the robot's identified parameters and the offsets of markers 2..K together.
+
+    Parameters
+    ----------
+    robot : Robot
+        Nominal model and identify mask (tool translation = marker 1's point; identify
+        ``tool_x .. tool_z`` when it is unknown). Tool rotation parameters are redundant with
+        the offsets for points and are refused by the rank check.
+    dataset : Dataset
+        With ``markers`` (``m1_x_m ..`` columns).
+    method : {"ols", "opt1", "opt2"}
+    sigma_pos : float
+        Noise std of one marker coordinate [m].
+    offsets : ndarray, shape (K, 3), optional
+        Starting marker offsets in the tool frame [m] (default: closed form,
+        :func:`initial_offsets`); row 0 is ignored.
+    span_length, span_angle : float
+        OPT1's intervals around the nominal values of the robot's parameters [m], [rad]; base
+        and tool frames started in closed form get +- 0.1 m / 20 deg, the offsets
+        +- :data:`MARKER_SPAN_M` around their start.
+    drop_unidentifiable : bool
+        Fix structurally unidentifiable robot parameters at nominal instead of raising.
+    max_iter, xtol, rtol
+        Iteration limit, relative step tolerance (column-scaled), rank tolerance.
+
+    Raises
+    ------
+    IdentifiabilityError
+        A parameter or combination is unidentifiable from these observations (named); an
+        unidentifiable marker offset always raises (a marker seen in too few rows).
+    InputError
+        A bad argument, named.
+    """
+    _check(method, sigma_pos, max_iter, xtol, dataset)
+    t0 = time.perf_counter()
+    K = dataset.n_markers
+    start, offsets0 = initial_offsets(robot, dataset)
+    if offsets is not None:
+        given = np.array(offsets, dtype=np.float64)
+        if given.shape != (K, 3) or not np.all(np.isfinite(given)):
+            raise InputError(f"expected a finite array of shape ({K}, 3)", key="offsets")
+        offsets0 = given.copy()
+        offsets0[0] = 0.0
+    prob = MarkerProblem(start, dataset, sigma_pos)
+    x_start = np.concatenate([start.parameters[start.identify_mask], offsets0[1:].ravel()])
+    _, J0 = prob.residuals_and_jacobian(x_start)
+    ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K))
+    dropped: tuple[str, ...] = ()
+    if ident0.deficient:
+        bad = ident0.unidentifiable
+        if not drop_unidentifiable or any(b.startswith("marker") for b in bad):
+            raise IdentifiabilityError(ident0.message(), identifiability=ident0)
+        dropped = bad
+        start = start.with_identify([n for n in start.identified_names if n not in dropped])
+        start = start.with_parameters(
+            {n: robot.parameter(n) for n in dropped if robot.index(n) < 5 * robot.n_joints}
+        )
+        prob = MarkerProblem(start, dataset, sigma_pos)
+        x_start = np.concatenate([start.parameters[start.identify_mask], offsets0[1:].ravel()])
+        _, J0 = prob.residuals_and_jacobian(x_start)
+        ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K))
+    m = 3 * prob.n_obs
+    if m <= x_start.size:
+        raise IdentifiabilityError(
+            f"{prob.n_obs} visible marker cells give {m} residuals for {x_start.size} "
+            "parameters: no degrees of freedom left to check the fit", identifiability=ident0,
+        )  # fmt: skip
+    scale = np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
+    nominal_x = np.concatenate([robot.parameters[start.identify_mask], offsets0[1:].ravel()])
+    bounds = _bounds(start, x_start, nominal_x, span_length, span_angle)
+    if method == "ols":
+        x, status, iterations = _solve_ols(prob, x_start, scale, max_iter, xtol)
+    else:
+        x, status, iterations = _solve_scipy(
+            prob, x_start, scale, max_iter, xtol, bounds if method == "opt1" else None
+        )
+    # at the solution: first-order optimality, rank, variance factor
+    r, J = prob.residuals_and_jacobian(x)
+    cost = float(r @ r)
+    at_bound = np.zeros(x.size, dtype=bool)
+    if method == "opt1":
+        tol = 1e-9 * (bounds[1] - bounds[0])
+        at_bound = (x <= bounds[0] + tol) | (x >= bounds[1] - tol)
+    if status == "converged" and np.all(np.isfinite(r)):
+        free = ~at_bound
+        dx = _gn_step(r, J[:, free], scale[free])
+        if float(np.sum((J[:, free] @ dx) ** 2)) > 1e-6 * max(cost, 1.0):
+            status = "not_converged"
+    ident = analyze_columns(J, prob.names, rtol, _order(start, K))
+    if status == "converged" and ident.deficient:
+        status = "rank_deficient"
+    dof = max(m - x.size, 0)
+    vf = cost / dof if dof > 0 else float("nan")
+    try:
+        JtJ_inv = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        JtJ_inv = np.full((x.size, x.size), np.nan)
+    cov = (vf if dof > 0 else 1.0) * JtJ_inv
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se_f = np.sqrt(np.clip(np.diag(JtJ_inv), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    P = prob.P
+    names = prob.names
+    high = tuple((names[i], names[j], float(corr[i, j])) for i in range(P) for j in range(i + 1, P)
+                 if abs(corr[i, j]) > CORRELATION_WARNING)  # fmt: skip
+    message = STATUS_MESSAGES[status].format(max_iter=max_iter)
+    if status == "rank_deficient":
+        message += ident.message()
+    warns: list[str] = []
+    if at_bound.any():
+        warns.append("held at an OPT1 bound: " + ", ".join(n for n, b in zip(names, at_bound,
+                                                                            strict=True) if b))  # fmt: skip
+    if ident.poorly_conditioned:
+        warns.append(f"poorly conditioned: condition number {ident.condition_number:.3g}; "
+                     f"weakest direction {ident.weakest_direction}")  # fmt: skip
+    occluded = K * len(dataset) - prob.n_obs
+    if occluded:
+        warns.append(f"{occluded} occluded marker cell(s) of {K * len(dataset)} left out")
+    e_before = np.zeros((prob.n_obs, 6))
+    e_before[:, :3] = MarkerProblem(robot, dataset, sigma_pos).errors(
+        np.concatenate([robot.parameters[robot.identify_mask], offsets0[1:].ravel()])
+    )
+    e_after = np.zeros((prob.n_obs, 6))
+    e_after[:, :3] = prob.errors(x)
+    res = CalibrationResult(
+        method=method, success=status == "converged", status=cast(Status, status),
+        message=message, robot=prob.model(x), nominal=robot, names=names[:P], x=x[:P],
+        x0=nominal_x[:P], standard_errors=se[:P], standard_errors_formal=se_f[:P],
+        covariance=cov[:P, :P], correlation=corr[:P, :P], high_correlations=high,
+        errors_before=e_before, errors=e_after,
+        cost_before=float(np.sum((e_before[:, :3] * prob.w) ** 2)), cost=cost,
+        variance_factor=vf, dof=dof, iterations=iterations, identifiability=ident,
+        dropped=dropped, outliers=(), outlier_labels=(), row_weights=np.ones(prob.n_obs),
+        warnings=tuple(warns), sigma_pos=sigma_pos, sigma_rot=SIGMA_ROT,
+        elapsed_s=time.perf_counter() - t0, has_orientation=False, residuals=r,
+        identifiability_start=ident0,
+    )  # fmt: skip
+    off_se = np.vstack([np.zeros((1, 3)), se[P:].reshape(K - 1, 3)])
+    off_se_f = np.vstack([np.zeros((1, 3)), se_f[P:].reshape(K - 1, 3)])
+    return MarkerCalibration(
+        result=res, names=names, x=x, standard_errors=se, standard_errors_formal=se_f,
+        covariance=cov, correlation=corr, offsets=prob.offsets(x), offsets_start=offsets0,
+        offset_standard_errors=off_se, offset_standard_errors_formal=off_se_f,
+        observation_row=prob.row, observation_marker=prob.marker, n_markers=K,
+    )  # fmt: skip
+
+
+def _bounds(
+    start: Robot, x_start: Array, nominal_x: Array, span_length: float,
+    span_angle: float,
+) -> tuple[Array, Array]:  # fmt: skip
+    """OPT1's intervals: nominal +- span; frames started in closed form and offsets: wider."""
+    number(span_length, "span_length", low=0.0, strict=True, unit="m")
+    number(span_angle, "span_angle", low=0.0, strict=True, unit="rad")
+    idx = np.nonzero(start.identify_mask)[0]
+    P = idx.size
+    is_len = start.is_length[idx]
+    span = np.where(is_len, span_length, span_angle)
+    moved = (idx >= 5 * start.n_joints) & (x_start[:P] != nominal_x[:P])
+    span = np.where(moved, np.where(is_len, 0.1, np.deg2rad(20.0)), span)
+    centre = np.where(moved, x_start[:P], nominal_x[:P])
+    lo = np.concatenate([centre - span, x_start[P:] - MARKER_SPAN_M])
+    hi = np.concatenate([centre + span, x_start[P:] + MARKER_SPAN_M])
+    return lo, hi
+
