@@ -144,8 +144,8 @@ class Dataset:
             M = np.array(self.markers, dtype=np.float64)
             if M.ndim != 3 or M.shape[0] != q.shape[0] or M.shape[2] != 3 or M.shape[1] < 1:
                 raise ValueError(f"markers: expected shape ({q.shape[0]}, K, 3), got {M.shape}")
-            seen = np.isfinite(M).all(axis=2)
-            if np.any(np.isfinite(M).any(axis=2) & ~seen):
+            seen: NDArray[np.bool_] = np.all(np.isfinite(M), axis=2)
+            if np.any(np.any(np.isfinite(M), axis=2) & ~seen):
                 raise ValueError("markers: a marker is given (finite) or occluded (NaN) as a whole")
             if not np.all(seen.any(axis=1)):
                 raise ValueError("markers: every row needs at least one visible marker")
@@ -193,7 +193,8 @@ class Dataset:
             raise ValueError(f"markers: expected shape (N, K, 3), got {M.shape}")
         T = np.tile(np.eye(4), (M.shape[0], 1, 1))
         T[:, :3, 3] = M[:, 0]
-        return cls(q=q, T=T, has_orientation=False, ids=None if ids is None else tuple(ids),
+        qa = np.array(q, dtype=np.float64)
+        return cls(q=qa, T=T, has_orientation=False, ids=None if ids is None else tuple(ids),
                    lines=None if lines is None else tuple(lines), source=source, sha256=sha256,
                    markers=M)  # fmt: skip
 
@@ -689,13 +690,15 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             vals[r, c] = number_cell(row[col_index[h]], line, h, problems)
         for k in range(K):
             cols = [hd.markers[k + 1][s][0] for s in "xyz"]
-            cells = [row[col_index[h]] for h in cols]
-            if all(c.strip() == "" for c in cells):
+            texts = [row[col_index[h]] for h in cols]
+            if all(t.strip() == "" for t in texts):
                 continue  # occluded: all three cells empty
-            for i, (h, c) in enumerate(zip(cols, cells, strict=True)):
-                mvals[r, k, i] = number_cell(c, line, h, problems) * hd.markers[k + 1]["xyz"[i]][1]
-        if K and not np.isfinite(mvals[r]).all(axis=1).any() and not any(
-            p.startswith(f"line {line},") for p in problems
+            for i, (h, t) in enumerate(zip(cols, texts, strict=True)):
+                mvals[r, k, i] = number_cell(t, line, h, problems) * hd.markers[k + 1]["xyz"[i]][1]
+        if (
+            K
+            and not np.isfinite(mvals[r]).all(axis=1).any()
+            and not any(p.startswith(f"line {line},") for p in problems)
         ):
             problems.append(f"line {line}: every marker is occluded (all marker cells empty)")
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
@@ -896,7 +899,7 @@ def dataset_to_csv_text(
             qu = quat_wxyz_from_matrix(T[:, :3, :3])
             cols.extend(qu[:, j] for j in range(4))
 
-    cells: list[list[str]] = []  # marker cells, empty where occluded
+    marker_cells: list[list[str]] = []  # marker cells, empty where occluded
     if dataset.markers is None:
         pose("", dataset.T, dataset.has_orientation)
     if reference is not None:
@@ -906,10 +909,12 @@ def dataset_to_csv_text(
         M = dataset.markers
         if reference is not None:
             M = np.einsum("nij,nkj->nki", T_ref[:, :3, :3], M) + T_ref[:, None, :3, 3]
-        for k in range(M.shape[1]):
-            header.extend(f"m{k + 1}_{s}_{len_u}" for s in "xyz")
-        cells = [["" if not np.isfinite(v) else repr(float(v * len_s)) for v in M[r].ravel()]
-                 for r in range(len(dataset))]  # fmt: skip
+        for i in range(M.shape[1]):
+            header.extend(f"m{i + 1}_{s}_{len_u}" for s in "xyz")
+        marker_cells = [
+            ["" if not np.isfinite(v) else repr(float(v * len_s)) for v in M[r].ravel()]
+            for r in range(len(dataset))
+        ]
     n_pose = len(cols)
     if extra:
         for k, v in extra.items():
@@ -921,7 +926,14 @@ def dataset_to_csv_text(
     ids = dataset.ids if dataset.ids is not None else tuple(str(i) for i in range(len(dataset)))
     for row in range(len(dataset)):
         values = [repr(float(c[row])) for c in cols]
-        w.writerow([ids[row], *values[:n_pose], *(cells[row] if cells else []), *values[n_pose:]])
+        w.writerow(
+            [
+                ids[row],
+                *values[:n_pose],
+                *(marker_cells[row] if marker_cells else []),
+                *values[n_pose:],
+            ]
+        )
     return buf.getvalue()
 
 

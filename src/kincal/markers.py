@@ -49,6 +49,7 @@ from kincal.units import SIGMA_POS, SIGMA_ROT
 __all__ = [
     "MARKER_METHODS",
     "MARKER_SPAN_M",
+    "MIN_MARKER_ROWS",
     "MarkerCalibration",
     "MarkerProblem",
     "identify_markers",
@@ -62,6 +63,8 @@ Status = Literal["converged", "max_iterations", "not_converged", "rank_deficient
 MARKER_METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
 #: OPT1's interval of a marker offset: its closed-form start +- this [m]
 MARKER_SPAN_M = 0.05
+#: a marker seen in fewer rows than this is named in a warning
+MIN_MARKER_ROWS = 3
 #: OLS tries this many growing dampings of a step that raises the cost
 _DAMPING_TRIES = 12
 
@@ -171,9 +174,7 @@ def _params_from_T(T: Array) -> Array:
     return np.concatenate([T[:3, 3], rpy_zyx_from_matrix(T[:3, :3])])
 
 
-def initial_offsets(
-    robot: Robot, dataset: Dataset, *, iterations: int = 8
-) -> tuple[Robot, Array]:
+def initial_offsets(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> tuple[Robot, Array]:
     """Closed-form start: the base frame (when all of ``base_*`` is identified), the tool point
     (when ``tool_x, tool_y, tool_z`` are) and the marker offsets.
 
@@ -196,7 +197,7 @@ def initial_offsets(
     tool_t = bool(mask[5 * n + 6 : 5 * n + 9].all())
     M = dataset.markers
     K = M.shape[1]
-    seen = np.isfinite(M).all(axis=2)
+    seen: NDArray[np.bool_] = np.all(np.isfinite(M), axis=2)
     offsets = np.zeros((K, 3))
     r = robot
     for _ in range(iterations if base_all else 1):
@@ -212,18 +213,18 @@ def initial_offsets(
         w = np.zeros((K, 3))
         for k in range(K):
             rows = seen[:, k]
-            if np.count_nonzero(rows) < 2:
+            if not rows.any():
                 continue
             A = F[rows, :3, :3].reshape(-1, 3)
             b = (M[rows, k] - F[rows, :3, 3]).reshape(-1)
             w[k] = np.linalg.lstsq(A, b, rcond=None)[0]
         tool = r.tool.copy()
-        if tool_t and np.count_nonzero(seen[:, 0]) >= 2:
+        if tool_t and seen[:, 0].any():
             tool[:3] = w[0]
             r = r.with_tool(tool)
         R_tool = r.T_n_tool[:3, :3]
         for k in range(1, K):
-            if np.count_nonzero(seen[:, k]) >= 2:
+            if seen[:, k].any():
                 offsets[k] = R_tool.T @ (w[k] - r.tool[:3])
     return r, offsets
 
@@ -371,17 +372,27 @@ class MarkerCalibration:
             "observations": int(self.observation_row.size),
             "offsets": self.marker_table(),
             "parameters": [
-                {"name": n, "identified": float(v), "standard_error": float(s),
-                 "standard_error_formal": float(f)}
-                for n, v, s, f in zip(self.names, self.x, self.standard_errors,
-                                      self.standard_errors_formal, strict=True)
+                {
+                    "name": n,
+                    "identified": float(v),
+                    "standard_error": float(s),
+                    "standard_error_formal": float(f),
+                }
+                for n, v, s, f in zip(
+                    self.names,
+                    self.x,
+                    self.standard_errors,
+                    self.standard_errors_formal,
+                    strict=True,
+                )
                 if n.startswith("marker")
-            ],  # fmt: skip
+            ],
             "residual_rms_per_marker_m": [
                 float(np.sqrt(np.mean(e[self.observation_marker == k] ** 2)))
-                if np.any(self.observation_marker == k) else None
+                if np.any(self.observation_marker == k)
+                else None
                 for k in range(self.n_markers)
-            ],  # fmt: skip
+            ],
             "note": "errors and residuals are per observation (one per visible marker cell); "
             "markers 2..K are measurement fixtures, not part of the controller model",
         }
@@ -517,7 +528,7 @@ def identify_markers(
         JtJ_inv = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         JtJ_inv = np.full((x.size, x.size), np.nan)
-    cov = (vf if dof > 0 else 1.0) * JtJ_inv
+    cov: Array = np.asarray((vf if dof > 0 else 1.0) * JtJ_inv, dtype=np.float64)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     se_f = np.sqrt(np.clip(np.diag(JtJ_inv), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -536,6 +547,11 @@ def identify_markers(
     if ident.poorly_conditioned:
         warns.append(f"poorly conditioned: condition number {ident.condition_number:.3g}; "
                      f"weakest direction {ident.weakest_direction}")  # fmt: skip
+    for k in range(1, K):
+        count = int(np.count_nonzero(prob.marker == k))
+        if count < MIN_MARKER_ROWS:
+            warns.append(f"marker {k + 1} is seen in {count} row(s): its offset takes up its "
+                         "residuals (it adds little or nothing to the robot's parameters)")  # fmt: skip
     occluded = K * len(dataset) - prob.n_obs
     if occluded:
         warns.append(f"{occluded} occluded marker cell(s) of {K * len(dataset)} left out")
@@ -585,4 +601,3 @@ def _bounds(
     lo = np.concatenate([centre - span, x_start[P:] - MARKER_SPAN_M])
     hi = np.concatenate([centre + span, x_start[P:] + MARKER_SPAN_M])
     return lo, hi
-

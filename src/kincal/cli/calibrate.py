@@ -32,6 +32,7 @@ from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
+from kincal.markers import MarkerCalibration, identify_markers
 from kincal.model import Robot, identify_mask_from_spec
 from kincal.quality import FitQuality, assess_fit, coverage_notes, diagnose_data, frame_hint
 from kincal.robots import BUILTIN
@@ -154,6 +155,11 @@ def calibrate(
         except ValueError as exc:
             fail(f"--identify: {exc}")
     ds = _read(data, model)
+    if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
+        _calibrate_markers(data, robot, model, ds, methods, sigma_pos_mm * 1e-3, out,
+                           drop_unidentifiable, opt1_span_mm * 1e-3, opt1_span_deg / _DEG,
+                           identify_names, accept)  # fmt: skip
+        return
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
         fail(f"{data}: the data do not fit the model {model.name!r} as given:\n"
@@ -271,6 +277,97 @@ def calibrate(
     )
     console.print(escape(f"report: kincal report {shlex.quote(str(out))} [--validate HELDOUT.csv]"),
                   highlight=False, soft_wrap=True)  # fmt: skip
+
+
+def _calibrate_markers(
+    data: Path, spec: str, model: Robot, ds: Dataset, methods: list[str], sigma_pos: float,
+    out: Path, drop_unidentifiable: bool, span_length: float, span_angle: float,
+    identify_names: str | None, accept: str | None,
+) -> None:  # fmt: skip
+    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together."""
+    fits: list[MarkerCalibration] = []
+    quality: dict[str, FitQuality] = {}
+    for m in methods:
+        try:
+            fit = identify_markers(model, ds, m, sigma_pos=sigma_pos, span_length=span_length,
+                                   span_angle=span_angle, drop_unidentifiable=drop_unidentifiable)  # fmt: skip
+        except IdentifiabilityError as exc:
+            fail(f"{exc}\nhint: pass --drop-unidentifiable to fix the robot's parameters at "
+                 "their nominal values, or remove them from the model's identify list",
+                 EXIT_UNIDENTIFIABLE)  # fmt: skip
+        except ValueError as exc:
+            fail(str(exc))
+        _print_result(model, fit.result)
+        t = Table(title=f"{m.upper()}: marker offsets in the tool frame (marker 1 is the tool)")
+        for col in ("marker", "x [mm]", "y [mm]", "z [mm]", "std. error [mm]", "cells"):
+            t.add_column(escape(col), justify="right")
+        for row in fit.marker_table():
+            t.add_row(str(row["marker"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
+                      ", ".join(f"{v * 1e3:.3g}" for v in row["standard_error_m"]),
+                      str(row["observations"]))  # fmt: skip
+        console.print(t)
+        fits.append(fit)
+        if fit.success:
+            quality[m] = assess_fit(fit.result)
+    good = [f for f in fits if f.result.method in quality and quality[f.result.method].ok]
+    converged = [f for f in fits if f.success]
+    pool = good or (converged if accept is not None else [])
+    best = min(pool, key=lambda f: f.result.cost) if pool else None
+    _print_summary([f.result for f in fits], quality, None if best is None else best.result)
+    if best is None:
+        if not converged:
+            fail("; ".join(f"{f.result.method}: {f.result.message}" for f in fits)
+                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
+        fail("the fit-quality gate failed for every converged method: "
+             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
+             + "\nnothing written; --accept REASON writes the model anyway", EXIT_POOR_FIT)  # fmt: skip
+    bq = quality[best.result.method]
+    accepted = None if bq.ok else {"status": bq.status, "reason": accept}
+    note = ("marker 1 is the tool (tool_x, tool_y, tool_z of this model); markers 2.."
+            f"{best.n_markers} are measurement fixtures identified with the robot, not part of "
+            "the controller model")  # fmt: skip
+    command = ["kincal", "calibrate", str(data), "--robot", spec, "--method", ",".join(methods),
+               "--sigma-pos-mm", f"{sigma_pos * 1e3:g}", "--out", str(out)]  # fmt: skip
+    command += ["--drop-unidentifiable"] * drop_unidentifiable
+    command += ["--identify", identify_names] if identify_names else []
+    command += ["--accept", accept] if accept is not None else []
+    record: dict[str, Any] = {
+        "kincal_version": __version__, "command": shlex.join(command),
+        "nominal_model": _nominal_record(spec, model, identify_names),
+        "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
+                  "has_orientation": False, "n_markers": ds.n_markers,
+                  "path_absolute": str(data.absolute())},
+        "robot": model.name, "units": "SI: metres, radians",
+        "best_method": best.result.method,
+        "markers_note": note,
+        "results": {f.result.method: {**f.to_dict(), "correlation": _matrix(f.correlation)}
+                    for f in fits},
+        "quality": {m: q.to_dict() for m, q in quality.items()}, "accepted": accepted,
+    }  # fmt: skip
+    c = best.robot
+    calibrated = type(c)(
+        links=c.links, joint_types=c.joint_types, limits=c.limits, base=c.base, tool=c.tool,
+        identify=c.identify_mask, name=c.name, joint_names=c.joint_names,
+        metadata={**c.metadata, "calibration": {
+            "method": best.result.method, "input_sha256": ds.sha256, "input_file": str(data),
+            "kincal_version": __version__, "dropped": list(best.result.dropped),
+            "quality": bq.status, "accepted_reason": accepted and accept,
+            "standard_errors": {n: float(v) for n, v in
+                                zip(best.names, best.standard_errors, strict=True)},
+            "markers": {"note": note, "offsets_m": [[float(v) for v in o] for o in best.offsets]},
+        }},
+    )  # fmt: skip
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_files([
+            (out / "model.yaml", dumps_robot(calibrated)),
+            (out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"),
+        ])  # fmt: skip
+    except OSError as exc:
+        fail(f"cannot write into {out}: {exc}")
+    console.print(escape(f"note: {note}"), highlight=False)
+    console.print(f"best: {best.result.method.upper()} (converged, quality {bq.status}, lowest "
+                  f"cost); wrote {out / 'calibration.json'} and {out / 'model.yaml'}")  # fmt: skip
 
 
 def _matrix(a: np.ndarray) -> list[list[float | None]]:
