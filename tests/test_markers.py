@@ -187,7 +187,7 @@ def test_csv_round_trip_with_occlusions_units_and_reference(tmp_path: Path) -> N
         back = read_csv(path, r)
         assert back.n_markers == 3 and not back.has_orientation
         np.testing.assert_array_equal(np.isnan(back.markers), np.isnan(M))
-        np.testing.assert_allclose(back.markers, M, rtol=1e-15, atol=1e-15 if not mm else 1e-15)
+        np.testing.assert_allclose(back.markers, M, rtol=1e-15, atol=1e-15)
         np.testing.assert_array_equal(back.q, q)
         assert back.ids == ds.ids
     T_ref = transform_from_xyz_rpy(np.array([0.3, -0.2, 0.1]), np.array([0.2, -0.1, 0.7]))

@@ -46,6 +46,12 @@ def motive(
     tool_rpy_deg: tuple[float, float, float] = typer.Option(
         (0.0, 0.0, 0.0), "--tool-rpy-deg", help="Tool frame in the probe body frame: RPY/zyx [deg]."
     ),
+    markers: str | None = typer.Option(
+        None,
+        "--markers",
+        help="Write the probe's measured markers (m1_x_m ..) instead of its "
+        "pose: 'all' (name order) or comma-separated marker names, the first being the tool.",
+    ),
 ) -> None:
     """Static poses of the probe in the robot base frame, matched to joint values."""
     from kincal.io.motive import import_motive
@@ -57,7 +63,8 @@ def motive(
     T_probe_ee = transform_from_xyz_rpy(np.array(tool_xyz_mm) * 1e-3, np.deg2rad(tool_rpy_deg))
     try:
         res = import_motive(take, base=base, probe=probe, joints_path=joints, up_axis=up_axis,  # type: ignore[arg-type]
-                            time_offset_s=time_offset_s, T_probe_ee=T_probe_ee)  # fmt: skip
+                            time_offset_s=time_offset_s, T_probe_ee=T_probe_ee,
+                            markers=_marker_option(markers))  # fmt: skip
         if res.dataset.n_joints != model.n_joints:
             fail(
                 f"{joints}: {res.dataset.n_joints} joint columns, the model {model.name!r} has {model.n_joints}"
@@ -66,7 +73,21 @@ def motive(
     except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
         fail(str(exc))
     console.print(f"wrote {len(res.dataset)} static poses to {out} (base spread "
-                  f"{res.base_spread_m * 1e3:.3f} mm)")  # fmt: skip
+                  f"{res.base_spread_m * 1e3:.3f} mm)"
+                  + (f"; markers m1..m{len(res.marker_names)}: {', '.join(res.marker_names)}"
+                     if res.marker_names else ""))  # fmt: skip
+
+
+def _marker_option(value: str | None) -> bool | tuple[str, ...]:
+    """``--markers``: None (the pose), ``all`` or comma-separated marker names."""
+    if value is None:
+        return False
+    if value.strip().lower() == "all":
+        return True
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        fail("--markers: expected 'all' or comma-separated marker names")
+    return names
 
 
 @app.command("bag")

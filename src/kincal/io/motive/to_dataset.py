@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -78,6 +79,49 @@ class MotiveImport:
     joint_rows: NDArray[np.int64]
     T_mocap_base: Array
     base_spread_m: float
+    marker_names: tuple[str, ...] = ()
+
+
+def _marker_names(take: MotiveTake, probe: str, markers: bool | Sequence[str]) -> tuple[str, ...]:
+    """The probe's marker names to write (``markers`` of :func:`import_motive`), checked."""
+    if markers is False:
+        return ()
+    have = dict(take.rigid_body(probe).markers or {})
+    if not have:
+        raise InputError(f"the probe rigid body {probe!r} has no labelled marker columns "
+                         "(export the take with markers)", file=take.source, key="markers")  # fmt: skip
+    names = tuple(sorted(have)) if markers is True else tuple(str(m) for m in markers)
+    unknown = [m for m in names if m not in have]
+    if unknown or not names or len(set(names)) != len(names):
+        raise InputError(f"markers: expected distinct names among {', '.join(sorted(have))}; "
+                         f"got {', '.join(names) or 'none'}", file=take.source, key="markers")  # fmt: skip
+    return names
+
+
+def _plateau_markers(
+    take: MotiveTake, probe: str, names: tuple[str, ...], base_arg: Array, C: Array,
+    found: Plateaus, matched: NDArray[np.int64],
+) -> Array:  # fmt: skip
+    """Mean of each marker over each matched plateau, in the robot base frame (N, K, 3) [m].
+
+    The base frame is the base body's own frame (as for the probe pose: the take's axis change
+    is undone), ``p_base = C^T inv(T_mocap_base) p``; NaN where a marker has no sample.
+    """
+    body = take.rigid_body(probe).markers or {}
+    inv_base = np.linalg.inv(base_arg)  # (4, 4) or (F, 4, 4)
+    out = np.full((matched.size, len(names), 3), np.nan)
+    for k, name in enumerate(names):
+        P = np.asarray(body[name], dtype=np.float64)  # (F, 3), NaN where occluded
+        ph = np.concatenate([P, np.ones((P.shape[0], 1))], axis=1)
+        local = (ph @ np.swapaxes(inv_base, -1, -2) if inv_base.ndim == 2
+                 else np.einsum("fij,fj->fi", inv_base, ph))  # fmt: skip
+        local = local @ C  # C^T applied to each row vector x: (C^T x)^T = x^T C
+        for i, m in enumerate(matched):
+            seg = local[found.start[m] : found.stop[m], :3]
+            seg = seg[np.all(np.isfinite(seg), axis=1)]
+            if seg.shape[0]:
+                out[i, k] = seg.mean(axis=0)
+    return out
 
 
 def import_motive(
@@ -100,6 +144,7 @@ def import_motive(
     max_base_spread_m: float = 1e-3,
     degrees: bool = False,
     mm: bool = False,
+    markers: bool | Sequence[str] = False,
 ) -> MotiveImport:
     """Build a calibration dataset from a Motive take and the robot's joint values.
 
@@ -146,6 +191,15 @@ def import_motive(
         Largest tolerated base motion when ``static_base`` [m].
     degrees, mm : bool, default False
         Units of the written dataset CSV.
+    markers : bool or sequence of str, default False
+        Write the probe's measured markers (its labelled ``Marker`` columns, not the
+        ``Rigid Body Marker`` ones, which Motive computes from the solved pose) instead of its
+        pose: ``True`` for every marker of the probe body in name order, or the marker names
+        in the order wanted (the first is marker 1, the tool point). Each marker is averaged
+        over the plateau's frames in the base frame (``m<k>_x_m ..``, docs/conventions.md,
+        "Several markers per row"); a marker with no visible sample in a plateau is occluded
+        there (empty cells). The plateaus are still found on the probe's pose; ``T_probe_ee``
+        does not apply (the offsets are identified).
 
     Returns
     -------
@@ -161,6 +215,7 @@ def import_motive(
     take = read_motive_csv(take_path, up_axis=up_axis)
     T_base_body = take.rigid_body(base).transforms()
     T_probe = take.rigid_body(probe).transforms()
+    marker_names = _marker_names(take, probe, markers)
     t_joints, q_rows, ids = read_joints_csv(Path(joints_path))
 
     visible = np.all(np.isfinite(T_base_body), axis=(1, 2))
@@ -261,11 +316,22 @@ def import_motive(
         )
     if row_ids is None:
         row_ids = tuple(f"p{int(m)}" for m in matched)
-    dataset = Dataset(q=q, T=T_rows, ids=row_ids, source=take.source)
+    if marker_names:
+        M = _plateau_markers(take, probe, marker_names, base_arg, C, found, matched)
+        hidden = ~np.any(np.all(np.isfinite(M), axis=2), axis=1)
+        if hidden.any():
+            raise InputError(
+                f"static probe poses {matched[hidden].tolist()}: none of the markers "
+                f"{', '.join(marker_names)} is visible", file=take.source, key="markers",
+            )  # fmt: skip
+        dataset = Dataset.from_markers(q, M, ids=row_ids, source=take.source)
+    else:
+        dataset = Dataset(q=q, T=T_rows, ids=row_ids, source=take.source)
     if out_path is not None:
         write_csv(out_path, dataset, degrees=degrees, mm=mm)
     return MotiveImport(
         dataset=dataset,
+        marker_names=marker_names,
         take=take,
         plateaus=found,
         poses=poses,
