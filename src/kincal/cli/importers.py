@@ -114,6 +114,12 @@ def bag(
     tolerance_ms: float = typer.Option(
         20.0, "--tolerance-ms", help="Largest stamp mismatch of a pair [ms]."
     ),
+    markers: str | None = typer.Option(
+        None,
+        "--markers",
+        help="Comma-separated PoseStamped topics of measured points (m1 "
+        "first, the tool point): write m1_x_m .. columns instead of the --pose pose.",
+    ),
 ) -> None:
     """Static poses from a bag of joint states and motion-capture poses, clocks synchronised."""
     model = load_robot_or_fail(robot)
@@ -127,6 +133,7 @@ def bag(
             path, pose_topic=pose, joints_topic=joints, base_pose_topic=base_pose,
             joint_map=joint_map, robot=model, stamps=stamps,  # type: ignore[arg-type]
             clock_offset_s=clock_offset_s, tolerance_s=tolerance_ms * 1e-3,
+            marker_topics=tuple(t.strip() for t in (markers or "").split(",") if t.strip()),
         )  # fmt: skip
         extra = res.csv_columns()
         from kincal._files import write_text

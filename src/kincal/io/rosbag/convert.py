@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,6 +113,24 @@ class BagImport:
         return "\n".join(lines)
 
 
+def _marker_means(
+    path: PathLike, joints_topic: str, topic: str, jmap: JointMap | None, stamps: Stamps,
+    T_mocap_base: Array, sync: Synchronised,
+) -> Array:  # fmt: skip
+    """Mean position (N, 3) of one marker topic over each row's pose interval, base frame [m]."""
+    stream = read_bag(path, joints_topic=joints_topic, pose_topic=topic, base_pose_topic=None,
+                      joint_map=jmap, stamps=stamps).pose  # fmt: skip
+    R, t = T_mocap_base[:3, :3], T_mocap_base[:3, 3]
+    local = (stream.T[:, :3, 3] - t) @ R  # R^T (p - t), row by row
+    tracked = np.all(np.isfinite(local), axis=1)
+    out = np.full((len(sync), 3), np.nan)
+    for k in range(len(sync)):
+        use = tracked & (stream.t >= sync.t_start[k]) & (stream.t <= sync.t_end[k])
+        if use.any():
+            out[k] = local[use].mean(axis=0)
+    return out
+
+
 def import_bag(
     path: PathLike,
     *,
@@ -137,6 +155,7 @@ def import_bag(
     provenance_columns: bool = True,
     degrees: bool = False,
     mm: bool = False,
+    marker_topics: Sequence[str] = (),
 ) -> BagImport:
     """Build a calibration dataset from a ROS bag of joint states and motion-capture poses.
 
@@ -178,6 +197,14 @@ def import_bag(
         the CSV.
     degrees, mm : bool
         Units of the written CSV.
+    marker_topics : sequence of str, optional
+        ``PoseStamped`` topics of several measured points of the end effector (markers, or
+        several bodies, on the pose topic's clock); with them the dataset has marker columns
+        ``m1_x_m ..`` in this order (the first is the tool point) instead of the probe pose
+        (docs/conventions.md, "Several markers per row"): each topic's positions are averaged
+        over each row's interval of the pose stream (``t_start .. t_end``), in the base frame;
+        a topic without a tracked sample there is occluded in that row. The plateaus are
+        still found on ``pose_topic``; ``T_probe_ee`` does not apply to the markers.
 
     Returns
     -------
@@ -256,7 +283,19 @@ def import_bag(
         trim_s=trim_s,
     )
     ids = tuple(f"p{k + 1:03d}" for k in range(len(sync)))
-    dataset = Dataset(q=sync.q, T=sync.T, ids=ids, source=streams.source)
+    if marker_topics:
+        M = np.stack([_marker_means(path, joints_topic, topic, jmap, stamps, T_mocap_base,
+                                    sync) for topic in marker_topics], axis=1)  # fmt: skip
+        hidden = ~np.any(np.all(np.isfinite(M), axis=2), axis=1)
+        if hidden.any():
+            raise InputError(
+                f"rows {', '.join(ids[k] for k in np.flatnonzero(hidden))}: none of the marker "
+                f"topics {', '.join(marker_topics)} is tracked there", file=streams.source,
+                key="marker_topics",
+            )  # fmt: skip
+        dataset = Dataset.from_markers(sync.q, M, ids=ids, source=streams.source)
+    else:
+        dataset = Dataset(q=sync.q, T=sync.T, ids=ids, source=streams.source)
     result = BagImport(
         dataset=dataset,
         q=dataset.q,
