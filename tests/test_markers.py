@@ -277,7 +277,9 @@ def test_three_markers_reduce_standard_errors_vs_one() -> None:
 def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
     """``kincal calibrate`` on a marker CSV (with occluded cells and 0.05 mm noise) identifies
     the robot and the offsets: exit 0, calibration.json records every marker offset with its
-    standard error and the fixture note, model.yaml carries the tool = marker 1 and the note."""
+    standard error and the fixture note, model.yaml carries the tool = marker 1 and the note;
+    ``kincal validate`` of that model on marker data uses the recorded offsets (exit 0, the
+    noise level), and refuses a model without them (exit 2)."""
     rng = np.random.default_rng(81)
     nom = nominal(base=False)
     true = virtual(rng, nom)
@@ -307,3 +309,13 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
     cal = load_robot(out / "model.yaml")
     assert np.max(np.abs(cal.tool[:3] - true.tool[:3])) < 1e-3
     assert "not part of the controller model" in cal.metadata["calibration"]["markers"]["note"]
+    # kincal validate on marker data: the recorded offsets; per-pose RMS over visible markers
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(out / "model.yaml"),
+                                       "--json"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        rms = json.loads(res.output)["statistics"]["position_m"]["rms"]
+        assert 5e-5 < rms < 1.2e-4  # the 0.05 mm noise per coordinate, fitted
+        res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(model_path)])
+        assert res.exit_code == 2 and "marker offsets" in res.output

@@ -7,6 +7,7 @@ import json
 import math
 import shlex
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -436,7 +437,8 @@ def validate(
         if v is not None and not (math.isfinite(v) and v > 0):
             fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
-    err = pose_error(ds.T, forward_kinematics(model, ds.q))
+    err = _marker_errors(model, ds) if ds.markers is not None else pose_error(
+        ds.T, forward_kinematics(model, ds.q))  # fmt: skip
     stats = error_summary(err, ds.has_orientation)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
                            "statistics": stats, "per_pose": []}  # fmt: skip
@@ -502,6 +504,26 @@ def validate(
         for line in verdict["lines"]:
             console.print(escape(line), highlight=False)
     _exit_on_verdict(verdict)
+
+
+def _marker_errors(model: Robot, ds: Dataset) -> np.ndarray:
+    """Per-pose errors of a marker dataset: the RMS over the row's visible markers of the point
+    errors, with the offsets the calibration recorded (``metadata.calibration.markers``)."""
+    cal = model.metadata.get("calibration")
+    rec = cal.get("markers") if isinstance(cal, Mapping) else None
+    offsets = None if not isinstance(rec, Mapping) else rec.get("offsets_m")
+    if offsets is None or np.shape(offsets) != (ds.n_markers, 3):
+        fail(f"the data have {ds.n_markers} markers per row; the model needs the marker offsets "
+             "of the calibration that made it (metadata.calibration.markers.offsets_m of a "
+             "model.yaml written by kincal calibrate on marker data)")  # fmt: skip
+    assert ds.markers is not None
+    T = forward_kinematics(model, ds.q)
+    pts = T[:, None, :3, 3] + np.einsum("nij,kj->nki", T[:, :3, :3], np.asarray(offsets, float))
+    d2 = np.nansum((ds.markers - pts) ** 2, axis=2)
+    seen = np.all(np.isfinite(ds.markers), axis=2)
+    err = np.zeros((len(ds), 6))
+    err[:, 0] = np.sqrt(np.sum(np.where(seen, d2, 0.0), axis=1) / seen.sum(axis=1))
+    return err
 
 
 def _requirement_verdict(
