@@ -24,7 +24,7 @@ from kincal.markers import (
     initial_offsets,
     marker_parameter_names,
 )
-from kincal.model import Robot, default_identify_mask
+from kincal.model import Robot, default_identify_mask, identify_mask_from_spec
 from kincal.robots import aria
 from kincal.spatial import transform_from_xyz_rpy
 
@@ -255,6 +255,27 @@ def test_marker_never_seen_is_named_and_one_seen_once_is_warned() -> None:
     M[0, 2] = marker_points(nom, q[:1], OFFSETS)[0, 2]
     fit = identify_markers(nom, Dataset.from_markers(q, M), sigma_pos=SIGMA)
     assert any("marker 3 is seen in 1 row" in w for w in fit.result.warnings)
+
+
+def test_tool_rotation_is_named_redundant_and_dropped_on_request() -> None:
+    """With ``default+base+tool`` the tool's rotation is redundant with the marker offsets for
+    points: the rank check raises naming ``tool_rx``; with ``drop_unidentifiable`` the rotation
+    is fixed at nominal and the rest (offsets included) recovered to 1e-9."""
+    rng = np.random.default_rng(65)
+    r = aria()
+    nom = r.with_identify(identify_mask_from_spec("default+base+tool", r))
+    true = virtual(rng, nom).with_tool(np.r_[0.01, -0.02, 0.09, 0.0, 0.0, 0.0])
+    q = random_joints(nom, rng, 40)
+    ds = Dataset.from_markers(q, marker_points(true, q, OFFSETS))
+    with pytest.raises(IdentifiabilityError, match="tool_r"):
+        identify_markers(nom, ds, sigma_pos=SIGMA)
+    fit = identify_markers(nom, ds, sigma_pos=SIGMA, drop_unidentifiable=True)
+    assert {"tool_rx", "tool_ry", "tool_rz"} <= set(fit.result.dropped)
+    assert not any(n.startswith("marker") for n in fit.result.dropped)
+    assert fit.success
+    np.testing.assert_allclose(fit.offsets, OFFSETS, atol=1e-9)
+    kept = fit.result.robot.identify_mask
+    np.testing.assert_allclose(fit.result.robot.parameters[kept], true.parameters[kept], atol=1e-9)
 
 
 def test_three_markers_reduce_standard_errors_vs_one() -> None:

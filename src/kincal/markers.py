@@ -412,9 +412,13 @@ def _check(method: str, sigma_pos: float, max_iter: int, xtol: float, dataset: D
 
 
 def _order(robot: Robot, K: int) -> NDArray[np.intp]:
-    """Robot parameters in their keep order, then the marker offsets."""
+    """Robot parameters in their keep order, then the marker offsets, then the tool rotation
+    (for points it is redundant with the offsets: that is what gives way)."""
     P = int(robot.identify_mask.sum())
-    return np.concatenate([keep_order(robot), np.arange(P, P + 3 * (K - 1))]).astype(np.intp)
+    names = robot.identified_names
+    rot = [i for i in keep_order(robot) if names[i] in ("tool_rx", "tool_ry", "tool_rz")]
+    first = [i for i in keep_order(robot) if i not in rot]
+    return np.array([*first, *range(P, P + 3 * (K - 1)), *rot], dtype=np.intp)
 
 
 def identify_markers(
