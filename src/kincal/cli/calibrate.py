@@ -137,6 +137,9 @@ def calibrate(
     chosen method is the converged one that passes the gate with the lowest cost (eq. 19);
     without one nothing is written and the exit code is 3 (nothing converged) or 5 (the gate
     failed; --accept REASON writes the model and records the reason).
+
+    A CSV with marker columns (m1_x_m ..) is identified with kincal.markers: the robot and the
+    offsets of markers 2..K together (docs/conventions.md, "Several markers per row").
     """
     model = load_robot_or_fail(robot)
     methods = list(METHODS) if method.lower() == "all" else [method.lower()]
@@ -157,6 +160,8 @@ def calibrate(
             fail(f"--identify: {exc}")
     ds = _read(data, model)
     if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
+        if robust or n_bootstrap:
+            fail("--robust and --bootstrap are not available for marker data (m1_x_m ..)")
         _calibrate_markers(data, robot, model, ds, methods, sigma_pos_mm * 1e-3, out,
                            drop_unidentifiable, opt1_span_mm * 1e-3, opt1_span_deg / _DEG,
                            identify_names, accept)  # fmt: skip
