@@ -113,8 +113,8 @@ def test_import_motive_markers_are_the_true_points_in_the_base(tmp_path: Path) -
 
 
 def test_import_motive_marker_names_and_errors(tmp_path: Path) -> None:
-    """Named markers are written in the order given (the first is marker 1); an unknown name
-    or a body without labelled markers is refused naming what there is."""
+    """Named markers are written in the order given (the first is marker 1); an unknown name,
+    a body without labelled markers, or a tool transform with markers is refused."""
     true, q_slots, take, joints = _session(tmp_path, 2)
     res = import_motive(take, base="robot_base", probe="probe", joints_path=joints,
                         markers=("Marker2", "Marker1"))  # fmt: skip
@@ -124,6 +124,9 @@ def test_import_motive_marker_names_and_errors(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="Marker1, Marker2, Marker3"):
         import_motive(take, base="robot_base", probe="probe", joints_path=joints,
                       markers=("Marker9",))  # fmt: skip
+    with pytest.raises(InputError, match="does not apply to markers"):
+        import_motive(take, base="robot_base", probe="probe", joints_path=joints, markers=True,
+                      T_probe_ee=np.diag([1.0, 1.0, 1.0, 1.0]) + np.eye(4, k=3) * 0.01)  # fmt: skip
     with pytest.raises(InputError, match="no labelled marker"):
         import_motive(take, base="probe", probe="robot_base", joints_path=joints, markers=True)
 

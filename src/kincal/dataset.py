@@ -60,6 +60,7 @@ __all__ = [
     "LIMIT_TOLERANCE_FRACTION",
     "LIMIT_TOLERANCE_M",
     "LIMIT_TOLERANCE_RAD",
+    "MAX_MARKERS",
     "PROVENANCE_COLUMNS",
     "Dataset",
     "DatasetWarning",
@@ -179,7 +180,7 @@ class Dataset:
 
     @property
     def n_markers(self) -> int:
-        """Number of marker columns groups ``m1 .. mK`` (0 without markers)."""
+        """Number of markers ``m1 .. mK`` per row (0 without markers)."""
         return 0 if self.markers is None else int(self.markers.shape[1])
 
     @classmethod

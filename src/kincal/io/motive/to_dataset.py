@@ -198,8 +198,8 @@ def import_motive(
         in the order wanted (the first is marker 1, the tool point). Each marker is averaged
         over the plateau's frames in the base frame (``m<k>_x_m ..``, docs/conventions.md,
         "Several markers per row"); a marker with no visible sample in a plateau is occluded
-        there (empty cells). The plateaus are still found on the probe's pose; ``T_probe_ee``
-        does not apply (the offsets are identified).
+        there (empty cells). The plateaus are still found on the probe's pose; a ``T_probe_ee``
+        other than the identity is refused (the offsets are identified).
 
     Returns
     -------
@@ -216,6 +216,9 @@ def import_motive(
     T_base_body = take.rigid_body(base).transforms()
     T_probe = take.rigid_body(probe).transforms()
     marker_names = _marker_names(take, probe, markers)
+    if marker_names and T_probe_ee is not None and not np.array_equal(T_probe_ee, np.eye(4)):
+        raise InputError("T_probe_ee (--tool-xyz-mm, --tool-rpy-deg) does not apply to markers: "
+                         "their offsets are identified", key="T_probe_ee")  # fmt: skip
     t_joints, q_rows, ids = read_joints_csv(Path(joints_path))
 
     visible = np.all(np.isfinite(T_base_body), axis=(1, 2))

@@ -204,7 +204,7 @@ def import_bag(
         (docs/conventions.md, "Several markers per row"): each topic's positions are averaged
         over each row's interval of the pose stream (``t_start .. t_end``), in the base frame;
         a topic without a tracked sample there is occluded in that row. The plateaus are
-        still found on ``pose_topic``; ``T_probe_ee`` does not apply to the markers.
+        still found on ``pose_topic``; ``T_probe_ee`` is refused with them.
 
     Returns
     -------
@@ -262,6 +262,9 @@ def import_bag(
                 key="max_base_spread_m",
             )
         T_pose = invert_transform(T_mocap_base) @ T_pose
+    if marker_topics and T_probe_ee is not None:
+        raise InputError("T_probe_ee does not apply to marker topics: their offsets are "
+                         "identified", key="T_probe_ee")  # fmt: skip
     if T_probe_ee is not None:
         Tpe = np.asarray(T_probe_ee, dtype=np.float64)
         if Tpe.shape != (4, 4) or not np.all(np.isfinite(Tpe)):
