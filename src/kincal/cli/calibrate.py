@@ -7,6 +7,7 @@ import json
 import math
 import shlex
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
 from kincal.io.model_file import dumps_robot
 from kincal.kinematics import forward_kinematics
+from kincal.markers import MarkerCalibration, identify_markers
 from kincal.model import Robot, identify_mask_from_spec
 from kincal.quality import FitQuality, assess_fit, coverage_notes, diagnose_data, frame_hint
 from kincal.robots import BUILTIN
@@ -135,6 +137,9 @@ def calibrate(
     chosen method is the converged one that passes the gate with the lowest cost (eq. 19);
     without one nothing is written and the exit code is 3 (nothing converged) or 5 (the gate
     failed; --accept REASON writes the model and records the reason).
+
+    A CSV with marker columns (m1_x_m ..) is identified with kincal.markers: the robot and the
+    offsets of markers 2..K together (docs/conventions.md, "Several markers per row").
     """
     model = load_robot_or_fail(robot)
     methods = list(METHODS) if method.lower() == "all" else [method.lower()]
@@ -154,6 +159,13 @@ def calibrate(
         except ValueError as exc:
             fail(f"--identify: {exc}")
     ds = _read(data, model)
+    if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
+        if robust or n_bootstrap:
+            fail("--robust and --bootstrap are not available for marker data (m1_x_m ..)")
+        _calibrate_markers(data, robot, model, ds, methods, sigma_pos_mm * 1e-3, out,
+                           drop_unidentifiable, opt1_span_mm * 1e-3, opt1_span_deg / _DEG,
+                           identify_names, accept)  # fmt: skip
+        return
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
         fail(f"{data}: the data do not fit the model {model.name!r} as given:\n"
@@ -273,6 +285,97 @@ def calibrate(
                   highlight=False, soft_wrap=True)  # fmt: skip
 
 
+def _calibrate_markers(
+    data: Path, spec: str, model: Robot, ds: Dataset, methods: list[str], sigma_pos: float,
+    out: Path, drop_unidentifiable: bool, span_length: float, span_angle: float,
+    identify_names: str | None, accept: str | None,
+) -> None:  # fmt: skip
+    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together."""
+    fits: list[MarkerCalibration] = []
+    quality: dict[str, FitQuality] = {}
+    for m in methods:
+        try:
+            fit = identify_markers(model, ds, m, sigma_pos=sigma_pos, span_length=span_length,
+                                   span_angle=span_angle, drop_unidentifiable=drop_unidentifiable)  # fmt: skip
+        except IdentifiabilityError as exc:
+            fail(f"{exc}\nhint: pass --drop-unidentifiable to fix the robot's parameters at "
+                 "their nominal values, or remove them from the model's identify list",
+                 EXIT_UNIDENTIFIABLE)  # fmt: skip
+        except ValueError as exc:
+            fail(str(exc))
+        _print_result(model, fit.result)
+        t = Table(title=f"{m.upper()}: marker offsets in the tool frame (marker 1 is the tool)")
+        for col in ("marker", "x [mm]", "y [mm]", "z [mm]", "std. error [mm]", "cells"):
+            t.add_column(escape(col), justify="right")
+        for row in fit.marker_table():
+            t.add_row(str(row["marker"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
+                      ", ".join(f"{v * 1e3:.3g}" for v in row["standard_error_m"]),
+                      str(row["observations"]))  # fmt: skip
+        console.print(t)
+        fits.append(fit)
+        if fit.success:
+            quality[m] = assess_fit(fit.result)
+    good = [f for f in fits if f.result.method in quality and quality[f.result.method].ok]
+    converged = [f for f in fits if f.success]
+    pool = good or (converged if accept is not None else [])
+    best = min(pool, key=lambda f: f.result.cost) if pool else None
+    _print_summary([f.result for f in fits], quality, None if best is None else best.result)
+    if best is None:
+        if not converged:
+            fail("; ".join(f"{f.result.method}: {f.result.message}" for f in fits)
+                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
+        fail("the fit-quality gate failed for every converged method: "
+             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
+             + "\nnothing written; --accept REASON writes the model anyway", EXIT_POOR_FIT)  # fmt: skip
+    bq = quality[best.result.method]
+    accepted = None if bq.ok else {"status": bq.status, "reason": accept}
+    note = ("marker 1 is the tool (tool_x, tool_y, tool_z of this model); markers 2.."
+            f"{best.n_markers} are measurement fixtures identified with the robot, not part of "
+            "the controller model")  # fmt: skip
+    command = ["kincal", "calibrate", str(data), "--robot", spec, "--method", ",".join(methods),
+               "--sigma-pos-mm", f"{sigma_pos * 1e3:g}", "--out", str(out)]  # fmt: skip
+    command += ["--drop-unidentifiable"] * drop_unidentifiable
+    command += ["--identify", identify_names] if identify_names else []
+    command += ["--accept", accept] if accept is not None else []
+    record: dict[str, Any] = {
+        "kincal_version": __version__, "command": shlex.join(command),
+        "nominal_model": _nominal_record(spec, model, identify_names),
+        "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
+                  "has_orientation": False, "n_markers": ds.n_markers,
+                  "path_absolute": str(data.absolute())},
+        "robot": model.name, "units": "SI: metres, radians",
+        "best_method": best.result.method,
+        "markers_note": note,
+        "results": {f.result.method: {**f.to_dict(), "correlation": _matrix(f.correlation)}
+                    for f in fits},
+        "quality": {m: q.to_dict() for m, q in quality.items()}, "accepted": accepted,
+    }  # fmt: skip
+    c = best.robot
+    calibrated = type(c)(
+        links=c.links, joint_types=c.joint_types, limits=c.limits, base=c.base, tool=c.tool,
+        identify=c.identify_mask, name=c.name, joint_names=c.joint_names,
+        metadata={**c.metadata, "calibration": {
+            "method": best.result.method, "input_sha256": ds.sha256, "input_file": str(data),
+            "kincal_version": __version__, "dropped": list(best.result.dropped),
+            "quality": bq.status, "accepted_reason": accepted and accept,
+            "standard_errors": {n: float(v) for n, v in
+                                zip(best.names, best.standard_errors, strict=True)},
+            "markers": {"note": note, "offsets_m": [[float(v) for v in o] for o in best.offsets]},
+        }},
+    )  # fmt: skip
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_files([
+            (out / "model.yaml", dumps_robot(calibrated)),
+            (out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"),
+        ])  # fmt: skip
+    except OSError as exc:
+        fail(f"cannot write into {out}: {exc}")
+    console.print(escape(f"note: {note}"), highlight=False)
+    console.print(f"best: {best.result.method.upper()} (converged, quality {bq.status}, lowest "
+                  f"cost); wrote {out / 'calibration.json'} and {out / 'model.yaml'}")  # fmt: skip
+
+
 def _matrix(a: np.ndarray) -> list[list[float | None]]:
     """A matrix for JSON (NaN and inf as null)."""
     return [[float(v) if math.isfinite(v) else None for v in row] for row in np.asarray(a)]
@@ -339,7 +442,8 @@ def validate(
         if v is not None and not (math.isfinite(v) and v > 0):
             fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
-    err = pose_error(ds.T, forward_kinematics(model, ds.q))
+    err = _marker_errors(model, ds) if ds.markers is not None else pose_error(
+        ds.T, forward_kinematics(model, ds.q))  # fmt: skip
     stats = error_summary(err, ds.has_orientation)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
                            "statistics": stats, "per_pose": []}  # fmt: skip
@@ -405,6 +509,26 @@ def validate(
         for line in verdict["lines"]:
             console.print(escape(line), highlight=False)
     _exit_on_verdict(verdict)
+
+
+def _marker_errors(model: Robot, ds: Dataset) -> np.ndarray:
+    """Per-pose errors of a marker dataset: the RMS over the row's visible markers of the point
+    errors, with the offsets the calibration recorded (``metadata.calibration.markers``)."""
+    cal = model.metadata.get("calibration")
+    rec = cal.get("markers") if isinstance(cal, Mapping) else None
+    offsets = None if not isinstance(rec, Mapping) else rec.get("offsets_m")
+    if offsets is None or np.shape(offsets) != (ds.n_markers, 3):
+        fail(f"the data have {ds.n_markers} markers per row; the model needs the marker offsets "
+             "of the calibration that made it (metadata.calibration.markers.offsets_m of a "
+             "model.yaml written by kincal calibrate on marker data)")  # fmt: skip
+    assert ds.markers is not None
+    T = forward_kinematics(model, ds.q)
+    pts = T[:, None, :3, 3] + np.einsum("nij,kj->nki", T[:, :3, :3], np.asarray(offsets, float))
+    d2 = np.nansum((ds.markers - pts) ** 2, axis=2)
+    seen = np.all(np.isfinite(ds.markers), axis=2)
+    err = np.zeros((len(ds), 6))
+    err[:, 0] = np.sqrt(np.sum(np.where(seen, d2, 0.0), axis=1) / seen.sum(axis=1))
+    return err
 
 
 def _requirement_verdict(
