@@ -7,16 +7,21 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kincal.report.agreement import Groups, method_groups
 from kincal.report.numbers import PER_METRE_MM, finite_list, to_display
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
 
 __all__ = [
     "comparison_data",
+    "comparison_groups",
     "deflection_data",
     "experiment_data",
+    "experiment_groups",
     "fig7_data",
+    "fig7_groups",
     "figure_names",
     "montecarlo_data",
+    "montecarlo_groups",
 ]
 
 Array = NDArray[np.float64]
@@ -132,3 +137,52 @@ def figure_names(result: StudyResult) -> list[str]:
     if deflection_data(result):
         names.append("deflection")
     return names
+
+
+# -- methods shown as one (kincal.report.agreement) -----------------------------------------------
+def fig7_groups(result: StudyResult, scenario: str, acquisition: str, kind: str) -> Groups:
+    """The method columns of one Fig. 7 array, grouped where every number agrees to 1e-6."""
+    data = fig7_data(result, scenario, acquisition, kind)
+    cols = result.config.columns
+    return method_groups({col: data[:, c] for c, col in enumerate(cols) if col != "nom"})
+
+
+def comparison_groups(result: StudyResult, scenario: str) -> Groups:
+    """The methods of one panel of the comparison figure, grouped where their bars agree."""
+    data = comparison_data(result)[scenario]
+    return method_groups(
+        {
+            m: [data[vs][a][m] for vs in VALIDATION_SETS for a in ACQUISITIONS]
+            for m in result.config.methods
+        }
+    )
+
+
+def montecarlo_groups(result: StudyResult) -> Groups:
+    """The methods of the Monte Carlo figure, grouped where every robot's maxima agree."""
+    data = montecarlo_data(result)
+    if not data:
+        return ()
+    return method_groups(
+        {
+            m: [
+                x
+                for a in ACQUISITIONS
+                for key in ("position_max_mm", "orientation_max_deg")
+                for x in data["region"][a][m][key]
+            ]
+            for m in result.config.methods
+        }
+    )
+
+
+def experiment_groups(result: StudyResult) -> Groups:
+    """The methods of the experiment figure, grouped where every per-pose norm agrees."""
+    data = experiment_data(result)
+    return method_groups(
+        {
+            m: [x for key in sorted(data[m]) for x in data[m][key]]
+            for m in result.config.methods
+            if m in data
+        }
+    )

@@ -18,13 +18,18 @@ from numpy.typing import NDArray
 
 from kincal import __version__
 from kincal.kinematics import forward_kinematics
+from kincal.report.commands import followup_commands, robot_option, study_command
 from kincal.report.data import (
     comparison_data,
+    comparison_groups,
     deflection_data,
     experiment_data,
+    experiment_groups,
     fig7_data,
+    fig7_groups,
     figure_names,
     montecarlo_data,
+    montecarlo_groups,
 )
 from kincal.report.labels import (
     COLUMN_LABELS,
@@ -47,7 +52,17 @@ from kincal.report.verdict import verdict
 from kincal.spatial import log_so3, rpy_zyx_from_matrix
 from kincal.study import ACQUISITION_LABELS, ACQUISITIONS, VALIDATION_SETS, StudyResult
 
-__all__ = ["calibration_summaries", "json_text", "study_document", "study_json_text"]
+__all__ = [
+    "NOMINAL_MODEL_FILE",
+    "calibration_summaries",
+    "json_text",
+    "study_document",
+    "study_json_text",
+]
+
+#: the nominal model in the report folder (the ``--robot`` of the printed commands when the
+#: study's robot is not the built-in ARIA)
+NOMINAL_MODEL_FILE = "models/nominal.yaml"
 
 Array = NDArray[np.float64]
 
@@ -370,6 +385,7 @@ def study_document(result: StudyResult) -> dict[str, Any]:
                         else math.degrees(cfg.requirement.orientation_limit)
                     ),
                     "data": fig7_data(result, scen, acq, kind).tolist(),
+                    "method_groups": fig7_groups(result, scen, acq, kind),
                 }
             )
         elif name == "comparison":
@@ -378,15 +394,22 @@ def study_document(result: StudyResult) -> dict[str, Any]:
                     "unit": "mm",
                     "quantity": "max position error norm",
                     "data": comparison_data(result),
+                    "method_groups": {s: comparison_groups(result, s) for s in result.scenarios},
                 }
             )
         elif name == "montecarlo":
-            figures[name].update({"data": montecarlo_data(result)})
+            figures[name].update(
+                {"data": montecarlo_data(result), "method_groups": montecarlo_groups(result)}
+            )
         elif name == "experiment":
-            figures[name].update({"data": experiment_data(result)})
+            figures[name].update(
+                {"data": experiment_data(result), "method_groups": experiment_groups(result)}
+            )
         elif name == "deflection":
             figures[name].update({"data": deflection_data(result)})
     comp = cfg.simulation.compliance
+    robot_arg = robot_option(nominal, NOMINAL_MODEL_FILE)
+    main = result.main_scenario
     doc: dict[str, Any] = {
         "title": "kincal study: kinematic calibration of a virtual ARIA (paper sec. 4-5)",
         "kincal_version": __version__,
@@ -412,6 +435,8 @@ def study_document(result: StudyResult) -> dict[str, Any]:
                 for n in nominal.identified_names
             ],
             "true_model_file": "models/true.yaml",
+            "nominal_model_file": NOMINAL_MODEL_FILE,
+            "cli_robot": robot_arg,
             "compliance": None
             if (comp is None or not cfg.nongeometric)
             else {
@@ -442,6 +467,15 @@ def study_document(result: StudyResult) -> dict[str, Any]:
         "settings": _settings(result),
         "config_si": plain(cfg.to_dict()),
         "figures": figures,
+        "commands": {
+            "study": study_command(cfg, nominal),
+            "followup": [
+                {"what": what, "command": cmd}
+                for what, cmd in followup_commands(
+                    robot_arg, dataset_file(main, "arbitrary"), validation_file(main, "region")
+                )
+            ],
+        },
     }
     out: dict[str, Any] = plain(doc)
     return out

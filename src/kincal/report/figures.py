@@ -8,22 +8,33 @@ from __future__ import annotations
 
 import io
 import math
+import textwrap
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from kincal.report.agreement import tolerance_text
 from kincal.report.data import (
     comparison_data,
+    comparison_groups,
     deflection_data,
     experiment_data,
+    experiment_groups,
     fig7_data,
+    fig7_groups,
     montecarlo_data,
+    montecarlo_groups,
 )
 from kincal.report.labels import COLUMN_LABELS, ROW_LABELS, SCENARIO_LABELS, VALIDATION_LABELS
 from kincal.report.numbers import PER_METRE_MM
 from kincal.study import ACQUISITION_LABELS, ACQUISITIONS, VALIDATION_SETS, StudyResult
 
 __all__ = [
+    "DISPLAY_DPI",
+    "MAX_WIDTH_IN",
+    "MIN_FONT_PT",
+    "RC",
     "figure",
     "figure_comparison",
     "figure_deflection",
@@ -34,15 +45,50 @@ __all__ = [
     "render_figures",
 ]
 
+#: the page shows every figure at this many CSS pixels per figure inch, whatever the PNG's dpi,
+#: so a text of s pt is s * 100 / 72 CSS px (9 pt: 12.5 px, more than the 12 px of 9 CSS pt)
+DISPLAY_DPI = 100
+#: widest figure [in]: 1100 px at :data:`DISPLAY_DPI`, inside the page's 1168 px column
+MAX_WIDTH_IN = 11.0
+#: smallest text in a figure [pt], at the displayed size
+MIN_FONT_PT = 9.0
+#: matplotlib settings of every figure (no text below :data:`MIN_FONT_PT`)
+RC: Mapping[str, Any] = {
+    "font.size": 10.0,
+    "axes.titlesize": 10.0,
+    "axes.labelsize": 10.0,
+    "xtick.labelsize": 9.0,
+    "ytick.labelsize": 9.0,
+    "legend.fontsize": 9.0,
+    "figure.titlesize": 10.0,
+}
+
+
+def _rc() -> Any:
+    import matplotlib
+
+    settings: Any = dict(RC)
+    return matplotlib.rc_context(settings)
+
 
 def _new_figure(w: float, h: float) -> Any:
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(w, h), layout="constrained")
+    return Figure(figsize=(min(w, MAX_WIDTH_IN), h), layout="constrained")
+
+
+def _wrap(text: str, width_in: float, size_pt: float = 10.0) -> str:
+    """``text`` broken into lines that fit ``width_in`` at ``size_pt`` (about 0.55 em a glyph)."""
+    return textwrap.fill(text, max(20, int(width_in * 72.0 / (0.55 * size_pt))))
+
+
+def _short(group: tuple[str, ...]) -> str:
+    return " = ".join(COLUMN_LABELS[m] for m in group)
 
 
 def figure_fig7(result: StudyResult, scenario: str, acquisition: str, kind: str) -> Any:
-    """One 4 x 4 array of Fig. 7: rows X, Y, Z, norm; columns NOM, OLS, OPT1, OPT2."""
+    """One Fig. 7 array: rows X, Y, Z, norm; columns NOM and the methods (OLS, OPT1, OPT2),
+    those whose every number agrees to 1e-6 shown as one column."""
     data = fig7_data(result, scenario, acquisition, kind)
     cfg = result.config
     unit = "mm" if kind == "position" else "deg"
@@ -52,184 +98,207 @@ def figure_fig7(result: StudyResult, scenario: str, acquisition: str, kind: str)
         else (math.degrees(cfg.requirement.orientation_limit))
     )
     sym = "e_p" if kind == "position" else "e_phi"
+    cols = list(cfg.columns)
+    shown: list[tuple[tuple[str, ...], str]] = (
+        [(("nom",), COLUMN_LABELS["nom"])] if "nom" in cols else []
+    )
+    for g in fig7_groups(result, scenario, acquisition, kind):
+        title = _short(g) if len(g) == 1 else f"{_short(g)}\n(agree to {tolerance_text([unit])})"
+        shown.append((g, title))
     from matplotlib.figure import Figure
 
-    # a fixed layout: the constrained layout engine doubles the time of this 16-axes figure
-    fig = Figure(figsize=(3.0 * data.shape[1], 8.0))
-    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.06, top=0.91, wspace=0.3, hspace=0.3)
-    axs = fig.subplots(4, data.shape[1], squeeze=False)
-    x = np.arange(1, data.shape[2] + 1)
-    for r in range(4):
-        for c, col in enumerate(cfg.columns):
-            ax = axs[r, c]
-            ax.plot(x, data[r, c], ".", ms=2.5, color="C0" if col == "nom" else "C2")
-            for s in (1.0,) if r == 3 else (1.0, -1.0):
-                ax.axhline(s * lim, color="C3", ls="--", lw=0.8)
-            ax.grid(alpha=0.3)
-            if r == 0:
-                ax.set_title(COLUMN_LABELS[col])
-            if c == 0:
-                lab = f"{sym} {ROW_LABELS[r]} [{unit}]" if r < 3 else f"|{sym}| [{unit}]"
-                ax.set_ylabel(lab)
-            if r == 3:
-                ax.set_xlabel("validation pose [-]")
-    fig.suptitle(
-        f"Fig. 7 ({kind}): {ACQUISITION_LABELS[acquisition]}; {SCENARIO_LABELS[scenario]}; "
-        f"validation in the {VALIDATION_LABELS['region']}; dashed: requirement {lim:.3g} {unit}",
-        fontsize=9,
-    )
+    with _rc():
+        # a fixed layout: the constrained layout engine doubles the time of this 16-axes figure
+        w, h = 1.0 + 2.2 * len(shown), 6.4
+        fig = Figure(figsize=(w, h))
+        fig.subplots_adjust(left=0.85 / w, right=1.0 - 0.1 / w, bottom=0.5 / h, top=1.0 - 1.2 / h,
+                            wspace=0.45, hspace=0.35)  # fmt: skip
+        axs = fig.subplots(4, len(shown), squeeze=False)
+        x = np.arange(1, data.shape[2] + 1)
+        for r in range(4):
+            for c, (g, title) in enumerate(shown):
+                ax = axs[r, c]
+                k = cols.index(g[0])
+                ax.plot(x, data[r, k], ".", ms=3, color="C0" if g[0] == "nom" else "C2")
+                for s in (1.0,) if r == 3 else (1.0, -1.0):
+                    ax.axhline(s * lim, color="C3", ls="--", lw=0.8)
+                ax.grid(alpha=0.3)
+                ax.locator_params(axis="y", nbins=4)
+                ax.locator_params(axis="x", nbins=4)
+                if r == 0:
+                    ax.set_title(title)
+                if c == 0:
+                    lab = f"{sym} {ROW_LABELS[r]} [{unit}]" if r < 3 else f"|{sym}| [{unit}]"
+                    ax.set_ylabel(lab)
+                if r == 3:
+                    ax.set_xlabel("validation pose [-]")
+        fig.suptitle(
+            _wrap(
+                f"Fig. 7, {kind} error [{unit}]: {ACQUISITION_LABELS[acquisition]}; "
+                f"{SCENARIO_LABELS[scenario]}; dashed: requirement {lim:.3g} {unit}",
+                w,
+            ),
+            fontsize=10,
+        )
     return fig
 
 
 def figure_comparison(result: StudyResult) -> Any:
-    """Max position error per acquisition and column, region and workspace, per scenario."""
+    """Max position error per acquisition and method (methods that agree: one bar), region
+    and workspace, one panel per scenario."""
     data = comparison_data(result)
     cfg = result.config
     scen = list(data)
-    fig = _new_figure(5.0 * len(scen), 3.8)
-    axs = fig.subplots(1, len(scen), squeeze=False)[0]
-    cols = [c for c in cfg.columns if c != "nom"]
-    width = 0.8 / (2 * len(cols))
-    for ax, s in zip(axs, scen, strict=True):
-        for v, vs in enumerate(VALIDATION_SETS):
-            for c, col in enumerate(cols):
-                vals = [max(data[s][vs][a][col], 1e-12) for a in ACQUISITIONS]
-                pos = np.arange(len(ACQUISITIONS)) + (v * len(cols) + c - len(cols) + 0.5) * width
-                ax.bar(
-                    pos,
-                    vals,
-                    width,
-                    label=f"{COLUMN_LABELS[col]}, {vs}",
-                    color=f"C{c}",
-                    alpha=1.0 if vs == "region" else 0.45,
-                )
-        ax.axhline(
-            cfg.requirement.position_limit * PER_METRE_MM,
-            color="C3",
-            ls="--",
-            lw=0.8,
-            label="requirement",
+    with _rc():
+        fig = _new_figure(5.5 * len(scen), 4.6)
+        axs = fig.subplots(1, len(scen), squeeze=False)[0]
+        for ax, s in zip(axs, scen, strict=True):
+            groups = comparison_groups(result, s)
+            width = 0.8 / (2 * len(groups))
+            for v, vs in enumerate(VALIDATION_SETS):
+                for c, g in enumerate(groups):
+                    vals = [max(data[s][vs][a][g[0]], 1e-12) for a in ACQUISITIONS]
+                    pos = (
+                        np.arange(len(ACQUISITIONS))
+                        + (v * len(groups) + c - len(groups) + 0.5) * width
+                    )
+                    ax.bar(pos, vals, width, label=f"{_short(g)}, {vs}", color=f"C{c}",
+                           alpha=1.0 if vs == "region" else 0.45)  # fmt: skip
+            ax.axhline(cfg.requirement.position_limit * PER_METRE_MM, color="C3", ls="--",
+                       lw=0.8, label="requirement")  # fmt: skip
+            ax.set_yscale("log")
+            ax.set_xticks(np.arange(len(ACQUISITIONS)), list(ACQUISITIONS))
+            ax.set_xlabel("acquisition method")
+            ax.set_ylabel("max position error [mm]")
+            note = (
+                f"; {_short(groups[0])} agree to {tolerance_text(['mm'])}"
+                if len(groups[0]) > 1
+                else ""
+            )
+            ax.set_title(_wrap(SCENARIO_LABELS[s] + note, 5.5))
+            ax.grid(alpha=0.3, axis="y")
+            ax.legend(loc="best")
+        fig.suptitle(
+            "Largest position error over the validation poses (solid: working region, "
+            "pale: whole workspace)"
         )
-        ax.set_yscale("log")
-        ax.set_xticks(np.arange(len(ACQUISITIONS)), [a for a in ACQUISITIONS])
-        ax.set_xlabel("acquisition method")
-        ax.set_ylabel("max position error [mm]")
-        ax.set_title(SCENARIO_LABELS[s], fontsize=9)
-        ax.grid(alpha=0.3, axis="y")
-    axs[-1].legend(fontsize=6, ncol=2)
-    fig.suptitle(
-        "Largest position error over the validation poses (solid: working region, "
-        "pale: whole workspace)",
-        fontsize=9,
-    )
     return fig
 
 
 def figure_montecarlo(result: StudyResult) -> Any:
-    """Box plots over K robots of the region maxima, per acquisition and method."""
+    """Box plots over K robots of the region maxima, per acquisition and method (methods that
+    agree on every robot: one box)."""
     data = montecarlo_data(result)
     cfg = result.config
-    cols = [c for c in cfg.columns if c != "nom"]
-    fig = _new_figure(10.0, 3.8)
-    axs = fig.subplots(1, 2, squeeze=False)[0]
-    for ax, (key, unit, lim) in zip(
-        axs,
-        (
-            ("position_max_mm", "mm", cfg.requirement.position_limit * PER_METRE_MM),
-            ("orientation_max_deg", "deg", math.degrees(cfg.requirement.orientation_limit)),
-        ),
-        strict=True,
-    ):
-        series, labels = [], []
-        for acq in ACQUISITIONS:
-            for col in cols:
-                series.append(data["region"][acq][col][key])
-                labels.append(f"{acq}\n{COLUMN_LABELS[col]}")
-        ax.boxplot(series)
-        ax.set_xticks(np.arange(1, len(labels) + 1), labels, fontsize=6)
-        ax.axhline(lim, color="C3", ls="--", lw=0.8)
-        ax.set_ylabel(f"max {'position' if unit == 'mm' else 'orientation'} error [{unit}]")
-        ax.set_xlabel("acquisition method, identification algorithm")
-        ax.grid(alpha=0.3, axis="y")
-    mc = result.montecarlo
-    k = 0 if mc is None else mc.robots
-    fig.suptitle(
-        f"Monte Carlo over {k} virtual robots: largest error in the working region "
-        "(dashed: requirement)",
-        fontsize=9,
-    )
+    groups = montecarlo_groups(result)
+    with _rc():
+        fig = _new_figure(11.0, 4.4)
+        axs = fig.subplots(1, 2, squeeze=False)[0]
+        for ax, (key, unit, lim) in zip(
+            axs,
+            (
+                ("position_max_mm", "mm", cfg.requirement.position_limit * PER_METRE_MM),
+                ("orientation_max_deg", "deg", math.degrees(cfg.requirement.orientation_limit)),
+            ),
+            strict=True,
+        ):
+            series, labels = [], []
+            for acq in ACQUISITIONS:
+                for g in groups:
+                    series.append(data["region"][acq][g[0]][key])
+                    labels.append(acq if len(groups) == 1 else f"{acq}\n{_short(g)}")
+            ax.boxplot(series)
+            ax.set_xticks(np.arange(1, len(labels) + 1), labels,
+                          rotation=0 if len(labels) <= 4 else 45, ha="center" if len(labels) <= 4 else "right")  # fmt: skip
+            ax.axhline(lim, color="C3", ls="--", lw=0.8)
+            ax.set_ylabel(f"max {'position' if unit == 'mm' else 'orientation'} error [{unit}]")
+            ax.set_xlabel(
+                "acquisition method"
+                if len(groups) == 1
+                else "acquisition method, identification algorithm"
+            )
+            ax.grid(alpha=0.3, axis="y")
+        mc = result.montecarlo
+        k = 0 if mc is None else mc.robots
+        note = (
+            f"; {_short(groups[0])} agree to {tolerance_text(['mm', 'deg'])} on every robot"
+            if groups and len(groups[0]) > 1
+            else ""
+        )
+        fig.suptitle(
+            _wrap(
+                f"Monte Carlo over {k} virtual robots: largest error in the working region "
+                f"(dashed: requirement){note}",
+                11.0,
+            )
+        )
     return fig
 
 
 def figure_experiment(result: StudyResult) -> Any:
-    """The simulated experiment (Fig. 11 analogue): error norms before and after, per pose."""
+    """The simulated experiment (Fig. 11 analogue): error norms before and after, per pose
+    (methods that agree at every pose: one line)."""
     data = experiment_data(result)
     cfg = result.config
-    fig = _new_figure(10.0, 3.8)
-    axs = fig.subplots(1, 2, squeeze=False)[0]
-    for ax, (part, unit, lim) in zip(
-        axs,
-        (
-            ("position", "mm", cfg.requirement.position_limit * PER_METRE_MM),
-            ("orientation", "deg", math.degrees(cfg.requirement.orientation_limit)),
-        ),
-        strict=True,
-    ):
-        for i, (col, d) in enumerate(data.items()):
-            y = d[f"measured_{part}_{unit}"]
-            ax.plot(
-                np.arange(1, len(y) + 1),
-                y,
-                "o-" if col == "nom" else ".-",
-                ms=3,
-                lw=0.8,
-                color=f"C{i}",
-                label=f"{COLUMN_LABELS[col]} (measured)",
+    groups = experiment_groups(result)
+    with _rc():
+        fig = _new_figure(11.0, 4.4)
+        axs = fig.subplots(1, 2, squeeze=False)[0]
+        for ax, (part, unit, lim) in zip(
+            axs,
+            (
+                ("position", "mm", cfg.requirement.position_limit * PER_METRE_MM),
+                ("orientation", "deg", math.degrees(cfg.requirement.orientation_limit)),
+            ),
+            strict=True,
+        ):
+            shown: list[tuple[str, ...]] = [("nom",)] if "nom" in data else []
+            shown += list(groups)
+            for i, g in enumerate(shown):
+                y = data[g[0]][f"measured_{part}_{unit}"]
+                ax.plot(np.arange(1, len(y) + 1), y, "o-" if g[0] == "nom" else ".-", ms=4,
+                        lw=0.8, color=f"C{i}", label=f"{_short(g)} (measured)")  # fmt: skip
+            if groups:
+                g = groups[0]
+                y = data[g[0]][f"true_{part}_{unit}"]
+                ax.plot(np.arange(1, len(y) + 1), y, ":", lw=1.2, color="0.35",
+                        label=f"{_short(g)} (true, vs the true base)")  # fmt: skip
+            ax.axhline(lim, color="C3", ls="--", lw=0.8, label="requirement")
+            ax.set_yscale("log")
+            ax.set_xlabel("validation pose [-]")
+            ax.set_ylabel(f"{part} error norm [{unit}]")
+            ax.grid(alpha=0.3)
+        axs[0].legend(loc="center right")
+        note = (
+            f"; {_short(groups[0])} agree to {tolerance_text(['mm', 'deg'])} at every pose"
+            if groups and len(groups[0]) > 1
+            else ""
+        )
+        fig.suptitle(
+            _wrap(
+                "Simulated experiment (sec. 5): errors measured by motion capture before (NOM) "
+                f"and after calibration, and the true ones (dotted){note}",
+                11.0,
             )
-        first = cfg.methods[0]
-        if first in data:
-            y = data[first][f"true_{part}_{unit}"]
-            ax.plot(
-                np.arange(1, len(y) + 1),
-                y,
-                ":",
-                lw=1.0,
-                color="0.35",
-                label=f"{COLUMN_LABELS[first]} (true, vs the true base)",
-            )
-        ax.axhline(lim, color="C3", ls="--", lw=0.8, label="requirement")
-        ax.set_yscale("log")
-        ax.set_xlabel("validation pose [-]")
-        ax.set_ylabel(f"{part} error norm [{unit}]")
-        ax.grid(alpha=0.3)
-    axs[0].legend(fontsize=6)
-    fig.suptitle(
-        "Simulated experiment (sec. 5): motion-capture-guided calibration on the "
-        "Table 2 poses; errors measured by motion capture, and the true ones (dotted)",
-        fontsize=9,
-    )
+        )
     return fig
 
 
 def figure_deflection(result: StudyResult) -> Any:
     """Histogram of the tool displacement caused by joint compliance [mm]."""
     data = deflection_data(result)
-    fig = _new_figure(5.5, 3.5)
-    ax = fig.subplots()
-    for i, vs in enumerate(VALIDATION_SETS):
-        if vs in data:
-            ax.hist(
-                data[vs]["position_mm"],
-                bins=30,
-                alpha=0.6,
-                color=f"C{i}",
-                label=VALIDATION_LABELS[vs],
-            )
-    ax.set_xlabel("tool displacement from joint compliance [mm]")
-    ax.set_ylabel("validation poses [-]")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    ax.set_title("Non-geometric error: gravity deflection of the joints", fontsize=9)
+    with _rc():
+        fig = _new_figure(6.0, 3.8)
+        ax = fig.subplots()
+        for i, vs in enumerate(VALIDATION_SETS):
+            if vs in data:
+                ax.hist(data[vs]["position_mm"], bins=30, alpha=0.6, color=f"C{i}",
+                        label=VALIDATION_LABELS[vs])  # fmt: skip
+        ax.set_xlabel("tool displacement from joint compliance [mm]")
+        ax.set_ylabel("validation poses [-]")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        ax.set_title("Non-geometric error: gravity deflection of the joints")
     return fig
 
 
@@ -248,7 +317,8 @@ def figure(result: StudyResult, name: str) -> Any:
 
 def render_figures(result: StudyResult, names: list[str], dpi: int) -> list[bytes]:
     """PNG bytes of the named figures (run in a worker process when ``jobs > 1``)."""
-    return [png_bytes(figure(result, name), dpi) for name in names]
+    with _rc():
+        return [png_bytes(figure(result, name), dpi) for name in names]
 
 
 def png_bytes(fig: Any, dpi: int = 80) -> bytes:

@@ -21,8 +21,8 @@ from kincal._parallel import parallel_map
 from kincal.dataset import Dataset, write_csv
 from kincal.io.model_file import dumps_robot
 from kincal.report.data import figure_names
-from kincal.report.document import json_text, study_document
-from kincal.report.figures import render_figures
+from kincal.report.document import NOMINAL_MODEL_FILE, json_text, study_document
+from kincal.report.figures import DISPLAY_DPI, render_figures
 from kincal.report.html import render_html
 from kincal.report.labels import dataset_file, validation_file
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
@@ -45,7 +45,7 @@ def write_report(
     out_dir: str | os.PathLike[str],
     *,
     progress: Callable[[str, int, int], None] | None = None,
-    dpi: int = 80,
+    dpi: int = DISPLAY_DPI,
     jobs: int = 1,
 ) -> dict[str, Path]:
     """Write the report directory (see :mod:`kincal.report`); returns the main paths.
@@ -60,7 +60,9 @@ def write_report(
     progress : callable, optional
         ``progress(stage, done, total)`` per file group.
     dpi : int
-        Resolution of the PNG figures.
+        Resolution of the PNG figures. The page shows every figure at its size in inches
+        (:data:`kincal.report.figures.DISPLAY_DPI` CSS pixels per inch) whatever ``dpi``: a
+        higher ``dpi`` is sharper, a lower one blurred, the text the same size.
     jobs : int
         Worker processes rendering the figures (1: in this process).
 
@@ -121,6 +123,7 @@ def _write_files(
         write_csv(out / "datasets/experiment_calibration.csv", result.experiment.dataset, nominal)
         write_csv(out / "datasets/experiment_validation.csv", result.experiment.validation, nominal)
     write_text(out / "models" / "true.yaml", dumps_robot(result.true))
+    write_text(out / NOMINAL_MODEL_FILE, dumps_robot(result.nominal))
     tick("datasets written")
     doc = study_document(result)
     tick("study.json assembled")
@@ -139,5 +142,5 @@ def _write_files(
     for name, png in images.items():
         write_bytes(out / "figures" / f"{name}.png", png)
     write_text(out / "study.json", json_text(doc))
-    write_text(out / "report.html", render_html(doc, images))
+    write_text(out / "report.html", render_html(doc, images, dpi=dpi))
     tick("report.html written")
