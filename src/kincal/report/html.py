@@ -35,7 +35,7 @@ table{border-collapse:collapse;margin:.6em 0;font-size:14px}.wide{max-width:100%
 th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}th{background:#f3f3f3}
 td.l,th.l{text-align:left}.ok,.pass{color:#176b2c;font-weight:600}.bad,.fail{color:#a4161a;font-weight:600}
 figure{margin:.6em 0;max-width:100%}figure img{max-width:100%;height:auto;border:1px solid #ddd}
-.pair{display:flex;flex-wrap:wrap;gap:8px;align-items:flex-start}.pair figure{margin:.3em 0;width:min-content}ul.files{columns:2}
+.pair{display:flex;flex-wrap:wrap;gap:8px;align-items:flex-start}.pair figure{margin:.3em 0}ul.files{columns:2}
 figcaption{font-size:14px;color:#444;max-width:1100px}.verdict{background:#f6f8fa;
 border-left:4px solid #888;padding:.6em 1em}.meta{color:#555;font-size:14px}details{margin:.5em 0}
 nav.toc{background:#f6f8fa;padding:.4em 1em;font-size:15px}nav.toc ul{margin:.2em 0;padding-left:1.2em}
@@ -222,10 +222,12 @@ def _img(images: Mapping[str, bytes], name: str, caption: str, dpi: int) -> str:
     png = images[name]
     w, h = _png_size(png)
     scale = DISPLAY_DPI / dpi
+    width, height = round(w * scale), round(h * scale)
     b64 = base64.b64encode(png).decode("ascii")
     return (
-        f'<figure id="fig-{_e(name)}"><img alt="{_e(caption)}" width="{round(w * scale)}" '
-        f'height="{round(h * scale)}" src="data:image/png;base64,{b64}">'
+        f'<figure id="fig-{_e(name)}" style="flex:0 1 {width + 2}px">'
+        f'<img alt="{_e(caption)}" width="{width}" '
+        f'height="{height}" src="data:image/png;base64,{b64}">'
         f"<figcaption>{_e(caption)}</figcaption></figure>"
     )
 

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.report.agreement import group_label, group_of, method_groups
+from kincal.report.agreement import group_label, group_of, method_groups, tolerance_text
+from kincal.report.labels import SCENARIO_LABELS
 from kincal.report.numbers import PER_METRE_MM, finite
 from kincal.report.statistics import CalibrationSummary, pose_statistics
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, Requirement, StudyResult
@@ -502,7 +503,7 @@ def _where_sentence(v: Verdict, where: str) -> str:
     table = v.region if where == "region" else v.workspace
     n_ok = sum(all(v.meets(table[a][m]) for m in v.methods) for a in ACQUISITIONS)
     head = (
-        f"{_pf(n_ok == len(ACQUISITIONS))}: {_WHERE[where]}, {v.scenario} scenario: "
+        f"{_pf(n_ok == len(ACQUISITIONS))}: {_WHERE[where]}, {SCENARIO_LABELS[v.scenario]}: "
         f"{n_ok} of {len(ACQUISITIONS)} acquisitions meet the requirement with every method"
     )
     clauses = "; ".join(_acquisition_clause(v, where, a) for a in ACQUISITIONS)
@@ -623,13 +624,14 @@ def _geometric_sentence(v: Verdict) -> list[str]:
     if g.recovered:
         return [
             f"PASS: pure geometric errors: every identification method recovers the model from "
-            f"every data set; {nums} (below {EXACT_MM:g} mm and {EXACT_DEG:g} deg)."
+            f"every data set; {nums} (below {tolerance_text(['mm'], EXACT_MM)} and "
+            f"{tolerance_text(['deg'], EXACT_DEG)})."
         ]
     why = "" if g.all_converged else "not every identification converged; "
     return [
         f"FAIL: pure geometric errors: the identification does not recover the model exactly "
-        f"from every data set; {why}{nums} (an exact recovery is below {EXACT_MM:g} mm and "
-        f"{EXACT_DEG:g} deg)."
+        f"from every data set; {why}{nums} (an exact recovery is below "
+        f"{tolerance_text(['mm'], EXACT_MM)} and {tolerance_text(['deg'], EXACT_DEG)})."
     ]
 
 
