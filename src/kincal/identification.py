@@ -23,15 +23,17 @@ identifiable, unless ``drop_unidentifiable=True``.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize, stats
+from scipy import linalg, optimize, stats
+from scipy.linalg import blas, lapack
 from scipy.spatial.transform import Rotation
 
+from kincal import _accumulate
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
@@ -83,7 +85,32 @@ CORRELATION_WARNING = 0.95
 
 # ----------------------------------------------------------------------------------------
 # the weighted problem
+#: poses per chunk of the streamed accumulation (about 5 MB of Jacobian rows for 24 parameters)
+CHUNK_POSES = 4096
+#: the streamed factor comes from the normal equations (one BLAS ``syrk`` per chunk, half the
+#: work of a QR) only while the column-normalised factor's condition number stays at or below
+#: this: they lose ``eps * cond^2`` relative (2e-10 here) in the smallest singular value and the
+#: step, where a QR loses ``eps * cond``. Beyond it (a poorly conditioned or rank-deficient
+#: problem, whose rank the identifiability analysis must resolve to 1e-8) or when the Cholesky
+#: factorisation fails, the pass is redone as a tall-skinny QR merged chunk by chunk.
+NORMAL_EQUATIONS_MAX_CONDITION = 1e3
+#: today's dense path (the full ``6 m x P`` Jacobian) instead of the streamed one: for tests
+_DENSE = False
+
+
 class _Problem:
+    """The weighted least-squares problem of eq. 19 on one dataset.
+
+    ``linearise(x)`` returns the residuals and residual Jacobian at ``x`` as ``(f, J)``: on the
+    dense path the full ``r`` (M,) and ``J`` (M, P), ``M = rows * N``; on the streamed path
+    (default) a small equivalent ``f`` (P + 1,), ``J`` (P + 1, P) with ``J^T J``, ``J^T f`` and
+    ``|f|^2`` those of the full problem (``J = [R; 0]``, ``f = [Q^T r; |r - Q Q^T r|]`` of
+    ``J_full = Q R``), accumulated over chunks of :data:`CHUNK_POSES` poses. Every solver
+    stage works on either: a minimum-norm step, a Levenberg step, trust-region and
+    Levenberg-Marquardt iterations and the rank analysis see the same least-squares problem.
+    A problem the streamed accumulation does not cover sets ``streamed = False``.
+    """
+
     def __init__(
         self,
         robot: Robot,
@@ -107,15 +134,29 @@ class _Problem:
         self.w = np.array([1 / sigma_pos] * 3 + [1 / sigma_rot] * 3)[: self.rows]
         N = len(data)
         self.row_w = np.ones(N) if row_weights is None else np.asarray(row_weights, dtype=float)
+        self.streamed = not _DENSE
+        self.n_residuals = self.rows * N
+        self._last: tuple[bytes, tuple[Array, Array]] | None = None
 
     def model(self, x: Array) -> Robot:
         p = self.full0.copy()
         p[self.mask] = x
         return self.robot.with_parameters(p)
 
+    def _chunks(self) -> range:
+        return range(0, len(self.data), CHUNK_POSES)
+
     def errors(self, x: Array) -> Array:
         """Unweighted pose errors (N, 6) [m, rad]."""
-        return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+        if not self.streamed:
+            return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+        robot = self.model(x)
+        q, T = self.data.q, self.data.T
+        out = np.empty((len(self.data), 6))
+        for a in self._chunks():
+            b = min(a + CHUNK_POSES, len(self.data))
+            _accumulate.pose_errors(T[a:b], forward_kinematics(robot, q[a:b]), out[a:b])
+        return out
 
     def residuals(self, x: Array) -> Array:
         e = self.errors(x)[:, : self.rows]
@@ -123,6 +164,7 @@ class _Problem:
         return r
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
+        """The full residuals (M,) and residual Jacobian (M, P) (the dense path)."""
         robot = self.model(x)
         T = forward_kinematics(robot, self.data.q)
         e = pose_error(self.data.T, T)
@@ -134,6 +176,90 @@ class _Problem:
         r = (e[:, : self.rows] * self.w * sw).ravel()
         Jr = (dr[:, : self.rows, :] * (self.w[None, :, None] * sw[:, :, None])).reshape(r.size, -1)
         return r, Jr
+
+    def linearise(self, x: Array) -> tuple[Array, Array]:
+        """``(f, J)`` at ``x``: the full problem (dense) or its small equivalent (streamed)."""
+        key = x.tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        out = self._small(x) if self.streamed else self.residuals_and_jacobian(x)
+        self._last = (key, out)
+        return out
+
+    def row_blocks(self, x: Array) -> Iterator[tuple[int, int, Array]]:
+        """``(a, b, At)`` per chunk of poses ``a:b``: ``At`` (P + 1, rows (b - a)) holds the
+        weighted residual-Jacobian rows (first P rows) and residuals (last row), transposed."""
+        robot = self.model(x)
+        q, T, P = self.data.q, self.data.T, int(self.mask.sum())
+        sw = np.sqrt(self.row_w)
+        for a in self._chunks():
+            b = min(a + CHUNK_POSES, len(self.data))
+            At = np.empty((P + 1, self.rows * (b - a)))
+            e = np.empty((b - a, 6))
+            _accumulate.weighted_rows(
+                T[a:b], forward_kinematics(robot, q[a:b]), identification_jacobian(robot, q[a:b]),
+                self.w, sw[a:b], self.rows, At, 0, e,
+            )  # fmt: skip
+            yield a, b, At
+
+    def _small(self, x: Array) -> tuple[Array, Array]:
+        """The streamed ``(f, J)``: normal equations with a conditioning guard, else QR."""
+        P = int(self.mask.sum())
+        G = np.zeros((P + 1, P + 1), order="F")
+        cost = 0.0
+        for _, _, At in self.row_blocks(x):
+            if not np.all(np.isfinite(At)):
+                nan = np.full(P + 1, np.nan)
+                return nan, np.full((P + 1, P), np.nan)
+            # G += A^T A with A = At.T (Fortran order, no copy); upper triangle
+            G = blas.dsyrk(1.0, At.T, beta=1.0, c=G, trans=1, overwrite_c=1)
+            cost += float(At[P] @ At[P])
+        R = _cholesky_guarded(G[:P, :P])
+        if R is not None:
+            f = np.empty(P + 1)
+            f[:P] = linalg.solve_triangular(R, np.triu(G)[:P, P], trans="T", check_finite=False)
+            f[P] = np.sqrt(max(cost - float(f[:P] @ f[:P]), 0.0))
+            J = np.zeros((P + 1, P))
+            J[:P] = R
+            return f, J
+        return self._small_qr(x, cost)
+
+    def _small_qr(self, x: Array, cost: float) -> tuple[Array, Array]:
+        """The streamed ``(f, J)`` by a tall-skinny QR of ``[J r]`` merged chunk by chunk."""
+        P = int(self.mask.sum())
+        Ra = np.zeros((P + 1, P + 1))
+        for _, _, At in self.row_blocks(x):
+            # stack the running factor over the chunk's rows and factor again: R stays small
+            A = np.empty((P + 1 + At.shape[1], P + 1), order="F")
+            A[: P + 1] = Ra
+            A[P + 1 :] = At.T
+            qr, _, _, info = lapack.dgeqrf(A, overwrite_a=1)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"dgeqrf failed (info {info})")
+            Ra = np.triu(qr[: P + 1])
+        f = Ra[:, P].copy()
+        f[P] = np.sqrt(max(cost - float(f[:P] @ f[:P]), 0.0))
+        J = np.zeros((P + 1, P))
+        J[:P] = Ra[:P, :P]
+        return f, J
+
+
+def _cholesky_guarded(G: Array) -> Array | None:
+    """Upper Cholesky factor ``R`` of ``G = J^T J`` (upper triangle given), or None when the
+    column-normalised factor's condition number exceeds :data:`NORMAL_EQUATIONS_MAX_CONDITION`
+    (or ``G`` is not numerically positive definite)."""
+    d = np.sqrt(np.diag(G))
+    if not np.all(d > 0) or not np.all(np.isfinite(d)):
+        return None
+    Gs = np.triu(G) / np.outer(d, d)
+    Rs, info = lapack.dpotrf(Gs, lower=0, clean=1)
+    if info != 0:
+        return None
+    s = np.linalg.svd(Rs, compute_uv=False)
+    if not s[-1] > 0 or s[0] / s[-1] > NORMAL_EQUATIONS_MAX_CONDITION:
+        return None
+    R: Array = Rs * d[None, :]
+    return R
 
 
 # ----------------------------------------------------------------------------------------
@@ -152,7 +278,7 @@ def analyze_identifiability(
     radians do not matter) and analysed by SVD and a greedy rank-revealing orthogonalisation.
     """
     prob = _Problem(robot, dataset, sigma_pos, sigma_rot)
-    _, J = prob.residuals_and_jacobian(robot.parameters[robot.identify_mask])
+    _, J = prob.linearise(robot.parameters[robot.identify_mask])
     return analyze_columns(J, prob.names, rtol, keep_order(robot))
 
 
@@ -368,8 +494,12 @@ def _default_bounds(
     return x0 - span, x0 + span
 
 
-def _gn_step(r: Array, J: Array, scale: Array) -> Array:
-    dx_s, *_ = np.linalg.lstsq(J / scale, -r, rcond=None)
+def _gn_step(r: Array, J: Array, scale: Array, n_residuals: int) -> Array:
+    """Minimum-norm least-squares step of ``J dx = -r`` in column-scaled units; singular values
+    below ``eps * max(n_residuals, P)`` of the largest are cut (numpy's ``lstsq`` default for
+    the full ``n_residuals x P`` matrix, also when ``(r, J)`` is its small equivalent)."""
+    rcond = np.finfo(np.float64).eps * max(n_residuals, J.shape[1])
+    dx_s, *_ = np.linalg.lstsq(J / scale, -r, rcond=rcond)
     return np.asarray(dx_s / scale)
 
 
@@ -411,10 +541,10 @@ def _solve_ols(
     status = "max_iterations"
     it = 0
     for it in range(1, max_iter + 1):
-        r, J = prob.residuals_and_jacobian(x)
+        r, J = prob.linearise(x)
         if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
             return x, "numerical_failure", it
-        dx = _gn_step(r, J, scale)
+        dx = _gn_step(r, J, scale, prob.n_residuals)
         if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm((x + dx) * scale)):
             return x + dx, "converged", it
         cost = float(r @ r)
@@ -458,7 +588,7 @@ def _cached(prob: _Problem, scale: Array) -> Callable[[Array], tuple[Array, Arra
     def evaluate(z: Array) -> tuple[Array, Array]:
         key = z.tobytes()
         if cache.get("key") != key:
-            r, J = prob.residuals_and_jacobian(z / scale)
+            r, J = prob.linearise(z / scale)
             cache.update(key=key, r=r, J=J / scale)
         return cache["r"], cache["J"]
 
@@ -487,13 +617,34 @@ def _solve_opt2(
 
 
 def _deleted_residuals(prob: _Problem, x: Array) -> Array:
-    """``d_k = r_k^T (I - H_kk)^-1 r_k`` per pose (weighted units); 0 for rows of weight 0."""
-    r, J = prob.residuals_and_jacobian(x)
+    """``d_k = r_k^T (I - H_kk)^-1 r_k`` per pose (weighted units); 0 for rows of weight 0.
+
+    ``H_kk = U_k U_k^T`` are the diagonal blocks of the hat matrix, ``U`` the left singular
+    vectors of the residual Jacobian ``J = U S V^T`` (those above 1e-12 of the largest).
+    Streamed: ``U_k = J_k V S^-1`` from the SVD of the small factor (``J^T J = R^T R`` has the
+    same ``S`` and ``V``), in a second pass over chunks of poses.
+    """
     N, k = len(prob.data), prob.rows
-    U, s, _ = np.linalg.svd(J, full_matrices=False)
-    U = U[:, s > s[0] * 1e-12]
-    rb = r.reshape(N, k)
-    Ub = U.reshape(N, k, -1)
+    if not prob.streamed:
+        r, J = prob.residuals_and_jacobian(x)
+        U, s, _ = np.linalg.svd(J, full_matrices=False)
+        U = U[:, s > s[0] * 1e-12]
+        return _deleted_block(r.reshape(N, k), U.reshape(N, k, -1))
+    _, R = prob.linearise(x)
+    _, s, Vt = np.linalg.svd(R, full_matrices=False)
+    keep = s > s[0] * 1e-12
+    W = Vt[keep].T / s[keep]
+    P = R.shape[1]
+    d = np.empty(N)
+    for a, b, At in prob.row_blocks(x):
+        Ub = (At[:P].T @ W).reshape(b - a, k, -1)
+        d[a:b] = _deleted_block(At[P].reshape(b - a, k), Ub)
+    return d
+
+
+def _deleted_block(rb: Array, Ub: Array) -> Array:
+    """``r_k^T (I - U_k U_k^T)^-1 r_k`` of residual blocks ``rb`` (n, k), ``Ub`` (n, k, rank)."""
+    k = rb.shape[1]
     A = np.eye(k)[None] - Ub @ np.swapaxes(Ub, 1, 2)  # I - diagonal blocks of the hat matrix
     try:
         x = np.linalg.solve(A, rb[..., None])[..., 0]
@@ -533,7 +684,7 @@ def _outlier_rows(
         if flagged:
             pw = _Problem(prob.robot, prob.data, 1.0 / prob.w[0], 1.0 / prob.w[-1], weights)
             xw, _, _ = _solve_ols(pw, xw, np.maximum(np.linalg.norm(
-                pw.residuals_and_jacobian(xw)[1], axis=0), 1e-300), 30, 1e-12)  # fmt: skip
+                pw.linearise(xw)[1], axis=0), 1e-300), 30, 1e-12)  # fmt: skip
             d = _deleted_residuals(pw, xw)
         else:
             d = d_all
@@ -599,7 +750,7 @@ def _start(
     start = initial_frames(robot, dataset)
     prob = _Problem(start, dataset, sigma_pos, sigma_rot)
     x_start = start.parameters[start.identify_mask]
-    _, J0 = prob.residuals_and_jacobian(x_start)
+    _, J0 = prob.linearise(x_start)
     ident = analyze_columns(J0, prob.names, order=keep_order(start))
     dropped: tuple[str, ...] = ()
     m_rows = prob.rows * len(dataset)
@@ -619,7 +770,7 @@ def _start(
         )
         prob = _Problem(start, dataset, sigma_pos, sigma_rot)
         x_start = start.parameters[start.identify_mask]
-        _, J0 = prob.residuals_and_jacobian(x_start)
+        _, J0 = prob.linearise(x_start)
         ident = analyze_columns(J0, prob.names, order=keep_order(start))
     m_rows = prob.rows * len(dataset)
     if m_rows <= x_start.size:
@@ -696,16 +847,17 @@ def _analyse_at_solution(
     """First-order optimality, the rank at the solution and the a-posteriori variance factor."""
     # first-order optimality: one more Gauss-Newton step must not lower the cost noticeably
     # (for OPT1, over the parameters not held at a bound)
-    r, J = prob.residuals_and_jacobian(x)
+    f, J = prob.linearise(x)
+    r = prob.residuals(x) if prob.streamed else f
     cost = float(r @ r)
     at_bound = np.zeros(x.size, dtype=bool)
     if method == "opt1":
         lo, hi = bounds
         tol = 1e-9 * (hi - lo)
         at_bound = (x <= lo + tol) | (x >= hi - tol)
-    if status == "converged" and np.all(np.isfinite(r)):
+    if status == "converged" and np.all(np.isfinite(r)) and np.all(np.isfinite(f)):
         free = ~at_bound
-        dx = _gn_step(r, J[:, free], scale[free])
+        dx = _gn_step(f, J[:, free], scale[free], prob.n_residuals)
         pred = float(np.sum((J[:, free] @ dx) ** 2))
         if pred > 1e-6 * max(cost, 1.0):
             status = "not_converged"

@@ -118,10 +118,45 @@ def exp_so3(phi: ArrayLike) -> Array:
 
 
 def log_so3(R: ArrayLike) -> Array:
-    """Rotation vectors [rad] of rotation matrices, exact for angles up to pi; shape (..., 3)."""
+    """Rotation vectors [rad] of rotation matrices, exact for angles up to pi; shape (..., 3).
+
+    Vectorised numpy (no per-call ``scipy.spatial.transform.Rotation``, the hot path of
+    :func:`pose_error`): the unit quaternion by Shepperd's method (the largest of ``w, x, y, z``
+    solved first, as scipy's ``Rotation.from_matrix``), then ``2 atan2(|v|, w) v / |v|`` with
+    ``w >= 0`` and a series below 1e-3 rad, as ``Rotation.as_rotvec``; equal to scipy's to
+    rounding (tests: 1e-13).
+    """
     R = _as_matrices(R, "R", 3)
     flat = R.reshape(-1, 3, 3)
-    out: Array = Rotation.from_matrix(flat).as_rotvec().reshape(*R.shape[:-2], 3)
+    r00, r11, r22 = flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]
+    tr = r00 + r11 + r22
+    which = np.argmax(np.stack([r00, r11, r22, tr], axis=1), axis=1)
+    # quaternion (x, y, z, w) unnormalised; the case w largest first (small rotations)
+    q = np.empty((flat.shape[0], 4))
+    q[:, 0] = flat[:, 2, 1] - flat[:, 1, 2]
+    q[:, 1] = flat[:, 0, 2] - flat[:, 2, 0]
+    q[:, 2] = flat[:, 1, 0] - flat[:, 0, 1]
+    q[:, 3] = 1.0 + tr
+    for i in range(3):
+        sel = np.flatnonzero(which == i)
+        if sel.size:
+            j, k = (i + 1) % 3, (i + 2) % 3
+            Rs = flat[sel]
+            q[sel, i] = 1.0 - tr[sel] + 2.0 * Rs[:, i, i]
+            q[sel, j] = Rs[:, j, i] + Rs[:, i, j]
+            q[sel, k] = Rs[:, k, i] + Rs[:, i, k]
+            q[sel, 3] = Rs[:, k, j] - Rs[:, j, k]
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    q *= np.where(q[:, 3:] < 0.0, -1.0, 1.0)
+    v = q[:, :3]
+    angle = 2.0 * np.arctan2(np.sqrt(np.einsum("ij,ij->i", v, v)), q[:, 3])
+    small = angle <= 1e-3
+    a2 = angle * angle
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(
+            small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(0.5 * angle)
+        )
+    out: Array = (f[:, None] * v).reshape(*R.shape[:-2], 3)
     return out
 
 
