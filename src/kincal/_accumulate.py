@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["pose_errors", "weighted_rows"]
+__all__ = ["deleted_residuals", "pose_errors", "weighted_rows"]
 
 _JIT = numba.njit(cache=True, nogil=True)
 
@@ -75,54 +75,47 @@ def _log_so3(R):  # type: ignore[no-untyped-def]  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _error(Tm, Tk, e):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``e[:] = (p_meas - p_model, log(R_meas R_model^T))`` of one pose."""
-    R = _rel(Tm, Tk)
-    for i in range(3):
-        e[i] = Tm[i, 3] - Tk[i, 3]
-    e[3], e[4], e[5] = _log_so3(R)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _rel(Tm, Tk):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``R_meas R_model^T`` of one pose."""
-    R = np.empty((3, 3))
+def _error(Tm, Tk, e, R):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``e[:] = (p_meas - p_model, log(R_meas R_model^T))`` of one pose (``R``: 3 x 3 work)."""
     for i in range(3):
         for j in range(3):
             R[i, j] = Tm[i, 0] * Tk[j, 0] + Tm[i, 1] * Tk[j, 1] + Tm[i, 2] * Tk[j, 2]
-    return R
+        e[i] = Tm[i, 3] - Tk[i, 3]
+    e[3], e[4], e[5] = _log_so3(R)
 
 
 @_JIT
 def pose_errors(T_meas, T_model, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """``out[k] = (p_meas - p_model, log(R_meas R_model^T))`` for every pose ``k`` (N, 6)."""
+    R = np.empty((3, 3))
     for k in range(T_meas.shape[0]):
-        _error(T_meas[k], T_model[k], out[k])
+        _error(T_meas[k], T_model[k], out[k], R)
 
 
 @_JIT
-def weighted_rows(T_meas, T_model, J, w, sw, rows, At, offset, e):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Weighted residuals and residual-Jacobian rows of a chunk of poses, transposed.
+def weighted_rows(T_meas, T_model, J, w, sw, rows, A, offset, e):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Weighted residuals and residual-Jacobian rows of a chunk of poses.
 
     For pose ``k`` and row ``i < rows`` (``rows`` = 6, or 3 for position-only data) with the
     pose error ``e_k`` and the identification Jacobian ``J_k`` (6 x P):
-    ``At[:P, offset + rows k + i] = -w_i sw_k (M_k J_k)[i]`` and
-    ``At[P, offset + rows k + i] = w_i sw_k e_k[i]``, where ``M_k = diag(I, Jr^-1(dphi_k))``.
-    ``At`` is ``(P + 1, M)`` C-ordered, i.e. the ``M x (P + 1)`` row block in Fortran order
-    (what LAPACK factors in place). ``e`` receives the unweighted errors (chunk, 6).
+    ``A[offset + rows k + i, :P] = -w_i sw_k (M_k J_k)[i]`` and
+    ``A[offset + rows k + i, P] = w_i sw_k e_k[i]``, where ``M_k = diag(I, Jr^-1(dphi_k))``;
+    ``A`` is ``(M, P + 1)``, C-ordered (each row written contiguously). ``e`` receives the
+    unweighted errors (chunk, 6).
     """
     P = J.shape[2]
     Jinv = np.empty((3, 3))
+    R = np.empty((3, 3))
     for k in range(T_meas.shape[0]):
         ek = e[k]
-        _error(T_meas[k], T_model[k], ek)
+        _error(T_meas[k], T_model[k], ek, R)
         base = offset + rows * k
         s = sw[k]
         for i in range(3):
             wi = w[i] * s
-            At[P, base + i] = ek[i] * wi
+            A[base + i, P] = ek[i] * wi
             for j in range(P):
-                At[j, base + i] = -J[k, i, j] * wi
+                A[base + i, j] = -J[k, i, j] * wi
         if rows == 6:
             # Jr^-1(phi) = I + S/2 + c S^2 (kincal.spatial.right_jacobian_inv_so3)
             px, py, pz = ek[3], ek[4], ek[5]
@@ -144,8 +137,51 @@ def weighted_rows(T_meas, T_model, J, w, sw, rows, At, offset, e):  # type: igno
             Jinv[2, 1] = 0.5 * px + c * py * pz
             for i in range(3):
                 wi = w[3 + i] * s
-                At[P, base + 3 + i] = ek[3 + i] * wi
+                A[base + 3 + i, P] = ek[3 + i] * wi
                 for j in range(P):
-                    At[j, base + 3 + i] = -(
+                    A[base + 3 + i, j] = -(
                         Jinv[i, 0] * J[k, 3, j] + Jinv[i, 1] * J[k, 4, j] + Jinv[i, 2] * J[k, 5, j]
                     ) * wi
+
+
+@_JIT
+def deleted_residuals(r, U, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``out[k] = r_k^T (I - U_k U_k^T)^-1 r_k`` for residual blocks ``r`` (n, k) and the rows
+    ``U`` (n, k, rank) of the left singular vectors (the diagonal blocks of the hat matrix).
+
+    By Cholesky factorisation of ``I - U_k U_k^T``; returns False, with ``out`` incomplete, when
+    one is not positive definite (a pose of leverage 1), for the caller's pseudo-inverse.
+    """
+    n, k, rank = U.shape
+    M = np.empty((k, k))
+    y = np.empty(k)
+    for p in range(n):
+        for i in range(k):
+            for j in range(i + 1):
+                s = 0.0
+                for m in range(rank):
+                    s += U[p, i, m] * U[p, j, m]
+                M[i, j] = (1.0 if i == j else 0.0) - s
+        # M = L L^T in place (lower triangle)
+        for j in range(k):
+            s = M[j, j]
+            for m in range(j):
+                s -= M[j, m] * M[j, m]
+            if not s > 0.0:
+                return False
+            M[j, j] = math.sqrt(s)
+            for i in range(j + 1, k):
+                t = M[i, j]
+                for m in range(j):
+                    t -= M[i, m] * M[j, m]
+                M[i, j] = t / M[j, j]
+        # r^T M^-1 r = |L^-1 r|^2
+        acc = 0.0
+        for i in range(k):
+            t = r[p, i]
+            for m in range(i):
+                t -= M[i, m] * y[m]
+            y[i] = t / M[i, i]
+            acc += y[i] * y[i]
+        out[p] = acc
+    return True

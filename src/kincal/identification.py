@@ -137,6 +137,7 @@ class _Problem:
         self.streamed = not _DENSE
         self.n_residuals = self.rows * N
         self._last: tuple[bytes, tuple[Array, Array]] | None = None
+        self._errors: tuple[bytes, Array] | None = None
 
     def model(self, x: Array) -> Robot:
         p = self.full0.copy()
@@ -150,13 +151,17 @@ class _Problem:
         """Unweighted pose errors (N, 6) [m, rad]."""
         if not self.streamed:
             return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+        key = x.tobytes()
+        if self._errors is not None and self._errors[0] == key:
+            return self._errors[1].copy()
         robot = self.model(x)
         q, T = self.data.q, self.data.T
         out = np.empty((len(self.data), 6))
         for a in self._chunks():
             b = min(a + CHUNK_POSES, len(self.data))
             _accumulate.pose_errors(T[a:b], forward_kinematics(robot, q[a:b]), out[a:b])
-        return out
+        self._errors = (key, out)
+        return out.copy()
 
     def residuals(self, x: Array) -> Array:
         e = self.errors(x)[:, : self.rows]
@@ -187,33 +192,33 @@ class _Problem:
         return out
 
     def row_blocks(self, x: Array) -> Iterator[tuple[int, int, Array]]:
-        """``(a, b, At)`` per chunk of poses ``a:b``: ``At`` (P + 1, rows (b - a)) holds the
-        weighted residual-Jacobian rows (first P rows) and residuals (last row), transposed."""
+        """``(a, b, A)`` per chunk of poses ``a:b``: ``A`` (rows (b - a), P + 1) holds the
+        weighted residual-Jacobian rows (first P columns) and the residuals (last column)."""
         robot = self.model(x)
         q, T, P = self.data.q, self.data.T, int(self.mask.sum())
         sw = np.sqrt(self.row_w)
+        e = np.empty((len(self.data), 6))
         for a in self._chunks():
             b = min(a + CHUNK_POSES, len(self.data))
-            At = np.empty((P + 1, self.rows * (b - a)))
-            e = np.empty((b - a, 6))
+            A = np.empty((self.rows * (b - a), P + 1))
             _accumulate.weighted_rows(
                 T[a:b], forward_kinematics(robot, q[a:b]), identification_jacobian(robot, q[a:b]),
-                self.w, sw[a:b], self.rows, At, 0, e,
+                self.w, sw[a:b], self.rows, A, 0, e[a:b],
             )  # fmt: skip
-            yield a, b, At
+            yield a, b, A
+        self._errors = (x.tobytes(), e)  # the pose errors at x come free with the rows
 
     def _small(self, x: Array) -> tuple[Array, Array]:
         """The streamed ``(f, J)``: normal equations with a conditioning guard, else QR."""
         P = int(self.mask.sum())
         G = np.zeros((P + 1, P + 1), order="F")
-        cost = 0.0
-        for _, _, At in self.row_blocks(x):
-            if not np.all(np.isfinite(At)):
-                nan = np.full(P + 1, np.nan)
-                return nan, np.full((P + 1, P), np.nan)
-            # G += A^T A with A = At.T (Fortran order, no copy); upper triangle
-            G = blas.dsyrk(1.0, At.T, beta=1.0, c=G, trans=1, overwrite_c=1)
-            cost += float(At[P] @ At[P])
+        for _, _, A in self.row_blocks(x):
+            # G += A^T A (upper triangle; A.T is Fortran-ordered, no copy)
+            G = blas.dsyrk(1.0, A.T, beta=1.0, c=G, trans=0, overwrite_c=1)
+        # a NaN or inf anywhere in a column reaches its diagonal entry (a sum of squares)
+        if not np.all(np.isfinite(np.diag(G))):
+            return np.full(P + 1, np.nan), np.full((P + 1, P), np.nan)
+        cost = float(G[P, P])
         R = _cholesky_guarded(G[:P, :P])
         if R is not None:
             f = np.empty(P + 1)
@@ -228,12 +233,12 @@ class _Problem:
         """The streamed ``(f, J)`` by a tall-skinny QR of ``[J r]`` merged chunk by chunk."""
         P = int(self.mask.sum())
         Ra = np.zeros((P + 1, P + 1))
-        for _, _, At in self.row_blocks(x):
+        for _, _, A in self.row_blocks(x):
             # stack the running factor over the chunk's rows and factor again: R stays small
-            A = np.empty((P + 1 + At.shape[1], P + 1), order="F")
-            A[: P + 1] = Ra
-            A[P + 1 :] = At.T
-            qr, _, _, info = lapack.dgeqrf(A, overwrite_a=1)
+            S = np.empty((P + 1 + A.shape[0], P + 1), order="F")
+            S[: P + 1] = Ra
+            S[P + 1 :] = A
+            qr, _, _, info = lapack.dgeqrf(S, overwrite_a=1)
             if info != 0:
                 raise np.linalg.LinAlgError(f"dgeqrf failed (info {info})")
             Ra = np.triu(qr[: P + 1])
@@ -636,9 +641,11 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     W = Vt[keep].T / s[keep]
     P = R.shape[1]
     d = np.empty(N)
-    for a, b, At in prob.row_blocks(x):
-        Ub = (At[:P].T @ W).reshape(b - a, k, -1)
-        d[a:b] = _deleted_block(At[P].reshape(b - a, k), Ub)
+    for a, b, A in prob.row_blocks(x):
+        Ub = (A[:, :P] @ W).reshape(b - a, k, -1)
+        rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
+        if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
+            d[a:b] = _deleted_block(rb, Ub)
     return d
 
 

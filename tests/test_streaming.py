@@ -1,0 +1,292 @@
+"""The streamed identification (issue 15) against today's dense one: the small factor
+accumulated over chunks of poses (normal equations with a conditioning guard, or the
+tall-skinny QR merge) gives the same fit as the full ``6 m x P`` Jacobian, to 1e-9; the same
+statuses, identifiability and named combinations; the same outlier statistics; and the
+kernels' pose errors and weighted rows equal the reference ones (log map against scipy's to
+1e-13)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import perturbed_aria, random_joints, random_robot
+from kincal import _accumulate, identification
+from kincal.dataset import Dataset
+from kincal.errors import IdentifiabilityError
+from kincal.kinematics import forward_kinematics
+from kincal.identification import CalibrationResult, identify
+from kincal.model import FRAME_PARAMETERS, Robot
+from kincal.robots import aria
+from kincal.simulation import ManufacturingErrors, perturb_parameters
+from kincal.spatial import exp_so3, log_so3, pose_error
+
+SIGMA_POS = 1e-4
+SIGMA_ROT = float(np.deg2rad(0.05))
+FRAMES = tuple(f"base_{p}" for p in FRAME_PARAMETERS) + tuple(f"tool_{p}" for p in FRAME_PARAMETERS)
+
+
+def noisy(ds: Dataset, rng: np.random.Generator, scale: float = 1.0) -> Dataset:
+    """Gaussian noise at ``scale`` times the declared sigmas."""
+    T = ds.T.copy()
+    N = len(ds)
+    T[:, :3, 3] += rng.normal(0.0, scale * SIGMA_POS, (N, 3))
+    T[:, :3, :3] = exp_so3(rng.normal(0.0, scale * SIGMA_ROT, (N, 3))) @ T[:, :3, :3]
+    return Dataset(q=ds.q, T=T, has_orientation=ds.has_orientation)
+
+
+def both(
+    monkeypatch: pytest.MonkeyPatch, model: Robot, ds: Dataset, method: str, chunk: int = 7,
+    qr: bool = False, **kw: Any,
+) -> tuple[CalibrationResult, CalibrationResult]:  # fmt: skip
+    """The dense fit and the streamed one (chunks of ``chunk`` poses, QR merge if ``qr``)."""
+    with monkeypatch.context() as m:
+        m.setattr(identification, "_DENSE", True)
+        dense = identify(model, ds, method, **kw)
+    with monkeypatch.context() as m:
+        m.setattr(identification, "CHUNK_POSES", chunk)
+        if qr:
+            m.setattr(identification, "NORMAL_EQUATIONS_MAX_CONDITION", 0.0)
+        streamed = identify(model, ds, method, **kw)
+    return dense, streamed
+
+
+def assert_same(dense: CalibrationResult, streamed: CalibrationResult, rtol: float = 1e-9) -> None:
+    """Every field of the two results that does not depend on the wall clock agrees."""
+    assert streamed.status == dense.status
+    assert streamed.names == dense.names
+    assert streamed.dropped == dense.dropped
+    assert streamed.outliers == dense.outliers
+    assert streamed.iterations == dense.iterations
+    assert streamed.dof == dense.dof
+    # parameters to 1e-9 relative (1e-12 m / rad absolute for values near zero)
+    np.testing.assert_allclose(streamed.x, dense.x, rtol=rtol, atol=1e-12)
+    np.testing.assert_allclose(streamed.cost, dense.cost, rtol=rtol)
+    # residuals to 1e-6 of the declared sigmas (1e-10 m, 1e-9 deg): what 1e-9 in x allows
+    np.testing.assert_allclose(streamed.residuals, dense.residuals, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(streamed.errors, dense.errors, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(streamed.standard_errors, dense.standard_errors, rtol=1e-8)
+    np.testing.assert_allclose(streamed.covariance, dense.covariance, rtol=1e-8,
+                               atol=1e-8 * np.max(np.abs(dense.covariance)))  # fmt: skip
+    for a, b in ((streamed.identifiability, dense.identifiability),
+                 (streamed.identifiability_start, dense.identifiability_start)):  # fmt: skip
+        assert a.rank == b.rank and a.unidentifiable == b.unidentifiable
+        assert a.combinations == b.combinations
+        np.testing.assert_allclose(a.singular_values, b.singular_values, rtol=1e-9,
+                                   atol=1e-12 * b.singular_values[0])  # fmt: skip
+    assert streamed.warnings == dense.warnings
+
+
+@pytest.mark.parametrize("method", ["ols", "opt1", "opt2"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_streamed_equals_dense_on_random_robots(
+    monkeypatch: pytest.MonkeyPatch, method: str, seed: int
+) -> None:
+    """Random 6-joint robots (one with a prismatic joint), the nominal model off by
+    manufacturing errors, 60 noisy poses in chunks of 7: the streamed fit equals the dense
+    one (parameters, cost, standard errors, rank and singular values) to 1e-9."""
+    rng = np.random.default_rng(seed)
+    true = random_robot(rng, prismatic=seed == 1)
+    model = perturb_parameters(true, ManufacturingErrors(), rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 60)), rng)
+    dense, streamed = both(monkeypatch, model, ds, method)
+    assert dense.status == "converged"
+    assert_same(dense, streamed)
+
+
+@pytest.mark.parametrize("method", ["ols", "opt1", "opt2"])
+def test_qr_merge_equals_dense(monkeypatch: pytest.MonkeyPatch, method: str) -> None:
+    """With the normal equations refused (guard at 0), the tall-skinny QR merged chunk by
+    chunk gives the dense fit to 1e-9."""
+    rng = np.random.default_rng(5)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 50)), rng)
+    dense, streamed = both(monkeypatch, aria(), ds, method, chunk=5, qr=True)
+    assert dense.status == "converged"
+    assert_same(dense, streamed)
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 4096])
+def test_chunk_size_does_not_matter(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
+    """One pose per chunk, a few, or all in one: the same OLS fit to 1e-9."""
+    rng = np.random.default_rng(11)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 25)), rng)
+    dense, streamed = both(monkeypatch, aria(), ds, "ols", chunk=chunk)
+    assert_same(dense, streamed)
+
+
+@pytest.mark.parametrize("method", ["ols", "opt2"])
+def test_unknown_frames_rank_deficient_same_names(
+    monkeypatch: pytest.MonkeyPatch, method: str
+) -> None:
+    """Base and tool frames identified beside the 24 link parameters (rank 30 of 36): both
+    paths raise IdentifiabilityError with the same message and named parameters, and with
+    ``drop_unidentifiable`` drop the same six and give the same fit."""
+    rng = np.random.default_rng(3)
+    true = perturbed_aria(rng)
+    base = np.r_[1.5, -0.4, 0.3, rng.uniform(-np.pi, np.pi, 3)]
+    tool = np.r_[rng.uniform(-0.05, 0.05, 3), rng.uniform(-0.5, 0.5, 3)]
+    true = true.with_base(base).with_tool(tool)
+    model = aria().with_identify([*aria().identified_names, *FRAMES])
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 40)), rng)
+    msgs = []
+    for dense in (True, False):
+        with monkeypatch.context() as m:
+            m.setattr(identification, "_DENSE", dense)
+            m.setattr(identification, "CHUNK_POSES", 6)
+            with pytest.raises(IdentifiabilityError) as info:
+                identify(model, ds, method)
+            msgs.append((str(info.value), info.value.identifiability.unidentifiable))  # type: ignore[attr-defined]
+    assert msgs[0] == msgs[1]
+    assert len(msgs[0][1]) == 6
+    dense_res, streamed = both(monkeypatch, model, ds, method, chunk=6, drop_unidentifiable=True)
+    assert dense_res.dropped == msgs[0][1]
+    assert_same(dense_res, streamed)
+
+
+def test_rank_deficient_at_solution_same_status(monkeypatch: pytest.MonkeyPatch) -> None:
+    """d2 identified beside d3 (parallel axes: only d2 + d3 is identifiable): the start
+    analysis raises on both paths with the same combination; the names agree."""
+    rng = np.random.default_rng(4)
+    true = perturbed_aria(rng)
+    model = aria().with_identify([*aria().identified_names, "d2"])
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 30)), rng)
+    out = []
+    for dense in (True, False):
+        with monkeypatch.context() as m:
+            m.setattr(identification, "_DENSE", dense)
+            m.setattr(identification, "CHUNK_POSES", 4)
+            with pytest.raises(IdentifiabilityError) as info:
+                identify(model, ds)
+            ident = info.value.identifiability  # type: ignore[attr-defined]
+            out.append((str(info.value), ident.unidentifiable, ident.combinations, ident.rank))
+    assert out[0] == out[1]
+    assert "d2" in out[0][1] or "d3" in out[0][1]
+
+
+@pytest.mark.parametrize("method", ["ols", "opt1", "opt2"])
+def test_position_only_same_names_and_fit(monkeypatch: pytest.MonkeyPatch, method: str) -> None:
+    """Position-only data (3 rows per pose): the same parameters named unidentifiable (theta6,
+    alpha6, ...), dropped on request, and the same fit of the rest."""
+    rng = np.random.default_rng(6)
+    true = perturbed_aria(rng)
+    full = noisy(Dataset.simulate(true, random_joints(true, rng, 45)), rng)
+    ds = Dataset(q=full.q, T=full.T, has_orientation=False)
+    names = []
+    for dense in (True, False):
+        with monkeypatch.context() as m:
+            m.setattr(identification, "_DENSE", dense)
+            m.setattr(identification, "CHUNK_POSES", 8)
+            with pytest.raises(IdentifiabilityError) as info:
+                identify(aria(), ds, method)
+            names.append(info.value.identifiability.unidentifiable)  # type: ignore[attr-defined]
+    assert names[0] == names[1] and {"theta6", "alpha6"} <= set(names[0])
+    dense, streamed = both(monkeypatch, aria(), ds, method, chunk=8, drop_unidentifiable=True)
+    assert dense.dropped == names[0]
+    assert_same(dense, streamed)
+
+
+def test_outlier_statistics_equal(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The deleted residuals ``r_k^T (I - H_kk)^-1 r_k`` from the small factor and a second
+    chunked pass equal those of the dense thin SVD to 1e-9 (full and position-only data), and
+    a 10 cm outlier is named and left out on both paths alike."""
+    rng = np.random.default_rng(8)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 40)), rng)
+    for data in (ds, Dataset(q=ds.q, T=ds.T, has_orientation=False)):
+        model = aria() if data.has_orientation else aria().with_identify(
+            [n for n in aria().identified_names if n not in ("theta6", "alpha6", "a5", "alpha5")])  # fmt: skip
+        x = true.parameters[model.identify_mask]
+        d = []
+        for dense in (True, False):
+            with monkeypatch.context() as m:
+                m.setattr(identification, "_DENSE", dense)
+                m.setattr(identification, "CHUNK_POSES", 9)
+                prob = identification._Problem(model, data, SIGMA_POS, SIGMA_ROT)
+                d.append(identification._deleted_residuals(prob, x))
+        assert d[0].shape == (len(data),) and np.all(d[0] > 0)
+        np.testing.assert_allclose(d[1], d[0], rtol=1e-9)
+    T = ds.T.copy()
+    T[17, :3, 3] += 0.1
+    bad = Dataset(q=ds.q, T=T)
+    dense, streamed = both(monkeypatch, aria(), bad, "ols", chunk=9)
+    assert dense.outliers == (17,)
+    assert_same(dense, streamed)
+
+
+def test_non_finite_data_is_a_numerical_failure_on_both(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A model whose poses overflow (every length 1.7e308 m): ``numerical_failure`` on both
+    paths, not an exception from the streamed factor."""
+    rng = np.random.default_rng(9)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 20)), rng)
+    for dense in (True, False):
+        with monkeypatch.context() as m:
+            m.setattr(identification, "_DENSE", dense)
+            prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
+            x = aria().parameters[aria().identify_mask].copy()
+            x[aria().is_length[aria().identify_mask]] = 1.7e308
+            with np.errstate(all="ignore"):  # the dense path's numpy warns of the overflow
+                _, status, _ = identification._solve_ols(prob, x, np.ones(x.size), 10, 1e-13)
+            assert status == "numerical_failure"
+
+
+# -- kernels ---------------------------------------------------------------------------------
+def near_pi_and_identity(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Rotations at angles 0, 1e-12 .. 1e-3 (the series switch) .. pi - 1e-10, random axes."""
+    angles = np.array([0.0, 1e-12, 1e-8, 1e-4, 1e-3 * (1 - 1e-9), 1e-3, 1e-3 * (1 + 1e-9), 0.3,
+                       1.0, 2.0, 3.0, np.pi - 1e-3, np.pi - 1e-7, np.pi - 1e-10])  # fmt: skip
+    axes = rng.normal(size=(n, angles.size, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    return np.asarray(exp_so3(axes * angles[None, :, None]).reshape(-1, 3, 3))
+
+
+def test_log_map_equals_scipy() -> None:
+    """``spatial.log_so3`` and the kernel's pose error equal scipy's ``as_rotvec`` to 1e-13,
+    at random rotations and next to the identity and to pi; batch shapes are kept."""
+    rng = np.random.default_rng(12)
+    R = np.concatenate([Rotation.random(2000, rng=rng).as_matrix(),
+                        near_pi_and_identity(rng, 200)])  # fmt: skip
+    ref = Rotation.from_matrix(R).as_rotvec()
+    np.testing.assert_allclose(log_so3(R), ref, rtol=0, atol=1e-13)
+    T = np.tile(np.eye(4), (R.shape[0], 1, 1))
+    Tm = T.copy()
+    Tm[:, :3, :3] = R
+    Tm[:, :3, 3] = rng.normal(size=(R.shape[0], 3))
+    e = np.empty((R.shape[0], 6))
+    _accumulate.pose_errors(Tm, T, e)
+    np.testing.assert_allclose(e[:, 3:], ref, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(e[:, :3], Tm[:, :3, 3])
+    assert log_so3(R[0]).shape == (3,)
+    assert log_so3(R[:6].reshape(2, 3, 3, 3)).shape == (2, 3, 3)
+    np.testing.assert_array_equal(log_so3(R[:6].reshape(2, 3, 3, 3)).reshape(6, 3), log_so3(R[:6]))
+
+
+@pytest.mark.parametrize("has_orientation", [True, False])
+def test_weighted_rows_equal_the_dense_residuals_and_jacobian(has_orientation: bool) -> None:
+    """The kernel's weighted residuals and residual-Jacobian rows (inverse right Jacobian on
+    the rotation rows, row weights) equal the dense ``residuals_and_jacobian`` to 1e-13
+    relative, for errors from 1e-9 rad to 2 rad (the series switch of ``Jr^-1`` at 1e-6)."""
+    rng = np.random.default_rng(13)
+    true = perturbed_aria(rng)
+    q = random_joints(true, rng, 40)
+    T = Dataset.simulate(true, q).T.copy()
+    mags = np.geomspace(1e-9, 2.0, 40)
+    phi = rng.normal(size=(40, 3))
+    T[:, :3, :3] = exp_so3(phi / np.linalg.norm(phi, axis=1)[:, None] * mags[:, None]) @ T[:, :3, :3]
+    ds = Dataset(q=q, T=T, has_orientation=has_orientation)
+    w = rng.uniform(0.0, 2.0, 40)
+    x = aria().parameters[aria().identify_mask]
+    prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT, w)
+    r, J = prob.residuals_and_jacobian(x)
+    rows = [A for _, _, A in prob.row_blocks(x)]
+    A = np.vstack(rows)
+    scale = np.max(np.abs(J))
+    np.testing.assert_allclose(A[:, :-1], J, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(A[:, -1], r, rtol=0, atol=1e-13 * np.max(np.abs(r)))
+    ref = pose_error(ds.T, forward_kinematics(aria(), q))
+    np.testing.assert_allclose(prob.errors(x), ref, rtol=0, atol=1e-13)
