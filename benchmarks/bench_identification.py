@@ -152,9 +152,7 @@ def run_child(n: int, method: str, seed: int) -> dict[str, object] | None:
     repeats = 9 if n <= 100 else 5 if n <= 10_000 else 3 if n <= 100_000 else 1
     cmd = [sys.executable, __file__, "--child", f"{n},{method},{seed},{repeats}"]
     try:
-        out = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=CHILD_LIMIT_S, check=True
-        )
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=CHILD_LIMIT_S, check=True)
     except (subprocess.TimeoutExpired, subprocess.CalledProcessError) as exc:
         print(f"  {n} {method}: child failed: {exc}", file=sys.stderr)
         return None

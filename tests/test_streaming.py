@@ -17,8 +17,8 @@ from conftest import perturbed_aria, random_joints, random_robot
 from kincal import _accumulate, identification
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError
-from kincal.kinematics import forward_kinematics
 from kincal.identification import CalibrationResult, identify
+from kincal.kinematics import forward_kinematics
 from kincal.model import FRAME_PARAMETERS, Robot
 from kincal.robots import aria
 from kincal.simulation import ManufacturingErrors, perturb_parameters
@@ -277,7 +277,9 @@ def test_weighted_rows_equal_the_dense_residuals_and_jacobian(has_orientation: b
     T = Dataset.simulate(true, q).T.copy()
     mags = np.geomspace(1e-9, 2.0, 40)
     phi = rng.normal(size=(40, 3))
-    T[:, :3, :3] = exp_so3(phi / np.linalg.norm(phi, axis=1)[:, None] * mags[:, None]) @ T[:, :3, :3]
+    T[:, :3, :3] = (
+        exp_so3(phi / np.linalg.norm(phi, axis=1)[:, None] * mags[:, None]) @ T[:, :3, :3]
+    )
     ds = Dataset(q=q, T=T, has_orientation=has_orientation)
     w = rng.uniform(0.0, 2.0, 40)
     x = aria().parameters[aria().identify_mask]

@@ -139,9 +139,14 @@ def weighted_rows(T_meas, T_model, J, w, sw, rows, A, offset, e):  # type: ignor
                 wi = w[3 + i] * s
                 A[base + 3 + i, P] = ek[3 + i] * wi
                 for j in range(P):
-                    A[base + 3 + i, j] = -(
-                        Jinv[i, 0] * J[k, 3, j] + Jinv[i, 1] * J[k, 4, j] + Jinv[i, 2] * J[k, 5, j]
-                    ) * wi
+                    A[base + 3 + i, j] = (
+                        -(
+                            Jinv[i, 0] * J[k, 3, j]
+                            + Jinv[i, 1] * J[k, 4, j]
+                            + Jinv[i, 2] * J[k, 5, j]
+                        )
+                        * wi
+                    )
 
 
 @_JIT

@@ -153,9 +153,7 @@ def log_so3(R: ArrayLike) -> Array:
     small = angle <= 1e-3
     a2 = angle * angle
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(
-            small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(0.5 * angle)
-        )
+        f = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(0.5 * angle))
     out: Array = (f[:, None] * v).reshape(*R.shape[:-2], 3)
     return out
 
