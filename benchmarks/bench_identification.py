@@ -126,18 +126,20 @@ def child(n: int, method: str, seed: int, repeats: int) -> dict[str, object]:
     identify(model, make_data(true, 100, np.random.default_rng(seed + 1)), method)  # warm-up
     base_kb = _status_kb("VmRSS") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     exact = _reset_peak()
-    times = []
+    times, cpu = [], []
     res = None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = identify(model, ds, method)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     assert res is not None
     peak_kb = (_status_kb("VmHWM") if exact else None) or float(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     )
     return {
         "time_s": statistics.median(times),
+        "cpu_s": statistics.median(cpu),
         "runs": repeats,
         "peak_mb": max(peak_kb - base_kb, 0.0) / 1024.0,
         "peak_exact": exact,
@@ -147,9 +149,9 @@ def child(n: int, method: str, seed: int, repeats: int) -> dict[str, object]:
     }
 
 
-def run_child(n: int, method: str, seed: int) -> dict[str, object] | None:
+def run_child(n: int, method: str, seed: int, repeats: int = 0) -> dict[str, object] | None:
     """:func:`child` in a fresh interpreter; None if it fails or exceeds the limit."""
-    repeats = 9 if n <= 100 else 5 if n <= 10_000 else 3 if n <= 100_000 else 1
+    repeats = repeats or (9 if n <= 100 else 5 if n <= 10_000 else 3 if n <= 100_000 else 1)
     cmd = [sys.executable, __file__, "--child", f"{n},{method},{seed},{repeats}"]
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=CHILD_LIMIT_S, check=True)
@@ -170,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--large", action="store_true", help="add 1,000,000 poses")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=0, help="timed runs per size (default 9..1)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -183,14 +186,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--sizes: at least 10 poses (the Table 2 slots)")
 
     print(f"identify(aria(), data, method): {len(aria().identified_names)} parameters, single "
-          "thread, median wall time after a warm-up; peak RSS above the data")  # fmt: skip
-    print(f"{'poses':>8} {'method':>6} {'time':>10} {'runs':>4} {'iter':>5} {'peak MB':>8} "
-          f"{'status':<15} {'target':>16}  result")  # fmt: skip
+          "thread, median wall time (and CPU time of the process) after a warm-up; peak RSS "
+          "above the data")  # fmt: skip
+    print(f"{'poses':>8} {'method':>6} {'time':>10} {'cpu':>10} {'runs':>4} {'iter':>5} "
+          f"{'peak MB':>8} {'status':<15} {'target':>16}  result")  # fmt: skip
     failed = False
     results: dict[tuple[int, str], dict[str, object]] = {}
     for n in sizes:
         for m in methods:
-            out = run_child(n, m, args.seed)
+            out = run_child(n, m, args.seed, args.repeats)
             if out is None:
                 print(f"{n:>8} {m.upper():>6} {'-':>10} {'':>4} {'':>5} {'':>8} {'skipped':<15}")
                 failed = True
@@ -219,7 +223,9 @@ def main(argv: list[str] | None = None) -> int:
                 verdict = "FAIL"
                 failed = True
             shown = f"{dt * 1e3:.1f} ms" if dt < 1 else f"{dt:.2f} s"
-            print(f"{n:>8} {m.upper():>6} {shown:>10} {out['runs']:>4} {out['iterations']:>5} "
+            c = float(out["cpu_s"])  # type: ignore[arg-type]
+            shown += f" {c * 1e3:.1f} ms" if c < 1 else f" {c:.2f} s"
+            print(f"{n:>8} {m.upper():>6} {shown:>21} {out['runs']:>4} {out['iterations']:>5} "
                   f"{peak:>8.1f} {out['status']:<15} {' '.join(tgt) or '-':>16}  {verdict}",
                   flush=True)  # fmt: skip
     for m in methods:
@@ -231,6 +237,11 @@ def main(argv: list[str] | None = None) -> int:
             failed |= not ok
             note = f"target <= {EXPONENT_TARGET}: {'PASS' if ok else 'FAIL'}" if m == "ols" else ""
             print(f"{m.upper()} time ~ poses^{e:.3f} over {pts[0][0]}..{pts[-1][0]} poses {note}")
+        pts_c = [(n, float(results[(n, m)]["cpu_s"])) for n, _ in pts]  # type: ignore[arg-type]
+        e_c = fitted_exponent([p[0] for p in pts_c], [p[1] for p in pts_c])
+        print(
+            f"{m.upper()} CPU time ~ poses^{e_c:.3f} (the wall clock is shared on a loaded machine)"
+        )
     return 1 if failed else 0
 
 
