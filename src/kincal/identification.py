@@ -182,7 +182,13 @@ class _Problem:
         return r
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
-        """The full residuals (M,) and residual Jacobian (M, P) (the dense path)."""
+        """The full residuals (M,) and residual Jacobian (M, P) (the dense path).
+
+        :meth:`row_blocks` builds the same rows chunk by chunk for the streamed path: a change
+        of the residual here (more rows per pose, more columns) needs the same change there,
+        or ``streamed = False`` for the problems it does not cover (tests/test_streaming.py
+        checks the two agree).
+        """
         robot = self.model(x)
         T = forward_kinematics(robot, self.data.q)
         e = pose_error(self.data.T, T)
