@@ -209,9 +209,11 @@ def main(argv: list[str] | None = None) -> int:
                 checks.append(peak < MEMORY_TARGETS[(m, n)])
                 tgt.append(f"<{MEMORY_TARGETS[(m, n)]:g} MB")
             if m != "ols" and n >= RATIO_FROM and (n, "ols") in results:
-                ratio = dt / float(results[(n, "ols")]["time_s"])  # type: ignore[arg-type]
+                # by CPU time: on a shared machine the wall clock measures the neighbours
+                ols_cpu = float(results[(n, "ols")]["cpu_s"])  # type: ignore[arg-type]
+                ratio = float(out["cpu_s"]) / ols_cpu  # type: ignore[arg-type]
                 checks.append(ratio <= RATIO_TARGET)
-                tgt.append(f"{ratio:.2f}x OLS")
+                tgt.append(f"{ratio:.2f}x OLS cpu")
             if out["status"] != "converged":
                 verdict = "FAIL (not converged)"
                 failed = True
