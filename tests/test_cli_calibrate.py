@@ -21,7 +21,7 @@ import pytest
 from typer.testing import CliRunner
 
 import kincal
-import kincal.cli.calibrate as cli_calibrate
+import kincal.identification
 from conftest import perturbed_aria, random_joints
 from kincal.cli import app
 from kincal.dataset import Dataset, dataset_to_csv_text
@@ -56,7 +56,8 @@ def run(*args: str | Path) -> Any:
 
 
 def calibrate(data: Path, out: Path, *extra: str | Path) -> Any:
-    return run("calibrate", data, "--out", out, *extra)
+    robot = () if "--robot" in extra else ("--robot", "aria")  # --robot is required
+    return run("calibrate", data, *robot, "--out-dir", out, *extra)
 
 
 def assert_nothing_written(out: Path) -> None:
@@ -381,7 +382,8 @@ def test_not_converged_exits_3_and_writes_nothing(
     res = calibrate(data, out, "--method", "ols")
     assert res.exit_code == 0, res.output
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    monkeypatch.setattr(cli_calibrate, "identify", functools.partial(identify, max_iter=1))
+    # the CLI imports the library inside the command (lazy start-up): patch it at its home
+    monkeypatch.setattr(kincal.identification, "identify", functools.partial(identify, max_iter=1))
     fresh = tmp_path / "fresh"
     res = calibrate(data, fresh, "--method", "ols")
     assert res.exit_code == 3, res.output

@@ -18,6 +18,7 @@ __all__ = [
     "MM",
     "REQUIREMENT_ORIENTATION",
     "REQUIREMENT_POSITION",
+    "SIGMA_JOINT",
     "SIGMA_POS",
     "SIGMA_ROT",
 ]
@@ -36,6 +37,8 @@ MANUFACTURING_ANGLE = math.radians(5.0)
 SIGMA_POS = 1e-4
 #: [rad]
 SIGMA_ROT = math.radians(0.05)
+#: encoder noise, one standard deviation per joint (the fixture evaluation's default) [rad]
+SIGMA_JOINT = 1e-5
 
 #: accuracy requirement of the biopsy needle tip (paper sec. 2.4, eq. 3): 1 mm [m] ...
 REQUIREMENT_POSITION = 1e-3

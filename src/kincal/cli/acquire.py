@@ -7,19 +7,29 @@ from pathlib import Path
 
 import typer
 
-from kincal.cli._common import EXIT_OK, console, fail, load_robot_or_fail
+from kincal.cli._common import (
+    EXIT_OK,
+    JOINTS_TOPIC,
+    PROBE_POSE_TOPIC,
+    console,
+    fail,
+    load_robot_or_fail,
+    out_file_option,
+    robot_line,
+    robot_option,
+    robot_record,
+)
 from kincal.errors import KincalError
-from kincal.io.ros_topics import JOINTS_TOPIC, PROBE_POSE_TOPIC
-from kincal.ros.acquire import run_acquire
-from kincal.ros.recorder import AcquireSettings
+
+#: the default of ``--window-s``, as ``kincal.ros.recorder.AcquireSettings.window_s`` (a test
+#: checks they agree; repeated so that ``kincal --help`` does not import the ROS node)
+WINDOW_S = 0.5
 
 __all__ = ["acquire"]
 
 
 def acquire(
-    out: Path = typer.Option(
-        ..., "--out", help="Dataset CSV, rewritten atomically after every row."
-    ),
+    out: Path = out_file_option(..., "Dataset CSV, rewritten atomically after every row."),
     fixture: str = typer.Option(
         "aria-table2", "--fixture", help="aria-table2 or a fixture design CSV."
     ),
@@ -31,9 +41,9 @@ def acquire(
     joint_map: Path | None = typer.Option(
         None, "--joint-map", help="YAML: driver joint name -> model joint."
     ),
-    robot: str = typer.Option("aria", "--robot", help="Built-in name or model YAML."),
+    robot: str = robot_option(),
     window_s: float = typer.Option(
-        AcquireSettings.window_s, "--window-s", help="Averaging and stillness window [s]."
+        WINDOW_S, "--window-s", help="Averaging and stillness window [s]."
     ),
     resume: bool = typer.Option(False, "--resume", help="Append to an existing dataset CSV."),
     target_pose: bool = typer.Option(
@@ -44,7 +54,11 @@ def acquire(
     no_ui: bool = typer.Option(False, "--no-ui", help="No terminal display (services only)."),
 ) -> None:
     """Record fixture poses on a key press or a ROS service call (std_srvs/Trigger)."""
+    from kincal.ros.acquire import run_acquire
+    from kincal.ros.recorder import AcquireSettings
+
     model = load_robot_or_fail(robot)
+    console.print(robot_line(robot_record(robot, model)), highlight=False)
     try:
         rows = run_acquire(
             out, fixture=fixture, joints_topic=joints, pose_topic=pose, base_pose_topic=base_pose,

@@ -2,21 +2,19 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import shlex
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import typer
 from rich.markup import escape
 from rich.table import Table
 
-from kincal import __version__
 from kincal._files import write_files
+from kincal._version import __version__
 from kincal.cli._common import (
     EXIT_NOT_CONVERGED,
     EXIT_POOR_FIT,
@@ -25,23 +23,33 @@ from kincal.cli._common import (
     console,
     err_console,
     fail,
+    legacy_out_option,
     load_robot_or_fail,
+    out_dir_option,
+    out_dir_or_legacy,
+    parse_method,
+    robot_line,
+    robot_option,
+    robot_record,
+    sigma_pos_option,
+    sigma_rot_option,
 )
-from kincal.dataset import Dataset, DatasetWarning, read_csv
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
-from kincal.io.model_file import dumps_robot
-from kincal.kinematics import forward_kinematics
-from kincal.model import Robot, identify_mask_from_spec
-from kincal.quality import FitQuality, assess_fit, coverage_notes, diagnose_data, frame_hint
-from kincal.robots import BUILTIN
-from kincal.spatial import pose_error
-from kincal.validation import error_summary
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from kincal.dataset import Dataset
+    from kincal.identification import CalibrationResult
+    from kincal.model import Robot
+    from kincal.quality import FitQuality
 
 _DEG = 180.0 / math.pi
 
 
 def _read(data: Path, robot: Robot) -> Dataset:
+    from kincal.dataset import DatasetWarning, read_csv
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
         try:
@@ -60,6 +68,8 @@ def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
 
 
 def _print_result(robot: Robot, res: CalibrationResult) -> None:
+    from kincal.validation import error_summary
+
     t = Table(title=f"{res.method.upper()}: {res.message}", show_lines=False)
     for col in ("parameter", "nominal", "identified", "std. error", "formal s.e.", "change"):
         t.add_column(col, justify="right" if col != "parameter" else "left")
@@ -85,19 +95,18 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
             e.add_row(escape(f"orientation {label} [deg]"),
                       *(f"{o[k] * _DEG:.4f}" for k in ("mean", "rms", "p95", "max")))  # fmt: skip
     console.print(e)
-    for w in res.warnings:
-        console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False)
 
 
 def calibrate(
     data: Path = typer.Argument(..., help="Dataset CSV (see README, 'Dataset CSV')."),
-    robot: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
-    method: str = typer.Option("all", "--method", help="ols, opt1, opt2 or all."),
-    sigma_pos_mm: float = typer.Option(0.1, "--sigma-pos-mm", help="Position noise std [mm]."),
-    sigma_rot_deg: float = typer.Option(
-        0.05, "--sigma-rot-deg", help="Orientation noise std [deg]."
+    robot: str = robot_option(),
+    method: str = typer.Option("all", "--method", help="ols, opt1, opt2 or all (any case)."),
+    sigma_pos_mm: float = sigma_pos_option(),
+    sigma_rot_deg: float = sigma_rot_option(),
+    out_dir: Path = out_dir_option(
+        Path("calibration"), "Folder for calibration.json and model.yaml."
     ),
-    out: Path = typer.Option(Path("calibration"), "--out", help="Output directory."),
+    legacy_out: Path | None = legacy_out_option(),
     drop_unidentifiable: bool = typer.Option(
         False,
         "--drop-unidentifiable",
@@ -126,6 +135,9 @@ def calibrate(
     n_bootstrap: int = typer.Option(
         0, "--bootstrap", help="Pose-bootstrap resamples for the chosen method (0: none)."
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", "-v", help="Print each method's parameters and per-pose errors."
+    ),
 ) -> None:
     """Identify the model's parameters from measured poses; writes calibration.json and model.yaml.
 
@@ -134,12 +146,18 @@ def calibrate(
     fit-quality gate (kincal.quality: poor_fit, implausible_parameters, ill_conditioned). The
     chosen method is the converged one that passes the gate with the lowest cost (eq. 19);
     without one nothing is written and the exit code is 3 (nothing converged) or 5 (the gate
-    failed; --accept REASON writes the model and records the reason).
+    failed; --accept REASON writes the model and records the reason). The run ends with one
+    table of the methods (fit RMS and maximum, status); --verbose adds each method's
+    parameters and per-pose errors.
     """
+    from kincal.identification import bootstrap, identify
+    from kincal.io.model_file import dumps_robot
+    from kincal.model import identify_mask_from_spec
+    from kincal.quality import assess_fit, coverage_notes, diagnose_data, frame_hint
+
+    out = out_dir_or_legacy(out_dir, legacy_out)
     model = load_robot_or_fail(robot)
-    methods = list(METHODS) if method.lower() == "all" else [method.lower()]
-    if any(m not in METHODS for m in methods):
-        fail(f"--method: expected ols, opt1, opt2 or all, got {method!r}")
+    methods = parse_method(method, allow_all=True)
     if not (sigma_pos_mm > 0 and sigma_rot_deg > 0):
         fail("--sigma-pos-mm and --sigma-rot-deg must be > 0")
     if not (opt1_span_mm > 0 and opt1_span_deg > 0):
@@ -153,6 +171,8 @@ def calibrate(
             model = model.with_identify(identify_mask_from_spec(identify_names, model))
         except ValueError as exc:
             fail(f"--identify: {exc}")
+    nominal = robot_record(robot, model, identify_names)
+    console.print(escape(robot_line(nominal)), highlight=False)
     ds = _read(data, model)
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
@@ -172,11 +192,16 @@ def calibrate(
                            span_length=opt1_span_mm * 1e-3, span_angle=opt1_span_deg / _DEG,
                            **options)  # fmt: skip
         except IdentifiabilityError as exc:
-            fail(f"{exc}\nhint: pass --drop-unidentifiable to fix these at their nominal values, "
-                 "or remove them from the model's identify list", EXIT_UNIDENTIFIABLE)  # fmt: skip
+            fail(_count_line(model, ds) + f"{exc}\nhint: pass --drop-unidentifiable to fix these "
+                 "at their nominal values, or remove them from the model's identify list",
+                 EXIT_UNIDENTIFIABLE)  # fmt: skip
         except ValueError as exc:
             fail(str(exc))
-        _print_result(model, res)
+        if verbose:
+            _print_result(model, res)
+        for w in res.warnings:
+            err_console.print(f"[yellow]warning:[/] {res.method.upper()}: {escape(w)}",
+                              highlight=False, soft_wrap=True)  # fmt: skip
         results.append(res)
         if res.success:
             quality[m] = assess_fit(res)
@@ -198,14 +223,14 @@ def calibrate(
     command = ["kincal", "calibrate", str(data), "--robot", robot, "--method", method,
                "--sigma-pos-mm", f"{sigma_pos_mm:g}", "--sigma-rot-deg", f"{sigma_rot_deg:g}",
                "--opt1-span-mm", f"{opt1_span_mm:g}", "--opt1-span-deg", f"{opt1_span_deg:g}",
-               "--out", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
+               "--out-dir", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
     command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
     command += ["--identify", identify_names] if identify_names else []
     command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
         "kincal_version": __version__,
         "command": shlex.join(command),
-        "nominal_model": _nominal_record(robot, model, identify_names),
+        "nominal_model": nominal,
         "input": {
             "file": str(data),
             "sha256": ds.sha256,
@@ -265,52 +290,64 @@ def calibrate(
         ])  # fmt: skip
     except OSError as exc:
         fail(f"cannot write into {out}: {exc}")
-    console.print(
-        f"best: {best.method.upper()} (converged, quality {best_quality.status}, lowest cost); wrote "
-        f"{out / 'calibration.json'} and {out / 'model.yaml'}"
-    )
+    console.print(escape(f"wrote {out / 'calibration.json'} and {out / 'model.yaml'} "
+                         f"({best.method.upper()})"), highlight=False, soft_wrap=True)  # fmt: skip
     console.print(escape(f"report: kincal report {shlex.quote(str(out))} [--validate HELDOUT.csv]"),
                   highlight=False, soft_wrap=True)  # fmt: skip
 
 
 def _matrix(a: np.ndarray) -> list[list[float | None]]:
     """A matrix for JSON (NaN and inf as null)."""
+    import numpy as np
+
     return [[float(v) if math.isfinite(v) else None for v in row] for row in np.asarray(a)]
 
 
-def _nominal_record(spec: str, model: Robot, identify_names: str | None) -> dict[str, Any]:
-    """What ``kincal report`` needs to find the nominal model again, and to check it is the same.
-
-    ``sha256`` is of the model as used (``dumps_robot`` after ``--identify``); ``file_sha256``
-    of the model file as read (None for a built-in model).
-    """
-    path = None if spec.lower() in BUILTIN else Path(spec)
-    return {
-        "spec": spec,
-        "builtin": path is None,
-        "file": None if path is None else str(path.absolute()),
-        "file_sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
-        "identify": identify_names,
-        "name": model.name,
-        "sha256": hashlib.sha256(dumps_robot(model).encode("utf-8")).hexdigest(),
-    }
+def _count_line(model: Robot, ds: Dataset) -> str:
+    """``3 poses give 18 equations for 24 parameters ...`` (a line) when there are too few poses."""
+    rows = 6 if ds.has_orientation else 3
+    n_par = len(model.identified_names)
+    m_rows = rows * len(ds)
+    if m_rows > n_par:
+        return ""
+    return (f"{len(ds)} poses give {m_rows} equations for {n_par} parameters (at least "
+            f"{n_par // rows + 1} poses are needed)\ndetail: ")  # fmt: skip
 
 
 def _print_summary(
     results: list[CalibrationResult], quality: dict[str, FitQuality], best: CalibrationResult | None
 ) -> None:
-    t = Table(title="methods (best: converged, passes the fit-quality gate, lowest cost)")
-    for col in ("method", "status", "quality", "fit RMS [mm]", "fit max [mm]", "chi2/dof", ""):
+    """One table (method x fit RMS / max, status, gate) and one sentence on the choice."""
+    import numpy as np
+
+    orient = any(r.has_orientation for r in results)
+    cols = ["method", "status", "gate", "RMS pos. [mm]", "max pos. [mm]"]
+    cols += ["RMS rot. [deg]", "max rot. [deg]"] if orient else []
+    t = Table(title="fit on the calibration data (per-method detail: --verbose)")
+    for col in [*cols, ""]:
         t.add_column(
-            escape(col), justify="left" if col in ("method", "status", "quality") else "right"
+            escape(col), justify="left" if col in ("method", "status", "gate") else "right"
         )
     for r in results:
         p = np.linalg.norm(r.errors[:, :3], axis=1)
         q = quality.get(r.method)
-        t.add_row(r.method.upper(), r.status, "-" if q is None else q.status,
-                  f"{np.sqrt(np.mean(p**2)) * 1e3:.4g}", f"{p.max() * 1e3:.4g}",
-                  f"{r.variance_factor:.3g}", "best" if r is best else "")  # fmt: skip
+        row = [r.method.upper(), r.status, "-" if q is None else q.status,
+               f"{np.sqrt(np.mean(p**2)) * 1e3:.4g}", f"{p.max() * 1e3:.4g}"]  # fmt: skip
+        if orient:
+            o = np.degrees(np.linalg.norm(r.errors[:, 3:], axis=1)) if r.has_orientation else None
+            row += ["-", "-"] if o is None else [f"{np.sqrt(np.mean(o**2)):.4g}", f"{o.max():.4g}"]
+        t.add_row(*row, "best" if r is best else "")
     console.print(t)
+    meaning = ("the converged method that passes the fit-quality gate (kincal.quality) with the "
+               "lowest cost (eq. 19)")  # fmt: skip
+    if best is None:
+        console.print(f"best: none; best means {meaning}", highlight=False)
+    elif best.method in quality and quality[best.method].ok:
+        console.print(f"best: {best.method.upper()}, {meaning}", highlight=False)
+    else:
+        console.print(f"best: {best.method.upper()}, the converged method with the lowest cost, "
+                      "accepted with --accept although it fails the fit-quality gate",
+                      highlight=False)  # fmt: skip
 
 
 def validate(
@@ -334,6 +371,12 @@ def validate(
     With --requirement-mm / --requirement-deg: a pass/fail verdict on the maximum error over
     the poses (the 95th percentile is stated beside it); exit 6 when it fails.
     """
+    import numpy as np
+
+    from kincal.kinematics import forward_kinematics
+    from kincal.spatial import pose_error
+    from kincal.validation import error_summary
+
     model = load_robot_or_fail(robot)
     for name, v in (("--requirement-mm", requirement_mm), ("--requirement-deg", requirement_deg)):
         if v is not None and not (math.isfinite(v) and v > 0):

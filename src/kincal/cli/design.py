@@ -13,37 +13,39 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import typer
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from kincal._files import staged_folder, write_files, write_text
 from kincal.cli._common import (
     check_folder_or_fail,
     check_output_or_fail,
+    check_sigmas,
     console,
-    err_console,
     fail,
     load_robot_or_fail,
+    out_dir_option,
+    out_file_option,
+    parse_methods,
+    progress_bar,
+    robot_line,
+    robot_option,
+    robot_record,
+    sigma_joint_option,
+    sigma_pos_option,
+    sigma_rot_option,
 )
 from kincal.errors import InputError
-from kincal.fixture import (
-    FixtureDesign,
-    check_reachability,
-    circle_design,
-    cluster_design,
-    design_csv_text,
-    evaluate_design,
-    read_design_csv,
-)
-from kincal.fixture.figure import design_figure, evaluation_figure
-from kincal.model import Robot
-from kincal.observability import observability
-from kincal.spatial import xyz_rpy_from_transform
+from kincal.units import DEG, MANUFACTURING_ANGLE, MANUFACTURING_LENGTH, MM
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from kincal.fixture import FixtureDesign
+    from kincal.model import Robot
 
 __all__ = ["app"]
 
@@ -52,18 +54,11 @@ EVALUATE_COMMAND = "design evaluate"
 
 app = typer.Typer(
     rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
-    help="Design calibration fixtures (paper sec. 4.2-4.4) and evaluate them by Monte Carlo.",
+    help="Design calibration fixtures and evaluate them by Monte Carlo (paper sec 4.2-4.4).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-
-def _progress() -> Progress:
-    return Progress(
-        TextColumn("[progress.description]{task.description}"), BarColumn(),
-        MofNCompleteColumn(), TimeElapsedColumn(), console=err_console, transient=True,
-    )  # fmt: skip
 
 
 def _check_output(path: Path, what: str) -> None:
@@ -78,6 +73,9 @@ def _figure_bytes(fig: Any, path: Path, **savefig: Any) -> bytes:
 
 
 def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
+    from kincal.observability import observability
+    from kincal.spatial import xyz_rpy_from_transform
+
     xyz, rpy = xyz_rpy_from_transform(design.poses)
     t = Table(title=escape(f"{design.name}: {design.m} slots (RPY/zyx)"))
     for col in ("l", "X [mm]", "Y [mm]", "Z [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]"):
@@ -95,20 +93,25 @@ def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
                   f"{o2s:.5g} scaled by 5 mm / 5 deg")  # fmt: skip
 
 
-def _finish(design: FixtureDesign, robot: Robot, out: Path, figure: Path | None,
-            check_robots: int, seed: int) -> None:  # fmt: skip
+def _finish(design: FixtureDesign, robot: Robot, robot_rec: dict[str, Any], out: Path,
+            figure: Path | None, check_robots: int, seed: int) -> None:  # fmt: skip
     """Reachability, printout and atomic writes; nothing is written when slots are unreachable."""
-    with _progress() as prog:
-        task = prog.add_task("reachability on virtual robots", total=None)
-        rep = check_reachability(design, robot, robots=check_robots, rng=seed)
-        prog.update(task, completed=1, total=1)
+    from kincal.fixture import check_reachability, design_csv_text
+    from kincal.fixture.figure import design_figure
+
+    with progress_bar() as prog:
+        task = prog.add_task("reachability: nominal + virtual robots", total=check_robots + 1)
+        rep = check_reachability(design, robot, robots=check_robots, rng=seed,
+                                 progress=lambda d, n: prog.update(task, completed=d, total=n))  # fmt: skip
     if not rep.nominal_reached.all():
         fail("design not reachable on the nominal robot:\n" + rep.message())
     design = design.with_configurations(rep.q_nominal)
     _print_design(design, robot, rep.q_nominal)
     style = "green" if rep.ok else "yellow"
     console.print(f"[{style}]reachability:[/] {escape(rep.message())}", highlight=False)
-    files: list[tuple[Path, str | bytes]] = [(out, design_csv_text(design))]
+    files: list[tuple[Path, str | bytes]] = [
+        (out, _robot_header(robot_rec) + design_csv_text(design))
+    ]
     if figure is not None:  # the settings of design_figure(design, path)
         png = _figure_bytes(design_figure(design), figure, dpi=120, bbox_inches="tight")
         files.append((figure, png))
@@ -118,6 +121,14 @@ def _finish(design: FixtureDesign, robot: Robot, out: Path, figure: Path | None,
         fail(str(exc))
     for path, _ in files:
         console.print(f"wrote {path}")
+
+
+def _robot_header(rec: dict[str, Any]) -> str:
+    """The ``#`` comment lines of a design CSV naming the robot it was made for.
+
+    ``read_design_csv`` skips ``#`` lines; ``robot_sha256`` is of the model as used.
+    """
+    return f"# robot: {rec['name']}\n# robot_spec: {rec['spec']}\n# robot_sha256: {rec['sha256']}\n"
 
 
 @app.command("arbitrary")
@@ -136,15 +147,24 @@ def arbitrary(
     phase_deg: float = typer.Option(
         0.0, "--phase-deg", help="Angle of slot 1 on the circle [deg]."
     ),
-    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
-    out: Path = typer.Option(Path("design.csv"), "--out", help="Specification CSV to write."),
+    robot_spec: str = robot_option(),
+    out: Path = out_file_option(Path("design.csv"), "Specification CSV to write."),
     figure: Path | None = typer.Option(None, "--figure", help="Top-view figure (png, pdf, svg)."),
     check_robots: int = typer.Option(20, "--check-robots", help="Virtual robots for reachability."),
     seed: int = typer.Option(0, "--seed", help="Seed of the virtual robots."),
     name: str = typer.Option("arbitrary", "--name", help="Design name."),
 ) -> None:
-    """Arbitrary choice (sec. 4.3): COUNT slots evenly on a circle; the defaults give Table 2."""
+    """Arbitrary choice: COUNT slots evenly on a circle; the defaults give paper Table 2.
+
+    The arbitrary choice of paper sec. 4.3.
+    """
+    import numpy as np
+
+    from kincal.fixture import circle_design
+
     robot = load_robot_or_fail(robot_spec)
+    rec = robot_record(robot_spec, robot)
+    console.print(escape(robot_line(rec)), highlight=False)
     if not (math.isfinite(radius_mm) and radius_mm > 0):
         fail(f"--radius-mm: expected > 0, got {radius_mm}")
     if count < 1:
@@ -162,7 +182,7 @@ def arbitrary(
         )  # fmt: skip
     except ValueError as exc:
         fail(str(exc))
-    _finish(design, robot, out, figure, check_robots, seed)
+    _finish(design, robot, rec, out, figure, check_robots, seed)
 
 
 @app.command("cluster")
@@ -175,15 +195,24 @@ def cluster(
     index: str = typer.Option("O2", "--index", help="Observability index O1 .. O5."),
     scaling: str = typer.Option("none", "--scaling", help="Column scaling: none or range."),
     candidates: int = typer.Option(1500, "--candidates", help="Candidate configurations."),
-    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
-    out: Path = typer.Option(Path("design.csv"), "--out", help="Specification CSV to write."),
+    robot_spec: str = robot_option(),
+    out: Path = out_file_option(Path("design.csv"), "Specification CSV to write."),
     figure: Path | None = typer.Option(None, "--figure", help="Top-view figure (png, pdf, svg)."),
     check_robots: int = typer.Option(20, "--check-robots", help="Virtual robots for reachability."),
     seed: int = typer.Option(0, "--seed", help="Seed of sampling and virtual robots."),
     name: str = typer.Option("cluster", "--name", help="Design name."),
 ) -> None:
-    """Workspace clustering (sec. 4.2): COUNT slots in COUNT different cubes of a region."""
+    """Workspace clustering: COUNT slots in COUNT different cubes of a region.
+
+    The workspace clustering of paper sec. 4.2.
+    """
+    import numpy as np
+
+    from kincal.fixture import cluster_design
+
     robot = load_robot_or_fail(robot_spec)
+    rec = robot_record(robot_spec, robot)
+    console.print(escape(robot_line(rec)), highlight=False)
     region = np.asarray(region_mm, dtype=np.float64).reshape(2, 3) * 1e-3
     if scaling not in ("none", "range"):
         fail(f"--scaling: expected none or range, got {scaling!r}")
@@ -197,20 +226,20 @@ def cluster(
     if figure is not None:
         _check_output(figure, "--figure")
     try:
-        with _progress() as prog:
-            task = prog.add_task("clustering", total=None)
+        with progress_bar() as prog:
+            task = prog.add_task("clustering: candidate configurations", total=candidates)
             design = cluster_design(
                 robot, region, cube_mm * 1e-3, count, index=index,
                 scaling=None if scaling == "none" else "range", candidates=candidates,
                 check_robots=check_robots, rng=seed, name=name,
+                progress=lambda d, n: prog.update(task, completed=d, total=n),
             )  # fmt: skip
-            prog.update(task, completed=1, total=1)
     except ValueError as exc:
         fail(str(exc).replace("region:", "--region-mm:").replace("cube:", "--cube-mm:"))
     lo, hi = design.info["band"]
     console.print(f"cubes {design.info['cubes']} of {cube_mm:g} mm; per-pose {index} band "
                   f"[{lo:.4g}, {hi:.4g}]; stacked {index} {design.info['stacked_value']:.5g}")  # fmt: skip
-    _finish(design, robot, out, figure, check_robots, seed)
+    _finish(design, robot, rec, out, figure, check_robots, seed)
 
 
 def _comparison_table(ev: Any) -> Table:
@@ -248,60 +277,58 @@ def evaluate(
         None, "--dask-scheduler", help="Dask scheduler address (tcp://host:8786)."
     ),
     methods: str = typer.Option(
-        "ols,opt1,opt2", "--methods", help="Comma list of ols, opt1, opt2."
+        "ols,opt1,opt2", "--methods", help="Comma list of ols, opt1, opt2 (any case)."
     ),
-    noise_pos_mm: float = typer.Option(
-        0.05, "--noise-pos-mm", help="Fixture position noise std [mm]."
-    ),
-    noise_rot_deg: float = typer.Option(
-        0.01, "--noise-rot-deg", help="Fixture rotation noise std [deg]."
-    ),
-    noise_joint_deg: float = typer.Option(
-        float(np.rad2deg(1e-5)), "--noise-joint-deg", help="Encoder noise std [deg]."
-    ),
+    sigma_pos_mm: float = sigma_pos_option("Position noise std [mm] of the fixture, simulated."),
+    sigma_rot_deg: float = sigma_rot_option("Orientation noise std [deg] of the fixture, simulated."),
+    sigma_joint_deg: float = sigma_joint_option("Encoder noise std [deg], simulated."),
     length_error_mm: float = typer.Option(
-        5.0, "--length-error-mm", help="Manufacturing error [mm]."
+        round(MANUFACTURING_LENGTH / MM, 12), "--length-error-mm", help="Manufacturing error [mm]."
     ),
     angle_error_deg: float = typer.Option(
-        5.0, "--angle-error-deg", help="Manufacturing error [deg]."
+        round(MANUFACTURING_ANGLE / DEG, 12), "--angle-error-deg", help="Manufacturing error [deg]."
     ),
     region_poses: int = typer.Option(200, "--region-poses", help="Held-out poses in the region."),
     workspace_poses: int = typer.Option(
         1000, "--workspace-poses", help="Poses over the workspace."
     ),
-    robot_spec: str = typer.Option("aria", "--robot", help="Built-in name (aria) or model YAML."),
-    out_dir: Path = typer.Option(Path("evaluation"), "--out-dir", help="Folder for the results."),
+    robot_spec: str = robot_option(),
+    out_dir: Path = out_dir_option(Path("evaluation"), "Folder for the results."),
 ) -> None:
-    """Monte Carlo evaluation (sec. 4.4): NOM, OLS, OPT1, OPT2 over K virtual robots."""
+    """Monte Carlo evaluation: NOM, OLS, OPT1, OPT2 over K virtual robots.
+
+    The evaluation of paper sec. 4.4. The measurement noise (--sigma-*) is simulated on the
+    fixture's poses and the encoders, and declared to the identification.
+    """
+    from kincal.fixture import evaluate_design, read_design_csv
+    from kincal.fixture.figure import design_figure, evaluation_figure
+
     robot = load_robot_or_fail(robot_spec)
+    rec = robot_record(robot_spec, robot)
+    console.print(escape(robot_line(rec)), highlight=False)
     try:
         design = read_design_csv(design_csv, n_joints=robot.n_joints)
     except InputError as exc:
         fail(str(exc))
-    meths = tuple(m.strip().lower() for m in methods.split(",") if m.strip())
-    bad = [m for m in meths if m not in ("ols", "opt1", "opt2")]
-    if bad or not meths:
-        fail(f"--methods: expected a comma list of ols, opt1, opt2, got {methods!r}")
+    meths = parse_methods(methods)
     if robots < 1:
         fail(f"--robots: expected >= 1, got {robots}")
     if jobs == 0 or jobs < -1:
         fail(f"--jobs: expected a positive number or -1, got {jobs}")
-    for opt, v in (("--noise-pos-mm", noise_pos_mm), ("--noise-rot-deg", noise_rot_deg),
-                   ("--noise-joint-deg", noise_joint_deg), ("--length-error-mm", length_error_mm),
-                   ("--angle-error-deg", angle_error_deg)):  # fmt: skip
-        if not (math.isfinite(v) and v >= 0):
-            fail(f"{opt}: expected a finite number >= 0, got {v}")
+    check_sigmas(allow_zero=True, sigma_pos_mm=sigma_pos_mm, sigma_rot_deg=sigma_rot_deg,
+                 sigma_joint_deg=sigma_joint_deg, length_error_mm=length_error_mm,
+                 angle_error_deg=angle_error_deg)  # fmt: skip
     if region_poses < 1 or workspace_poses < 1:
         fail("--region-poses, --workspace-poses: expected >= 1")
     check_folder_or_fail(out_dir, EVALUATE_COMMAND, "--out-dir")  # before the Monte Carlo
     try:
-        with _progress() as prog:
+        with progress_bar() as prog:
             task = prog.add_task("virtual robots", total=robots)
             ev = evaluate_design(
                 design, robot, robots=robots, seed=seed, methods=meths,
                 length_error=length_error_mm * 1e-3, angle_error=math.radians(angle_error_deg),
-                noise_pos=noise_pos_mm * 1e-3, noise_rot=math.radians(noise_rot_deg),
-                noise_joint=math.radians(noise_joint_deg), region_poses=region_poses,
+                noise_pos=sigma_pos_mm * MM, noise_rot=sigma_rot_deg * DEG,
+                noise_joint=sigma_joint_deg * DEG, region_poses=region_poses,
                 workspace_poses=workspace_poses, jobs=jobs, dask_scheduler=dask_scheduler,
                 progress=lambda done: prog.update(task, completed=done),
             )  # fmt: skip
@@ -315,6 +342,7 @@ def evaluate(
                       f"{w['position_median'] / r['position_median']:.1f}x the working region's")  # fmt: skip
     record = ev.to_dict()
     record["design_file"] = str(design_csv)
+    record["robot"] = rec
     try:
         with staged_folder(out_dir, EVALUATE_COMMAND) as tmp:  # replaced as a unit
             write_text(tmp / "evaluation.json", json.dumps(record, indent=2) + "\n")

@@ -14,15 +14,23 @@ from pathlib import Path
 import typer
 
 from kincal._files import write_text
-from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
+from kincal.cli._common import (
+    check_output_or_fail,
+    console,
+    fail,
+    load_robot_or_fail,
+    out_file_option,
+    robot_option,
+)
 from kincal.errors import InputError
-from kincal.io.export import EXPORT_FORMATS, ExportCheckError, export_robot, provenance_record
-from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
 
 __all__ = ["export"]
 
 
 def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> None:
+    from kincal.io.export import ExportCheckError, provenance_record
+    from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
+
     model = load_robot_or_fail(model_spec)
     chain = imported_chain(model)
     names: list[str] | None = None
@@ -63,9 +71,9 @@ def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> 
 
 
 def export(
-    robot: str = typer.Option(..., "--robot", help="Model YAML (e.g. DIR/model.yaml) or aria."),
+    robot: str = robot_option("Model YAML (e.g. DIR/model.yaml) or aria."),
     fmt: str = typer.Option("yaml", "--format", help="urdf, yaml, json or table."),
-    out: Path | None = typer.Option(None, "--out", help="Output file (default: print)."),
+    out: Path | None = out_file_option(None, "Output file (default: print)."),
     into: Path | None = typer.Option(
         None,
         "--into",
@@ -83,6 +91,8 @@ def export(
 
     Every output is read back and checked against the model before it is written.
     """
+    from kincal.io.export import EXPORT_FORMATS, ExportCheckError, export_robot
+
     if into is not None:
         _into(robot, into, joints, out)
         return

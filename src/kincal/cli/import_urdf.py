@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.markup import escape
 
-from kincal.cli._common import console, fail
+from kincal.cli._common import console, fail, out_file_option
 from kincal.errors import InputError
 
 __all__ = ["import_urdf"]
@@ -17,7 +17,7 @@ def import_urdf(
     urdf: Path = typer.Argument(..., help="The robot's URDF (meshes are not needed)."),
     base: str = typer.Option(..., "--base", help="Link of the model's base frame."),
     tip: str = typer.Option(..., "--tip", help="Link at the end of the chain."),
-    out: Path = typer.Option(..., "--out", help="Model YAML to write."),
+    out: Path = out_file_option(..., "Model YAML to write."),
     tool: str | None = typer.Option(
         None, "--tool", help="Link fixed to --tip used as the tool frame (default: --tip)."
     ),

@@ -8,21 +8,29 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import typer
 
 from kincal.cli import import_urdf
-from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
-from kincal.dataset import write_csv
+from kincal.cli._common import (
+    JOINTS_TOPIC,
+    check_output_or_fail,
+    console,
+    fail,
+    load_robot_or_fail,
+    out_file_option,
+    robot_line,
+    robot_option,
+    robot_record,
+)
 from kincal.errors import InputError
-from kincal.spatial import transform_from_xyz_rpy
 
 __all__ = ["app"]
 
 app = typer.Typer(
     rich_markup_mode=None,  # help texts carry units in brackets, e.g. [mm]
-   help="Import measurements (motion capture, ROS bags) into the dataset CSV.",
-                  no_args_is_help=True)  # fmt: skip
+    help="Import measurements (motion capture, ROS bags) into the dataset CSV.",
+    no_args_is_help=True,
+)
 app.command("urdf")(import_urdf.import_urdf)
 
 
@@ -36,8 +44,8 @@ def motive(
         "--joints",
         help="Joint values: [id,] [t_s,] q1_rad..qn_rad (one row per pose or timed).",
     ),
-    out: Path = typer.Option(..., "--out", help="Dataset CSV to write."),
-    robot: str = typer.Option("aria", "--robot", help="Built-in name or model YAML."),
+    out: Path = out_file_option(..., "Dataset CSV to write."),
+    robot: str = robot_option(),
     up_axis: str = typer.Option("y", "--up-axis", help="Motive's up axis: y (default) or z."),
     time_offset_s: float = typer.Option(0.0, "--time-offset-s", help="Added to joint times [s]."),
     tool_xyz_mm: tuple[float, float, float] = typer.Option(
@@ -48,9 +56,14 @@ def motive(
     ),
 ) -> None:
     """Static poses of the probe in the robot base frame, matched to joint values."""
+    import numpy as np
+
+    from kincal.dataset import write_csv
     from kincal.io.motive import import_motive
+    from kincal.spatial import transform_from_xyz_rpy
 
     model = load_robot_or_fail(robot)
+    console.print(robot_line(robot_record(robot, model)), highlight=False)
     if up_axis not in ("y", "z"):
         fail(f"--up-axis: expected y or z, got {up_axis!r}")
     check_output_or_fail(out)
@@ -75,15 +88,15 @@ def bag(
     pose: str = typer.Option(
         ..., "--pose", help="PoseStamped topic of the probe, e.g. /mocap_node/probe/pose."
     ),
-    out: Path = typer.Option(..., "--out", help="Dataset CSV to write."),
-    joints: str = typer.Option("/out/joint_states", "--joints", help="JointState topic."),
+    out: Path = out_file_option(..., "Dataset CSV to write."),
+    joints: str = typer.Option(JOINTS_TOPIC, "--joints", help="JointState topic."),
     base_pose: str | None = typer.Option(
         None, "--base-pose", help="PoseStamped topic of the base body."
     ),
     joint_map: Path | None = typer.Option(
         None, "--joint-map", help="YAML: driver joint name -> model joint (1-based)."
     ),
-    robot: str = typer.Option("aria", "--robot", help="Built-in name or model YAML."),
+    robot: str = robot_option(),
     clock_offset_s: float | None = typer.Option(
         None, "--clock-offset-s", help="Known offset of the pose clock [s] (default: estimated)."
     ),
@@ -96,6 +109,7 @@ def bag(
 ) -> None:
     """Static poses from a bag of joint states and motion-capture poses, clocks synchronised."""
     model = load_robot_or_fail(robot)
+    console.print(robot_line(robot_record(robot, model)), highlight=False)
     if stamps not in ("header", "receive"):
         fail(f"--stamps: expected header or receive, got {stamps!r}")
     check_output_or_fail(out)

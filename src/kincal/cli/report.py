@@ -9,21 +9,26 @@ import typer
 from rich.markup import escape
 
 from kincal._files import write_text
-from kincal.cli._common import EXIT_REQUIREMENT, check_output_or_fail, console, fail
-from kincal.errors import InputError
-from kincal.report.calibration_document import (
-    DEFAULT_REQUIREMENT_DEG,
-    DEFAULT_REQUIREMENT_MM,
-    calibration_report,
+from kincal.cli._common import (
+    EXIT_REQUIREMENT,
+    check_output_or_fail,
+    console,
+    fail,
+    out_file_option,
 )
-from kincal.report.calibration_figures import calibration_figures, render_pngs
-from kincal.report.calibration_html import render_calibration_html
+from kincal.errors import InputError
+from kincal.units import DEG, MM, REQUIREMENT_ORIENTATION, REQUIREMENT_POSITION
+
+#: the requirement defaults (paper sec. 2.4, eq. 3), as ``kincal.report.calibration_document``'s
+#: DEFAULT_REQUIREMENT_MM / _DEG (a test checks they agree)
+DEFAULT_REQUIREMENT_MM = REQUIREMENT_POSITION / MM
+DEFAULT_REQUIREMENT_DEG = REQUIREMENT_ORIENTATION / DEG
 
 __all__ = ["report"]
 
 
 def report(
-    cal_dir: Path = typer.Argument(..., help="The --out folder of kincal calibrate."),
+    cal_dir: Path = typer.Argument(..., help="The --out-dir folder of kincal calibrate."),
     validate: list[Path] | None = typer.Option(
         None, "--validate", help="Held-out dataset CSV the calibration did not see (repeatable)."
     ),
@@ -37,8 +42,8 @@ def report(
         "--requirement-deg",
         help="Orientation requirement on the held-out errors [deg] (paper eq. 3).",
     ),
-    out: Path | None = typer.Option(
-        None, "--out", help="The HTML file to write (default: CAL_DIR/report.html)."
+    out: Path | None = out_file_option(
+        None, "The HTML file to write (default: CAL_DIR/report.html)."
     ),
     data: Path | None = typer.Option(
         None, "--data", help="The calibration CSV, if it moved (its sha256 must match the record)."
@@ -56,6 +61,10 @@ def report(
     command lines). Exit 6 when held-out data fail the requirement on the maximum (the report
     is written first).
     """
+    from kincal.report.calibration_document import calibration_report
+    from kincal.report.calibration_figures import calibration_figures, render_pngs
+    from kincal.report.calibration_html import render_calibration_html
+
     target = out if out is not None else cal_dir / "report.html"
     check_output_or_fail(target)
     command = ["kincal", "report", str(cal_dir)]

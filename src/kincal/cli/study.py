@@ -15,25 +15,29 @@ from typing import Any
 
 import typer
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from kincal.cli._common import check_folder_or_fail, console, fail
+from kincal.cli._common import (
+    check_folder_or_fail,
+    console,
+    fail,
+    legacy_out_option,
+    out_dir_option,
+    out_dir_or_legacy,
+    parse_methods,
+    progress_bar,
+)
 from kincal.errors import InputError
-from kincal.report import write_report
-from kincal.report.writer import REPORT_COMMAND
-from kincal.study import ExperimentConfig, StudyConfig, run_study
-from kincal.validation import allowed_orientation_error
 
 __all__ = ["requirement", "study"]
 
 
 def study(
-    out: Path = typer.Option(
+    out_dir: Path = out_dir_option(
         Path("kincal-study"),
-        "--out",
-        help="Output directory: new, empty, or a previous study report (replaced as a whole).",
+        "Folder for the report: new, empty, or a previous study report (replaced as a whole).",
     ),
+    legacy_out: Path | None = legacy_out_option(),
     seed: int = typer.Option(2024, "--seed", help="Seed of every random draw."),
     robots: int = typer.Option(16, "--robots", help="Monte Carlo virtual robots K (0: none)."),
     nongeometric: bool = typer.Option(
@@ -50,15 +54,23 @@ def study(
         True, "--experiment/--no-experiment", help="Run the simulated experiment (sec. 5)."
     ),
     methods: str = typer.Option(
-        "ols,opt1,opt2", "--methods", help="Comma-separated identification algorithms."
+        "ols,opt1,opt2", "--methods", help="Comma list of ols, opt1, opt2 (any case)."
     ),
     stiffness_factor: float = typer.Option(
         1.0, "--stiffness-factor", help="Multiply every joint stiffness (non-geometric case)."
     ),
     dpi: int = typer.Option(80, "--dpi", help="Resolution of the PNG figures."),
 ) -> None:
-    """Simulate the paper's calibration study on a virtual ARIA and write an HTML report."""
-    mlist = tuple(m.strip().lower() for m in methods.split(",") if m.strip())
+    """Simulate the paper's calibration study on a virtual ARIA and write an HTML report.
+
+    The study is the paper's, on its robot: ARIA, built in (no --robot).
+    """
+    from kincal.report import write_report
+    from kincal.report.writer import REPORT_COMMAND
+    from kincal.study import ExperimentConfig, StudyConfig, run_study
+
+    out = out_dir_or_legacy(out_dir, legacy_out)
+    mlist = parse_methods(methods)
     try:
         cfg = StudyConfig(
             seed=seed,
@@ -80,23 +92,17 @@ def study(
     except ValueError as exc:
         fail(str(exc))
     check_folder_or_fail(out, REPORT_COMMAND)  # before the work: a folder kincal may replace
+    console.print("robot: ARIA (built-in)", highlight=False)
     t0 = time.perf_counter()
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("study", total=None)
+    with progress_bar() as bar:
+        task = bar.add_task("study", total=1)
 
         def on_step(stage: str, done: int, total: int) -> None:
             bar.update(task, description=stage, completed=done, total=total)
 
         result = run_study(cfg, progress=on_step)
         t_study = time.perf_counter() - t0
-        rtask = bar.add_task("report", total=None)
+        rtask = bar.add_task("report", total=1)
 
         def on_file(stage: str, done: int, total: int) -> None:
             bar.update(rtask, description=stage, completed=done, total=total)
@@ -104,7 +110,7 @@ def study(
         try:
             paths = write_report(result, out, progress=on_file, dpi=dpi, jobs=jobs)
         except InputError as exc:  # OutputError: the previous report is whole
-            fail(f"--out: {exc}")
+            fail(f"--out-dir: {exc}")
     elapsed = time.perf_counter() - t0
     doc = json.loads(paths["json"].read_text(encoding="utf-8"))
     _summary(doc, elapsed, t_study, paths["report"])
@@ -183,7 +189,9 @@ def requirement(
     ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """The orientation error a biopsy tolerates (paper eq. 3, sec. 2.4)."""
+    """The orientation error a biopsy tolerates (paper eq 3, sec 2.4)."""
+    from kincal.validation import allowed_orientation_error
+
     try:
         phi = float(
             allowed_orientation_error(
