@@ -9,6 +9,7 @@ import typer
 
 from kincal._version import __version__
 from kincal.cli import acquire, calibrate, design, export, importers, report, study
+from kincal.cli._common import complete_summaries
 
 __all__ = ["app", "main"]
 
@@ -48,6 +49,7 @@ app.add_typer(importers.app, name="import")
 app.command(name="acquire")(acquire.acquire)
 app.command(name="requirement")(study.requirement)
 app.command(name="report")(report.report)
+complete_summaries(app)  # each command's summary: its docstring's whole first sentence
 
 
 def main() -> None:

@@ -28,7 +28,9 @@ commands import the library inside their functions.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -178,6 +180,44 @@ def parse_methods(value: str, option: str = "--methods") -> tuple[str, ...]:
     if not names or any(m not in METHODS for m in names):
         fail(f"{option}: expected a comma list of {', '.join(METHODS)}, got {value!r} (names in any case)")
     return names
+
+
+# ------------------------------------------------------------------------------- help summaries
+
+#: the end of a sentence: a full stop that is not part of ``..``, followed by a space or the end
+_SENTENCE_END = re.compile(r"(?<!\.)\.(?=\s|$)")
+
+
+def summary(doc: str | None) -> str:
+    """The first sentence of a docstring's first paragraph, on one line (the command's summary).
+
+    Click would cut a summary at 45 characters or at the first ``.``; kincal gives every command
+    its docstring's whole first sentence instead (so the first sentence carries no
+    abbreviation's full stop: "paper sec 4.2", not "sec. 4.2").
+    """
+    text = inspect.cleandoc(doc or "").split("\n\n")[0]
+    text = " ".join(text.split())
+    m = _SENTENCE_END.search(text)
+    return text if m is None else text[: m.end()]
+
+
+def complete_summaries(app: typer.Typer) -> None:
+    """Set every command's and group's ``short_help`` (unless given) to :func:`summary`."""
+    for cmd in app.registered_commands:
+        if cmd.short_help is None and cmd.callback is not None:
+            cmd.short_help = summary(cmd.help or cmd.callback.__doc__)
+    from typer.models import DefaultPlaceholder
+
+    def given(value: Any) -> Any:
+        return None if isinstance(value, DefaultPlaceholder) else value
+
+    for group in app.registered_groups:
+        sub = group.typer_instance
+        if sub is None:
+            continue
+        if given(group.short_help) is None:
+            group.short_help = summary(given(group.help) or given(sub.info.help))
+        complete_summaries(sub)
 
 
 # ------------------------------------------------------------------------------ robots, outputs

@@ -320,22 +320,23 @@ def _print_summary(
     """One table (method x fit RMS / max, status, gate) and one sentence on the choice."""
     import numpy as np
 
+    from rich import box
+
     orient = any(r.has_orientation for r in results)
-    cols = ["method", "status", "gate", "RMS pos. [mm]", "max pos. [mm]"]
-    cols += ["RMS rot. [deg]", "max rot. [deg]"] if orient else []
-    t = Table(title="fit on the calibration data (per-method detail: --verbose)")
+    cols = ["method", "status", "gate", "pos. RMS [mm]", "pos. max [mm]"]
+    cols += ["rot. RMS [deg]", "rot. max [deg]"] if orient else []
+    t = Table(title="fit on the calibration data (per-method detail: --verbose)", box=box.SIMPLE)
     for col in [*cols, ""]:
-        t.add_column(
-            escape(col), justify="left" if col in ("method", "status", "gate") else "right"
-        )
+        left = col in ("method", "status", "gate")
+        t.add_column(escape(col), justify="left" if left else "right", no_wrap=left)
     for r in results:
-        p = np.linalg.norm(r.errors[:, :3], axis=1)
+        p = np.linalg.norm(r.errors[:, :3], axis=1) * 1e3
         q = quality.get(r.method)
         row = [r.method.upper(), r.status, "-" if q is None else q.status,
-               f"{np.sqrt(np.mean(p**2)) * 1e3:.4g}", f"{p.max() * 1e3:.4g}"]  # fmt: skip
+               f"{np.sqrt(np.mean(p**2)):.3g}", f"{p.max():.3g}"]  # fmt: skip
         if orient:
             o = np.degrees(np.linalg.norm(r.errors[:, 3:], axis=1)) if r.has_orientation else None
-            row += ["-", "-"] if o is None else [f"{np.sqrt(np.mean(o**2)):.4g}", f"{o.max():.4g}"]
+            row += ["-", "-"] if o is None else [f"{np.sqrt(np.mean(o**2)):.3g}", f"{o.max():.3g}"]
         t.add_row(*row, "best" if r is best else "")
     console.print(t)
     meaning = ("the converged method that passes the fit-quality gate (kincal.quality) with the "
