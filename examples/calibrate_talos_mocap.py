@@ -19,7 +19,7 @@ Steps, each timed:
    fit-quality gate :func:`kincal.quality.assess_fit`: (a) frames only, (b) frames + joint
    offsets, (c) ``default+base+tool``; and their 5-fold held-out RMSE.
 
-Run: ``python examples/calibrate_talos_mocap.py [--out DIR]`` (prints the tables, writes the
+Run: ``python examples/calibrate_talos_mocap.py [--out-dir DIR]`` (prints the tables, writes the
 dataset CSVs ``talos_1354.csv``, ``talos_1418.csv`` into DIR; a test runs it).
 """
 
@@ -284,8 +284,11 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, help="folder for talos_1354.csv, talos_1418.csv")
+    parser.add_argument(
+        "--out-dir", type=Path, help="folder for talos_1354.csv, talos_1418.csv"
+    )
+    parser.add_argument("--out", type=Path, dest="out_dir", help=argparse.SUPPRESS)  # old name
     args = parser.parse_args()
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-    main(args.out)
+    if args.out_dir is not None:
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+    main(args.out_dir)

@@ -3,4 +3,4 @@
 set -euo pipefail
 KINCAL_GROUPS=""
 source "$(dirname "$0")/_venv.sh"
-kincal study --out "${KINCAL_OUT:-$root/study-out}" "$@"
+kincal study --out-dir "${KINCAL_OUT:-$root/study-out}" "$@"

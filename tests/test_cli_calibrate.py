@@ -521,3 +521,109 @@ def test_rich_markup_in_a_model_name_is_printed_as_text(tmp_path: Path) -> None:
     val = run("validate", data, "--robot", model)
     assert val.exit_code == 0, val.output
     assert "[/bold] arm [red]" in val.stdout.replace("\n", "")
+
+
+# -- one command line (issue 11) ----------------------------------------------------------------
+def test_robot_is_required(tmp_path: Path, table2: tuple[Robot, np.ndarray]) -> None:
+    """Without --robot, calibrate exits 2 naming the option (ARIA is no longer assumed)."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = run("calibrate", data, "--out-dir", tmp_path / "cal")
+    assert res.exit_code == 2 and "--robot" in res.output
+    assert_nothing_written(tmp_path / "cal")
+
+
+def test_method_name_in_capitals_and_the_robot_recorded(
+    tmp_path: Path, table2: tuple[Robot, np.ndarray]
+) -> None:
+    """--method OLS (as every output prints it) is OLS; the output names the robot and the
+    record holds its name and the model's sha256 (of the model as used)."""
+    from kincal.io.model_file import dumps_robot
+
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = calibrate(data, tmp_path / "cal", "--method", "OLS")
+    assert res.exit_code == 0, res.output
+    sha = hashlib.sha256(dumps_robot(aria()).encode("utf-8")).hexdigest()
+    assert f"robot: ARIA (built-in); model sha256 {sha[:12]}" in res.stdout
+    rec = json.loads((tmp_path / "cal" / "calibration.json").read_text("utf-8"))
+    assert rec["best_method"] == "ols" and list(rec["results"]) == ["ols"]
+    assert rec["nominal_model"]["name"] == "ARIA" and rec["nominal_model"]["sha256"] == sha
+    assert "--out-dir" in rec["command"] and "--method OLS" in rec["command"]
+
+
+def test_all_methods_end_with_one_table_and_say_what_best_means(
+    tmp_path: Path, table2: tuple[Robot, np.ndarray]
+) -> None:
+    """--method all prints one compact table (a row per method: status, gate, fit RMS / max)
+    and one sentence defining "best"; the per-method parameter tables only with --verbose."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = calibrate(data, tmp_path / "cal")
+    assert res.exit_code == 0, res.output
+    out = res.stdout
+    assert len(out.splitlines()) < 25, out
+    assert "std. error" not in out and "per-pose error" not in out
+    rows = [
+        ln.split() for ln in out.splitlines() if ln.split()[:1] in (["OLS"], ["OPT1"], ["OPT2"])
+    ]
+    assert [r[0] for r in rows] == ["OLS", "OPT1", "OPT2"]
+    assert all(r[1] == "converged" and r[2] == "ok" for r in rows)
+    assert sum(r[-1] == "best" for r in rows) == 1
+    best = next(r[0] for r in rows if r[-1] == "best")
+    sentence = " ".join(out.split())
+    assert (f"best: {best}, the converged method that passes the fit-quality gate "
+            "(kincal.quality) with the lowest cost (eq. 19)") in sentence  # fmt: skip
+    rec = json.loads((tmp_path / "cal" / "calibration.json").read_text("utf-8"))
+    assert rec["best_method"] == best.lower()
+    res = calibrate(data, tmp_path / "cal", "--verbose")
+    assert res.exit_code == 0, res.output
+    assert res.stdout.count("std. error") == 3 and res.stdout.count("per-pose error") == 3
+
+
+def test_too_few_poses_states_the_counts_first(
+    tmp_path: Path, table2: tuple[Robot, np.ndarray]
+) -> None:
+    """Three poses: exit 4; the error's first line is "3 poses give 18 equations for 24
+    parameters", before any linear combination."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q[:3])
+    res = calibrate(data, tmp_path / "cal", "--method", "ols")
+    assert res.exit_code == 4, res.output
+    err = res.stderr
+    first = next(ln for ln in err.splitlines() if ln.startswith("error:"))
+    assert first.startswith("error: 3 poses give 18 equations for 24 parameters"), first
+    assert "at least 5 poses" in first
+    assert err.index("18 equations") < err.index("not identifiable")
+    assert_nothing_written(tmp_path / "cal")
+
+
+def test_out_for_a_folder_is_deprecated_not_broken(
+    tmp_path: Path, table2: tuple[Robot, np.ndarray]
+) -> None:
+    """The old --out DIR still writes the folder, with a warning naming --out-dir; --out and
+    --out-dir together exit 2 writing nothing."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = run("calibrate", data, "--robot", "aria", "--method", "ols", "--out", tmp_path / "old")
+    assert res.exit_code == 0, res.output
+    assert "use --out-dir" in res.stderr
+    assert {p.name for p in (tmp_path / "old").iterdir()} == OUT_FILES
+    res = run("calibrate", data, "--robot", "aria", "--out", tmp_path / "a",
+              "--out-dir", tmp_path / "b")  # fmt: skip
+    assert res.exit_code == 2
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_model_yaml_records_the_nominal_robot(
+    tmp_path: Path, table2: tuple[Robot, np.ndarray]
+) -> None:
+    """model.yaml's metadata.calibration names the nominal robot and its model's sha256, the
+    same as calibration.json's nominal_model."""
+    true, q = table2
+    data = write_data(tmp_path / "data.csv", true, q)
+    res = calibrate(data, tmp_path / "cal", "--method", "opt2")
+    assert res.exit_code == 0, res.output
+    rec = json.loads((tmp_path / "cal" / "calibration.json").read_text("utf-8"))
+    meta = resolve_robot(str(tmp_path / "cal" / "model.yaml")).metadata["calibration"]
+    assert meta["nominal_model"] == {"name": "ARIA", "sha256": rec["nominal_model"]["sha256"]}

@@ -81,7 +81,7 @@ def _run(
 ) -> tuple[int, str]:
     """Run `kincal import motive` with --up-axis z; exit code and stderr."""
     out.parent.mkdir(exist_ok=True)
-    args = ["import", "motive", str(take), "--base", base, "--probe", probe]
+    args = ["import", "motive", str(take), "--robot", "aria", "--base", base, "--probe", probe]
     args += ["--joints", str(joints), "--out", str(out), "--up-axis", "z"]
     result = CliRunner().invoke(app, args)
     return result.exit_code, result.stderr

@@ -394,7 +394,7 @@ def test_study_cli_exit_2_on_a_full_disk_and_an_unrelated_folder(
         calls.append(1)
         return small_study
 
-    monkeypatch.setattr("kincal.cli.study.run_study", fake_run_study)
+    monkeypatch.setattr("kincal.study.run_study", fake_run_study)  # imported when the command runs
     mine = _folder(tmp_path / "mine")
     res = runner.invoke(app, ["study", "--out", str(mine)])
     assert res.exit_code == 2, res.output
@@ -418,7 +418,9 @@ def test_design_out_special_file_exit_2(tmp_path: Path, case: str) -> None:
     untouched."""
     dst = SPECIAL[case][0](tmp_path / "d.csv")
     before = _snapshot(tmp_path)
-    res = runner.invoke(app, ["design", "arbitrary", "--out", str(dst), "--check-robots", "0"])
+    res = runner.invoke(
+        app, ["design", "arbitrary", "--robot", "aria", "--out", str(dst), "--check-robots", "0"]
+    )
     assert res.exit_code == 2, res.output
     assert str(dst) in res.output and SPECIAL[case][1] in res.output
     assert _snapshot(tmp_path) == before
@@ -439,7 +441,18 @@ def test_design_full_or_read_only_exit_2_and_neither_file_written(
             raise PermissionError(code, os.strerror(code))
 
         monkeypatch.setattr(_files.tempfile, "mkstemp", refuse)
-    args = ["design", "arbitrary", "--out", str(out), "--figure", str(fig), "--check-robots", "0"]
+    args = [
+        "design",
+        "arbitrary",
+        "--robot",
+        "aria",
+        "--out",
+        str(out),
+        "--figure",
+        str(fig),
+        "--check-robots",
+        "0",
+    ]
     res = runner.invoke(app, args)
     assert res.exit_code == 2, res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
@@ -454,12 +467,14 @@ def test_design_evaluate_out_dir_refused_and_full_disk(
     Monte Carlo; ENOSPC while writing the results exits 2 naming the folder, the previous
     results whole."""
     design = tmp_path / "t2.csv"
-    assert runner.invoke(app, ["design", "arbitrary", "--out", str(design),
+    assert runner.invoke(app, ["design", "arbitrary", "--robot", "aria", "--out", str(design),
                                "--check-robots", "0"]).exit_code == 0  # fmt: skip
     mine = _folder(tmp_path / "mine")
     small = ["--robots", "2", "--methods", "ols", "--region-poses", "10",
              "--workspace-poses", "10"]  # fmt: skip
-    res = runner.invoke(app, ["design", "evaluate", str(design), "--out-dir", str(mine), *small])
+    res = runner.invoke(
+        app, ["design", "evaluate", str(design), "--robot", "aria", "--out-dir", str(mine), *small]
+    )
     assert res.exit_code == 2, res.output
     assert str(mine) in res.output and "virtual robots" not in res.output
     assert (mine / "keep.txt").read_text() == "mine" and len(list(mine.iterdir())) == 1
@@ -467,7 +482,9 @@ def test_design_evaluate_out_dir_refused_and_full_disk(
     _files.write_folder(ev, [("evaluation.json", "{}\n")], "design evaluate")
     before = _snapshot(ev)
     full_disk(after=0)
-    res = runner.invoke(app, ["design", "evaluate", str(design), "--out-dir", str(ev), *small])
+    res = runner.invoke(
+        app, ["design", "evaluate", str(design), "--robot", "aria", "--out-dir", str(ev), *small]
+    )
     assert res.exit_code == 2, res.output
     assert res.exception is None or isinstance(res.exception, SystemExit)
     assert str(ev) in res.output and "no space left on device" in res.output
@@ -542,7 +559,7 @@ def test_import_motive_out_errors_exit_2(tmp_path: Path, full_disk: Callable[...
     """``kincal import motive --out``: a symlink to a FIFO, a missing folder (checked before
     the import) and a full disk: exit 2 naming the path, nothing written."""
     take, joints = _motive_files(tmp_path)
-    base = ["import", "motive", str(take), "--base", "base", "--probe", "probe",
+    base = ["import", "motive", str(take), "--robot", "aria", "--base", "base", "--probe", "probe",
             "--joints", str(joints), "--up-axis", "z", "--out"]  # fmt: skip
     ok = tmp_path / "ok.csv"
     assert runner.invoke(app, [*base, str(ok)]).exit_code == 0
@@ -587,7 +604,16 @@ def test_import_bag_out_errors_exit_2(
 ) -> None:
     """``kincal import bag --out``: a character device, a missing folder and a full disk:
     exit 2 naming the path, nothing written."""
-    base = ["import", "bag", str(tmp_path / "x.bag"), "--pose", "/probe", "--out"]
+    base = [
+        "import",
+        "bag",
+        str(tmp_path / "x.bag"),
+        "--robot",
+        "aria",
+        "--pose",
+        "/probe",
+        "--out",
+    ]
     ok = tmp_path / "ok.csv"
     res = runner.invoke(app, [*base, str(ok)])
     assert res.exit_code == 0, res.output

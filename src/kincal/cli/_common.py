@@ -129,11 +129,12 @@ def legacy_out_option() -> Any:
     return typer.Option(None, "--out", hidden=True, help="Deprecated: use --out-dir.")
 
 
-def out_dir_or_legacy(out_dir: Path, legacy: Path | None) -> Path:
+def out_dir_or_legacy(ctx: typer.Context, out_dir: Path, legacy: Path | None) -> Path:
     """``--out-dir``, or the deprecated ``--out`` (with a warning); both given: exit 2."""
     if legacy is None:
         return out_dir
-    if "--out-dir" in sys.argv[1:]:
+    source = ctx.get_parameter_source("out_dir")
+    if source is not None and source.name != "DEFAULT":
         fail("--out and --out-dir: give the folder once, as --out-dir")
     warn("--out DIR for a folder is deprecated; use --out-dir DIR (--out names a file)")
     return legacy
@@ -178,7 +179,9 @@ def parse_methods(value: str, option: str = "--methods") -> tuple[str, ...]:
     """A comma list of method names (any case) as lower-case names, or exit 2."""
     names = tuple(m.strip().lower() for m in value.split(",") if m.strip())
     if not names or any(m not in METHODS for m in names):
-        fail(f"{option}: expected a comma list of {', '.join(METHODS)}, got {value!r} (names in any case)")
+        fail(
+            f"{option}: expected a comma list of {', '.join(METHODS)}, got {value!r} (names in any case)"
+        )
     return names
 
 

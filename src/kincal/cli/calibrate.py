@@ -98,6 +98,7 @@ def _print_result(robot: Robot, res: CalibrationResult) -> None:
 
 
 def calibrate(
+    ctx: typer.Context,
     data: Path = typer.Argument(..., help="Dataset CSV (see README, 'Dataset CSV')."),
     robot: str = robot_option(),
     method: str = typer.Option("all", "--method", help="ols, opt1, opt2 or all (any case)."),
@@ -155,7 +156,7 @@ def calibrate(
     from kincal.model import identify_mask_from_spec
     from kincal.quality import assess_fit, coverage_notes, diagnose_data, frame_hint
 
-    out = out_dir_or_legacy(out_dir, legacy_out)
+    out = out_dir_or_legacy(ctx, out_dir, legacy_out)
     model = load_robot_or_fail(robot)
     methods = parse_method(method, allow_all=True)
     if not (sigma_pos_mm > 0 and sigma_rot_deg > 0):
@@ -275,6 +276,7 @@ def calibrate(
         name=calibrated.name, joint_names=calibrated.joint_names,
         metadata={**calibrated.metadata, "calibration": {
             "method": best.method, "input_sha256": ds.sha256, "input_file": str(data),
+            "nominal_model": {"name": nominal["name"], "sha256": nominal["sha256"]},
             "kincal_version": __version__, "dropped": list(best.dropped),
             "quality": best_quality.status, "accepted_reason": record["accepted"] and accept,
             "standard_errors": {n: float(v) for n, v in
@@ -319,7 +321,6 @@ def _print_summary(
 ) -> None:
     """One table (method x fit RMS / max, status, gate) and one sentence on the choice."""
     import numpy as np
-
     from rich import box
 
     orient = any(r.has_orientation for r in results)

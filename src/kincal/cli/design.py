@@ -37,6 +37,7 @@ from kincal.cli._common import (
     sigma_joint_option,
     sigma_pos_option,
     sigma_rot_option,
+    warn,
 )
 from kincal.errors import InputError
 from kincal.units import DEG, MANUFACTURING_ANGLE, MANUFACTURING_LENGTH, MM
@@ -109,9 +110,8 @@ def _finish(design: FixtureDesign, robot: Robot, robot_rec: dict[str, Any], out:
     _print_design(design, robot, rep.q_nominal)
     style = "green" if rep.ok else "yellow"
     console.print(f"[{style}]reachability:[/] {escape(rep.message())}", highlight=False)
-    files: list[tuple[Path, str | bytes]] = [
-        (out, _robot_header(robot_rec) + design_csv_text(design))
-    ]
+    text = design_csv_text(design, robot=(robot_rec["name"], robot_rec["sha256"]))
+    files: list[tuple[Path, str | bytes]] = [(out, text)]
     if figure is not None:  # the settings of design_figure(design, path)
         png = _figure_bytes(design_figure(design), figure, dpi=120, bbox_inches="tight")
         files.append((figure, png))
@@ -121,14 +121,6 @@ def _finish(design: FixtureDesign, robot: Robot, robot_rec: dict[str, Any], out:
         fail(str(exc))
     for path, _ in files:
         console.print(f"wrote {path}")
-
-
-def _robot_header(rec: dict[str, Any]) -> str:
-    """The ``#`` comment lines of a design CSV naming the robot it was made for.
-
-    ``read_design_csv`` skips ``#`` lines; ``robot_sha256`` is of the model as used.
-    """
-    return f"# robot: {rec['name']}\n# robot_spec: {rec['spec']}\n# robot_sha256: {rec['sha256']}\n"
 
 
 @app.command("arbitrary")
@@ -280,7 +272,9 @@ def evaluate(
         "ols,opt1,opt2", "--methods", help="Comma list of ols, opt1, opt2 (any case)."
     ),
     sigma_pos_mm: float = sigma_pos_option("Position noise std [mm] of the fixture, simulated."),
-    sigma_rot_deg: float = sigma_rot_option("Orientation noise std [deg] of the fixture, simulated."),
+    sigma_rot_deg: float = sigma_rot_option(
+        "Orientation noise std [deg] of the fixture, simulated."
+    ),
     sigma_joint_deg: float = sigma_joint_option("Encoder noise std [deg], simulated."),
     length_error_mm: float = typer.Option(
         round(MANUFACTURING_LENGTH / MM, 12), "--length-error-mm", help="Manufacturing error [mm]."
@@ -310,6 +304,11 @@ def evaluate(
         design = read_design_csv(design_csv, n_joints=robot.n_joints)
     except InputError as exc:
         fail(str(exc))
+    made_for = design.info.get("robot_sha256")
+    if made_for is not None and made_for != rec["sha256"]:
+        warn(f"{design_csv} was designed for the robot {design.info.get('robot')!r} (model "
+             f"sha256 {str(made_for)[:12]}), not for this --robot {rec['name']!r} "
+             f"({rec['sha256'][:12]})")  # fmt: skip
     meths = parse_methods(methods)
     if robots < 1:
         fail(f"--robots: expected >= 1, got {robots}")

@@ -17,12 +17,12 @@ from kincal.cli._common import (
     out_file_option,
 )
 from kincal.errors import InputError
-from kincal.units import DEG, MM, REQUIREMENT_ORIENTATION, REQUIREMENT_POSITION
 
-#: the requirement defaults (paper sec. 2.4, eq. 3), as ``kincal.report.calibration_document``'s
-#: DEFAULT_REQUIREMENT_MM / _DEG (a test checks they agree)
-DEFAULT_REQUIREMENT_MM = REQUIREMENT_POSITION / MM
-DEFAULT_REQUIREMENT_DEG = REQUIREMENT_ORIENTATION / DEG
+#: the requirement defaults (paper sec. 2.4, eq. 3), ``kincal.report.calibration_document``'s
+#: DEFAULT_REQUIREMENT_MM / _DEG to 6 decimals (a test checks they agree; repeated so that
+#: ``kincal --help`` does not import the report)
+DEFAULT_REQUIREMENT_MM = 1.0
+DEFAULT_REQUIREMENT_DEG = 0.661996
 
 __all__ = ["report"]
 
@@ -33,12 +33,12 @@ def report(
         None, "--validate", help="Held-out dataset CSV the calibration did not see (repeatable)."
     ),
     requirement_mm: float = typer.Option(
-        round(DEFAULT_REQUIREMENT_MM, 6),
+        DEFAULT_REQUIREMENT_MM,
         "--requirement-mm",
         help="Position requirement on the held-out errors [mm] (paper sec. 2.4).",
     ),
     requirement_deg: float = typer.Option(
-        round(DEFAULT_REQUIREMENT_DEG, 6),
+        DEFAULT_REQUIREMENT_DEG,
         "--requirement-deg",
         help="Orientation requirement on the held-out errors [deg] (paper eq. 3).",
     ),

@@ -33,6 +33,7 @@ __all__ = ["requirement", "study"]
 
 
 def study(
+    ctx: typer.Context,
     out_dir: Path = out_dir_option(
         Path("kincal-study"),
         "Folder for the report: new, empty, or a previous study report (replaced as a whole).",
@@ -69,7 +70,7 @@ def study(
     from kincal.report.writer import REPORT_COMMAND
     from kincal.study import ExperimentConfig, StudyConfig, run_study
 
-    out = out_dir_or_legacy(out_dir, legacy_out)
+    out = out_dir_or_legacy(ctx, out_dir, legacy_out)
     mlist = parse_methods(methods)
     try:
         cfg = StudyConfig(
