@@ -395,8 +395,8 @@ def test_cli_import_then_calibrate_recovers_the_robot(tmp_path: Path) -> None:
     sigma_pos_mm = PROBE_SIGMA_POS_M / np.sqrt(n) * 1e3
     sigma_rot_deg = np.rad2deg(PROBE_SIGMA_ROT_RAD / np.sqrt(n))
     cal_dir = tmp_path / "cal"
-    args = ["calibrate", str(out), "--sigma-pos-mm", repr(float(sigma_pos_mm))]
-    args += ["--sigma-rot-deg", repr(float(sigma_rot_deg)), "--out", str(cal_dir)]
+    args = ["calibrate", str(out), "--robot", "aria", "--sigma-pos-mm", repr(float(sigma_pos_mm))]
+    args += ["--sigma-rot-deg", repr(float(sigma_rot_deg)), "--out-dir", str(cal_dir)]
     result = runner.invoke(app, args)  # all three methods
     assert result.exit_code == 0, result.output
     record = json.loads((cal_dir / "calibration.json").read_text(encoding="utf-8"))
@@ -434,6 +434,7 @@ def test_cli_default_up_axis_gives_true_poses(tmp_path: Path) -> None:
     joints = _ordered_joints(session, tmp_path / "joints.csv")
     out = tmp_path / "dataset.csv"
     args = ["import", "motive", str(take), "--base", "robot_base", "--probe", "probe_cross"]
+    args += ["--robot", "aria"]  # required (issue 11)
     result = CliRunner().invoke(app, [*args, "--joints", str(joints), "--out", str(out)])
     assert result.exit_code == 0, result.output
     np.testing.assert_allclose(read_csv(out, aria()).T, session.T_slots, rtol=0, atol=1e-12)

@@ -569,11 +569,11 @@ def test_bag_to_calibration_through_the_cli_recovers_the_robot(tmp_path: Path, k
     bag = write_bag(tmp_path / ("run.bag" if kind == "ros1" else "run"), rec, kind=kind)
     data = tmp_path / "data.csv"
     runner = CliRunner()
-    res = runner.invoke(app, ["import", "bag", str(bag), "--pose", PROBE, "--base-pose", BASE,
-                              "--out", str(data)])  # fmt: skip
+    res = runner.invoke(app, ["import", "bag", str(bag), "--robot", "aria", "--pose", PROBE,
+                              "--base-pose", BASE, "--out", str(data)])  # fmt: skip
     assert res.exit_code == 0, res.output
     out = tmp_path / "cal"
-    res = runner.invoke(app, ["calibrate", str(data), "--method", "ols", "--out", str(out),
+    res = runner.invoke(app, ["calibrate", str(data), "--robot", "aria", "--method", "ols", "--out-dir", str(out),
                               "--sigma-pos-mm", "0.05", "--sigma-rot-deg", "0.01"])  # fmt: skip
     assert res.exit_code == 0, res.output
     record = json.loads((out / "calibration.json").read_text())

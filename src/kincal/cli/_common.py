@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 import typer
-from rich.markup import escape
 
 from kincal._files import check_output_file, check_output_folder
 from kincal.errors import InputError, OutputError
@@ -92,6 +91,13 @@ JOINTS_TOPIC = "/out/joint_states"
 PROBE_POSE_TOPIC = "/mocap_node/probe/pose"
 
 ROBOT_HELP = "Built-in name (aria) or model YAML."
+
+
+def escape(text: str) -> str:
+    """``rich.markup.escape`` (imported on first use: rich's markup module is slow to import)."""
+    from rich.markup import escape as rich_escape
+
+    return rich_escape(text)
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:

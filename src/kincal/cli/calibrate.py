@@ -10,8 +10,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from kincal._files import write_files
 from kincal._version import __version__
@@ -22,6 +20,7 @@ from kincal.cli._common import (
     EXIT_UNIDENTIFIABLE,
     console,
     err_console,
+    escape,
     fail,
     legacy_out_option,
     load_robot_or_fail,
@@ -68,6 +67,8 @@ def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
 
 
 def _print_result(robot: Robot, res: CalibrationResult) -> None:
+    from rich.table import Table
+
     from kincal.validation import error_summary
 
     t = Table(title=f"{res.method.upper()}: {res.message}", show_lines=False)
@@ -322,6 +323,7 @@ def _print_summary(
     """One table (method x fit RMS / max, status, gate) and one sentence on the choice."""
     import numpy as np
     from rich import box
+    from rich.table import Table
 
     orient = any(r.has_orientation for r in results)
     cols = ["method", "status", "gate", "pos. RMS [mm]", "pos. max [mm]"]
@@ -374,6 +376,7 @@ def validate(
     the poses (the 95th percentile is stated beside it); exit 6 when it fails.
     """
     import numpy as np
+    from rich.table import Table
 
     from kincal.kinematics import forward_kinematics
     from kincal.spatial import pose_error
@@ -386,8 +389,9 @@ def validate(
     ds = _read(data, model)
     err = pose_error(ds.T, forward_kinematics(model, ds.q))
     stats = error_summary(err, ds.has_orientation)
+    rec = robot_record(robot, model)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
-                           "statistics": stats, "per_pose": []}  # fmt: skip
+                           "robot_sha256": rec["sha256"], "statistics": stats, "per_pose": []}  # fmt: skip
     verdict = _requirement_verdict(stats, requirement_mm, requirement_deg)
     if verdict is not None:
         out["requirement"] = verdict
@@ -420,6 +424,7 @@ def validate(
         typer.echo(json.dumps(out, indent=2))
         _exit_on_verdict(verdict)
         return
+    console.print(escape(robot_line(rec)), highlight=False)
     t = Table(title=escape(f"validation of {model.name} on {data.name} ({len(ds)} poses)"))
     t.add_column("", no_wrap=True)
     for col in ("mean", "RMS", "P95", "max"):

@@ -16,8 +16,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from kincal._files import staged_folder, write_files, write_text
 from kincal.cli._common import (
@@ -25,6 +23,7 @@ from kincal.cli._common import (
     check_output_or_fail,
     check_sigmas,
     console,
+    escape,
     fail,
     load_robot_or_fail,
     out_dir_option,
@@ -44,6 +43,7 @@ from kincal.units import DEG, MANUFACTURING_ANGLE, MANUFACTURING_LENGTH, MM
 
 if TYPE_CHECKING:
     import numpy as np
+    from rich.table import Table
 
     from kincal.fixture import FixtureDesign
     from kincal.model import Robot
@@ -74,6 +74,8 @@ def _figure_bytes(fig: Any, path: Path, **savefig: Any) -> bytes:
 
 
 def _print_design(design: FixtureDesign, robot: Robot, q: np.ndarray) -> None:
+    from rich.table import Table
+
     from kincal.observability import observability
     from kincal.spatial import xyz_rpy_from_transform
 
@@ -235,6 +237,8 @@ def cluster(
 
 
 def _comparison_table(ev: Any) -> Table:
+    from rich.table import Table
+
     t = Table(title=escape(f"{ev.design}: {ev.robots} virtual robots, pooled over robots x poses"))
     t.add_column("model")
     t.add_column("set")

@@ -5,9 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
-from kincal.cli._common import console, fail, out_file_option
+from kincal.cli._common import console, escape, fail, out_file_option
 from kincal.errors import InputError
 
 __all__ = ["import_urdf"]

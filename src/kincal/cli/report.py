@@ -6,13 +6,13 @@ import shlex
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
 from kincal._files import write_text
 from kincal.cli._common import (
     EXIT_REQUIREMENT,
     check_output_or_fail,
     console,
+    escape,
     fail,
     out_file_option,
 )

@@ -11,15 +11,14 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from kincal.cli._common import (
     check_folder_or_fail,
     console,
+    escape,
     fail,
     legacy_out_option,
     out_dir_option,
@@ -28,6 +27,9 @@ from kincal.cli._common import (
     progress_bar,
 )
 from kincal.errors import InputError
+
+if TYPE_CHECKING:
+    pass
 
 __all__ = ["requirement", "study"]
 
@@ -119,6 +121,8 @@ def study(
 
 def _summary(doc: dict[str, Any], elapsed: float, t_study: float, report: Path) -> None:
     """One screen: verdict table, comparison, Monte Carlo, experiment, report path."""
+    from rich.table import Table
+
     v = doc["verdict"]
     methods = doc["config_si"]["methods"]
     t = Table(title=f"working region, {doc['scenarios'][v['scenario']]['label']}")
