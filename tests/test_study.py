@@ -209,7 +209,7 @@ def test_cli_requirement_prints_eq3() -> None:
 def test_cli_study_writes_the_report_and_prints_the_summary(small, tmp_path, monkeypatch) -> None:
     """kincal study runs the study with the options given, writes report.html and study.json
     and prints the one-screen summary with the report path; a bad option exits 2."""
-    import kincal.cli.study
+    import kincal.study
 
     seen = {}
 
@@ -219,7 +219,8 @@ def test_cli_study_writes_the_report_and_prints_the_summary(small, tmp_path, mon
             progress("stage", 1, 1)
         return small
 
-    monkeypatch.setattr(kincal.cli.study, "run_study", fake_run_study)
+    # the command imports the study when it runs (lazy start-up): patch it at its home
+    monkeypatch.setattr(kincal.study, "run_study", fake_run_study)
     runner = CliRunner()
     out = tmp_path / "s"
     res = runner.invoke(_app(), ["study", "--out", str(out), "--seed", "11", "--robots", "3",
