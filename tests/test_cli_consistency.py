@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: commands where a robot matters: --robot is required
 ROBOT_REQUIRED = {
     "calibrate", "validate", "export", "acquire", "design arbitrary", "design cluster",
-    "design evaluate", "import motive", "import bag",
+    "design evaluate", "design tolerance", "import motive", "import bag",
 }  # fmt: skip
 #: commands without a required --robot, and why
 ROBOT_NOT_REQUIRED = {

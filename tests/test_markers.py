@@ -318,7 +318,7 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", str(model_path),
-                                       "--sigma-pos-mm", "0.05", "--out", str(out)])  # fmt: skip
+                                       "--sigma-pos-mm", "0.05", "--out-dir", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     rec = json.loads((out / "calibration.json").read_text())
     best = rec["results"][rec["best_method"]]
@@ -341,5 +341,5 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(model_path)])
         assert res.exit_code == 2 and "marker offsets" in res.output
         res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", str(model_path),
-                                       "--robust", "--out", str(tmp_path / "r")])  # fmt: skip
+                                       "--robust", "--out-dir", str(tmp_path / "r")])  # fmt: skip
         assert res.exit_code == 2 and "not available for marker data" in res.output

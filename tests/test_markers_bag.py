@@ -109,7 +109,7 @@ def test_import_bag_marker_topics(tmp_path: Path) -> None:
     np.testing.assert_allclose(M, want, atol=1e-6)
     np.testing.assert_allclose(res.dataset.q, q_slots, atol=1e-6)
     out = tmp_path / "m.csv"
-    r = CliRunner().invoke(app, ["import", "bag", str(path), "--pose", PROBE, "--base-pose",
+    r = CliRunner().invoke(app, ["import", "bag", str(path), "--robot", "aria", "--pose", PROBE, "--base-pose",
                                  BASE, "--clock-offset-s", "0", "--out", str(out), "--markers",
                                  ",".join(TOPICS)])  # fmt: skip
     assert r.exit_code == 0, r.output

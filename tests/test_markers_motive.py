@@ -147,7 +147,7 @@ def test_cli_import_motive_markers_then_calibrate(tmp_path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = runner.invoke(app, ["calibrate", str(data), "--robot", str(model), "--method",
-                                  "ols", "--out", str(tmp_path / "cal")])  # fmt: skip
+                                  "ols", "--out-dir", str(tmp_path / "cal")])  # fmt: skip
     assert res.exit_code == 0, res.output
     rec = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     offsets = np.array([m["offset_m"] for m in rec["results"]["ols"]["markers"]["offsets"]])

@@ -18,12 +18,9 @@ import json
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from kincal._files import staged_folder, write_bytes, write_text
 from kincal.cli._common import (
@@ -31,22 +28,19 @@ from kincal.cli._common import (
     check_folder_or_fail,
     console,
     err_console,
+    escape,
     fail,
     load_robot_or_fail,
+    progress_bar,
+    sigma_joint_option,
 )
 from kincal.errors import InputError
-from kincal.fixture import read_design_csv
-from kincal.fixture.sheet import sheet_csv_text, sheet_svg_text
-from kincal.fixture.tolerance import (
-    DISTRIBUTIONS,
-    METHODS,
-    ToleranceStudy,
-    tolerance_figure,
-    tolerance_levels,
-    tolerance_study,
-)
-from kincal.robots import BUILTIN
 from kincal.units import DEG, MM
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from kincal.fixture.tolerance import ToleranceStudy
 
 __all__ = ["COMMAND", "tolerance"]
 
@@ -69,6 +63,8 @@ def _numbers(text: str, option: str) -> list[float]:
 
 def _model_sha256(spec: str) -> tuple[str, str]:
     """sha256 of the model file the robot was read from, and what that file is."""
+    from kincal.robots import BUILTIN
+
     if spec.lower() in BUILTIN:
         name = f"{spec.lower()}.yaml"
         data = resources.files("kincal.robots").joinpath(name).read_bytes()
@@ -77,6 +73,8 @@ def _model_sha256(spec: str) -> tuple[str, str]:
 
 
 def _table(st: ToleranceStudy) -> Table:
+    from rich.table import Table
+
     t = Table(title=escape(f"{st.design}: {st.robots} virtual robots, largest error in the "
                            f"working region ({st.method}, {st.distribution} slot errors)"))  # fmt: skip
     for col in ("slot tolerance", "position [mm] median / P95", "rotation [deg] median / P95",
@@ -137,9 +135,7 @@ def tolerance(
     check_robots: int = typer.Option(
         10, "--check-robots", help="Robots also computed with the other method (the check)."
     ),
-    sigma_joint_deg: float = typer.Option(
-        0.0, "--sigma-joint-deg", help="Encoder noise std [deg]."
-    ),
+    sigma_joint_deg: float = sigma_joint_option(),
     region_poses: int = typer.Option(200, "--region-poses", help="Held-out poses in the region."),
     seed: int = typer.Option(0, "--seed", help="Seed; results do not depend on --jobs."),
     jobs: int = typer.Option(1, "--jobs", help="Worker processes (-1: every core)."),
@@ -149,6 +145,16 @@ def tolerance(
     out_dir: Path = typer.Option(Path("tolerance"), "--out-dir", help="Folder for the results."),
 ) -> None:
     """Slot tolerance against calibrated accuracy: the largest tolerance meeting the requirement."""
+    from kincal.fixture import read_design_csv
+    from kincal.fixture.sheet import sheet_csv_text, sheet_svg_text
+    from kincal.fixture.tolerance import (
+        DISTRIBUTIONS,
+        METHODS,
+        tolerance_figure,
+        tolerance_levels,
+        tolerance_study,
+    )
+
     robot = load_robot_or_fail(robot_spec)
     try:
         design = read_design_csv(design_csv, n_joints=robot.n_joints)
@@ -185,9 +191,7 @@ def tolerance(
     check_folder_or_fail(out_dir, COMMAND, "--out-dir")  # before the Monte Carlo
     sha, model_file = _model_sha256(robot_spec)
     try:
-        with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
-                      MofNCompleteColumn(), TimeElapsedColumn(), console=err_console,
-                      transient=True) as prog:  # fmt: skip
+        with progress_bar() as prog:
             task = prog.add_task("virtual robots", total=robots)
             st = tolerance_study(
                 design, robot, levels=levels, robots=robots, seed=seed, distribution=dist,  # type: ignore[arg-type]
