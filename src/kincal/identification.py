@@ -173,7 +173,7 @@ def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Ro
     mask = robot.identify_mask
     base_all = bool(mask[5 * n : 5 * n + 6].all())
     tool_t = bool(mask[5 * n + 6 : 5 * n + 9].all())
-    tool_r = bool(mask[5 * n + 9 :].all()) and dataset.has_orientation
+    tool_r = bool(mask[5 * n + 9 : 5 * n + 12].all()) and dataset.has_orientation
     if not (base_all or tool_t or tool_r):
         return robot
     r = robot

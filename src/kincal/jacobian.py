@@ -6,6 +6,11 @@ The columns are paper eq. 13 with one correction: eq. 13c-13d use the final axis
 exact only for ``beta_i = 0``; the exact axis of ``a_i`` and ``alpha_i`` is ``x'_i``, the x
 axis before ``Ry(beta_i)``, ``x'_i = cos(beta_i) x_i + sin(beta_i) z_i``. See
 ``docs/conventions.md``.
+
+For a robot with masses (:mod:`kincal.compliance`) the pose is ``FK(p, q_d)`` at the deflected
+joint values ``q_d = q + c * tau(p, q)``: a geometric column is the rigid column at ``q_d`` plus
+``J_q(q_d) (c * d tau / d p)`` (the torques move with the geometry), and the column of ``c_i``
+is ``J_q(q_d)[:, i] * tau_i(q)``, ``J_q`` the joint Jacobian in the same convention.
 """
 
 from __future__ import annotations
@@ -16,6 +21,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kincal import _kernels
+from kincal.compliance import (
+    deflected_joints,
+    gravity_torques,
+    parameter_frames,
+    torque_derivatives,
+)
 from kincal.kinematics import joint_parameter_columns, kernel_arguments
 from kincal.model import Robot
 
@@ -59,6 +70,13 @@ def identification_jacobian(
     """
     qa = robot.check_joints(q)
     cols = parameter_columns(robot, parameters)
+    if robot.has_masses:
+        return _compliant_jacobian(robot, qa, cols)
+    return _rigid_jacobian(robot, qa, cols)
+
+
+def _rigid_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:
+    """The kernel's columns ``cols`` (geometric only) at joint values ``qa`` as given."""
     pr = kernel_arguments(robot)
     out = np.empty((qa.shape[0], 6, cols.size))
     _kernels.jacobian_kernel(
@@ -68,8 +86,32 @@ def identification_jacobian(
     return out
 
 
+def _compliant_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:
+    """Columns ``cols`` of a robot with masses, at commanded ``qa`` (module docstring)."""
+    n5 = 5 * robot.n_joints + 12
+    geo, comp = cols[cols < n5], cols[cols >= n5] - n5
+    qd = deflected_joints(robot, qa)
+    Jq = _rigid_jacobian(robot, qd, joint_parameter_columns(robot))  # (N, 6, n) at q_d
+    out = np.empty((qa.shape[0], 6, cols.size))
+    if geo.size:
+        J = _rigid_jacobian(robot, qd, geo)
+        c = robot.joint_compliance
+        if robot.deflects:
+            twists = _rigid_jacobian(robot, qa, geo)
+            D = torque_derivatives(robot, qa, twists, parameter_frames(robot, geo))
+            J = J + Jq @ (c[None, :, None] * D)
+        out[:, :, cols < n5] = J
+    if comp.size:
+        tau = gravity_torques(robot, qa)
+        out[:, :, cols >= n5] = Jq[:, :, comp] * tau[:, None, comp]
+    return out
+
+
 def joint_jacobian(robot: Robot, q: ArrayLike) -> Array:
-    """Geometric joint Jacobian (N, 6, n) of the tool point, rows ``(v, omega)`` in the base frame."""
+    """Geometric joint Jacobian (N, 6, n) of the tool point, rows ``(v, omega)`` in the base frame.
+
+    Of the rigid arm at ``q`` as given (no deflection).
+    """
     qa = robot.check_joints(q)
     pr = kernel_arguments(robot)
     out = np.empty((qa.shape[0], 6, robot.n_joints))

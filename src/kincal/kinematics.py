@@ -2,7 +2,9 @@
 
 ``forward_kinematics(robot, q)`` maps joint values ``(N, n)`` to tool poses ``(N, 4, 4)``,
 ``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through one compiled
-kernel whatever ``N`` is.
+kernel whatever ``N`` is. A robot with masses and non-zero compliances is posed at its
+deflected joint values ``q + c * tau(q)`` (:mod:`kincal.compliance`): the pose the loaded arm
+really has when ``q`` is commanded; ``deflection=False`` gives the rigid pose.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kincal import _kernels
+from kincal.compliance import deflected_joints, parameter_frames, torque_derivatives
 from kincal.model import Robot
 from kincal.spatial import pose_error, rot_x, rot_y
 
@@ -90,14 +93,20 @@ def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
     return out
 
 
-def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) -> Array:
+def forward_kinematics(
+    robot: Robot, q: ArrayLike, *, out: Array | None = None, deflection: bool = True
+) -> Array:
     """Tool poses ``T_base_tool`` of joint values (paper eq. 6-8).
 
     Parameters
     ----------
     robot : Robot
     q : array_like, shape (N, n) or (n,)
-        Joint values [rad for revolute, m for prismatic joints].
+        Joint values [rad for revolute, m for prismatic joints] (commanded ones).
+    deflection : bool
+        For a robot with masses and non-zero compliances, pose the arm at its deflected joint
+        values ``q + c * tau(q)`` (default True; :mod:`kincal.compliance`); False gives the
+        rigid pose at ``q``. No effect on other robots.
 
     out : ndarray, shape (N, 4, 4), optional
         Where to write the result (saves the allocation in a loop).
@@ -108,19 +117,24 @@ def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) 
         Tool frame in the base frame [m].
     """
     qa = robot.check_joints(q)
+    if deflection and robot.deflects:
+        qa = deflected_joints(robot, qa)
     pr = kernel_arguments(robot)
     out = _check_out(out, (qa.shape[0], 4, 4))
     _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
     return out
 
 
-def link_frames(robot: Robot, q: ArrayLike) -> Array:
+def link_frames(robot: Robot, q: ArrayLike, *, deflection: bool = True) -> Array:
     """All link frames ``T_base_i`` for i = 0..n, shape (N, n + 1, 4, 4) [m].
 
     Frame 0 is ``T_base_0``; frame i is ``T_base_0 A_1 ... A_i``. The tool frame is
-    ``link_frames(...)[:, -1] @ robot.T_n_tool``.
+    ``link_frames(...)[:, -1] @ robot.T_n_tool``. ``deflection`` as in
+    :func:`forward_kinematics`.
     """
     qa = robot.check_joints(q)
+    if deflection and robot.deflects:
+        qa = deflected_joints(robot, qa)
     pr = kernel_arguments(robot)
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
     _kernels.frames_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, out)
@@ -135,6 +149,22 @@ def joint_parameter_columns(robot: Robot) -> NDArray[np.int64]:
 
 
 def _fk_and_joint_jacobian(robot: Robot, pr: KernelArguments, q: Array) -> tuple[Array, Array]:
+    """Tool poses and joint Jacobian at commanded ``q``, of the deflected arm when it deflects.
+
+    With compliance, ``d FK(q + c tau(q)) / dq = J(q_d) (I + diag(c) d tau / d q)``.
+    """
+    if robot.deflects:
+        _, J_q = _rigid_fk_and_joint_jacobian(robot, pr, q)
+        T, J = _rigid_fk_and_joint_jacobian(robot, pr, deflected_joints(robot, q))
+        cols = joint_parameter_columns(robot)
+        D = torque_derivatives(robot, q, J_q, parameter_frames(robot, cols))  # (N, n, n)
+        return T, J + J @ (robot.joint_compliance[None, :, None] * D)
+    return _rigid_fk_and_joint_jacobian(robot, pr, q)
+
+
+def _rigid_fk_and_joint_jacobian(
+    robot: Robot, pr: KernelArguments, q: Array
+) -> tuple[Array, Array]:
     T = np.empty((q.shape[0], 4, 4))
     _kernels.fk_kernel(q, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, T)
     J = np.empty((q.shape[0], 6, robot.n_joints))

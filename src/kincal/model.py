@@ -10,6 +10,14 @@ The full parameter vector has ``5 n + 12`` entries in a fixed order with stable 
 ``base_x, base_y, base_z, base_rx, base_ry, base_rz`` and ``tool_x, ..., tool_rz``, where
 the base and tool frames are ``Trans(x, y, z) Rz(rz) Ry(ry) Rx(rx)`` (RPY/zyx).
 Lengths are metres and angles radians everywhere in this module.
+
+A robot may also carry its mass distribution (optional): a mass and a centre of mass per link
+(link ``i`` is the body moved by joint ``i``, its centre of mass in frame ``i`` of eq. 8), a
+payload (mass, centre of mass in the tool frame) and the gravity vector in the base frame. Such
+a robot has ``n`` more parameters, the joint compliances ``c1 .. cn`` [rad/(N m) for a revolute
+joint, m/N for a prismatic one] after the tool's (``6 n + 12`` in all), none identified by
+default; ``kincal.compliance`` gives the deflection ``dq_i = c_i tau_i(q)`` they cause. A robot
+without masses has exactly the ``5 n + 12`` parameters above.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from kincal.spatial import transform_from_xyz_rpy
 
 __all__ = [
     "FRAME_PARAMETERS",
+    "GRAVITY",
     "LINK_PARAMETERS",
     "PARALLEL_TOL_RAD",
     "JointType",
@@ -51,13 +60,20 @@ FRAME_PARAMETERS: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 #: which link parameters are lengths (the others are angles)
 _LINK_IS_LENGTH = (False, True, True, False, False)
 _FRAME_IS_LENGTH = (True, True, True, False, False, False)
+#: default gravity vector in the base frame [m/s^2] (standard gravity, base z up)
+GRAVITY: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
 
-def parameter_names(n_joints: int) -> tuple[str, ...]:
-    """Names of the full parameter vector of an ``n_joints`` arm, in order (5 n + 12)."""
+def parameter_names(n_joints: int, *, compliance: bool = False) -> tuple[str, ...]:
+    """Names of the full parameter vector of an ``n_joints`` arm, in order (5 n + 12).
+
+    With ``compliance`` (a robot with masses) the joint compliances ``c1 .. cn`` follow.
+    """
     names = [f"{p}{i + 1}" for i in range(n_joints) for p in LINK_PARAMETERS]
     names += [f"base_{p}" for p in FRAME_PARAMETERS]
     names += [f"tool_{p}" for p in FRAME_PARAMETERS]
+    if compliance:
+        names += [f"c{i + 1}" for i in range(n_joints)]
     return tuple(names)
 
 
@@ -99,6 +115,20 @@ class Robot:
         Names of the joints (default ``joint1 .. jointn``), used by exports and importers.
     metadata : mapping
         Free-form provenance (source file, calibration, date); kept by the YAML round trip.
+    masses : array_like, shape (n,), optional
+        Mass of each link [kg] (link ``i`` is moved by joint ``i``). Giving masses adds the
+        compliances ``c1 .. cn`` to the parameter vector.
+    coms : array_like, shape (n, 3), optional
+        Centre of mass of each link in its link frame ``i`` (eq. 8) [m]; default the origin.
+        Only with ``masses``.
+    payload_mass : float
+        Mass of the payload (probe, tool) [kg], default 0. Only with ``masses``.
+    payload_com : array_like, shape (3,)
+        Centre of mass of the payload in the tool frame [m].
+    gravity : array_like, shape (3,)
+        Gravity vector in the base frame [m/s^2], default :data:`GRAVITY`.
+    compliance : array_like, shape (n,), optional
+        Joint compliances ``c_i`` [rad/(N m) or m/N], default 0. Only with ``masses``.
     """
 
     links: Array
@@ -110,6 +140,12 @@ class Robot:
     name: str = "robot"
     joint_names: tuple[str, ...] | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    masses: Array | None = None
+    coms: Array | None = None
+    payload_mass: float = 0.0
+    payload_com: Array = field(default_factory=lambda: np.zeros(3))
+    gravity: Array = field(default_factory=lambda: np.array(GRAVITY))
+    compliance: Array | None = None
 
     def __post_init__(self) -> None:
         links = np.asarray(self.links, dtype=np.float64)
@@ -131,13 +167,16 @@ class Robot:
         object.__setattr__(self, "limits", limits)
         object.__setattr__(self, "base", _frozen(self.base, (6,), "base"))
         object.__setattr__(self, "tool", _frozen(self.tool, (6,), "tool"))
-        P = 5 * n + 12
+        self._check_masses(n)
+        P = self.n_parameters
         if self.identify is None:
             mask = default_identify_mask(links, types)
         else:
             mask = np.array(self.identify, dtype=bool)
-            if mask.shape != (P,):
-                raise ValueError(f"identify: expected shape ({P},), got {mask.shape}")
+        if mask.shape == (5 * n + 12,) and P > 5 * n + 12:
+            mask = np.concatenate([mask, np.zeros(P - mask.size, dtype=bool)])
+        if mask.shape != (P,):
+            raise ValueError(f"identify: expected shape ({P},), got {mask.shape}")
         mask.setflags(write=False)
         object.__setattr__(self, "identify", mask)
         names = (
@@ -150,6 +189,30 @@ class Robot:
         object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
 
+    def _check_masses(self, n: int) -> None:
+        """Validate and freeze the optional mass distribution, gravity and compliances."""
+        object.__setattr__(self, "gravity", _frozen(self.gravity, (3,), "gravity"))
+        object.__setattr__(self, "payload_com", _frozen(self.payload_com, (3,), "payload_com"))
+        pm = float(self.payload_mass)
+        if not (np.isfinite(pm) and pm >= 0.0):
+            raise ValueError(f"payload_mass: expected a finite mass >= 0 [kg], got {pm!r}")
+        object.__setattr__(self, "payload_mass", pm)
+        if self.masses is None:
+            for key, val in (("coms", self.coms), ("compliance", self.compliance)):
+                if val is not None:
+                    raise ValueError(f"{key}: needs the link masses (masses=...)")
+            if pm != 0.0:
+                raise ValueError("payload_mass: needs the link masses (masses=...)")
+            return
+        masses = _frozen(self.masses, (n,), "masses")
+        if np.any(masses < 0.0):
+            raise ValueError(f"masses: expected masses >= 0 [kg], got {masses.tolist()}")
+        object.__setattr__(self, "masses", masses)
+        coms = np.zeros((n, 3)) if self.coms is None else self.coms
+        object.__setattr__(self, "coms", _frozen(coms, (n, 3), "coms"))
+        c = np.zeros(n) if self.compliance is None else self.compliance
+        object.__setattr__(self, "compliance", _frozen(c, (n,), "compliance"))
+
     # -- sizes and names -------------------------------------------------------------------
     @property
     def n_joints(self) -> int:
@@ -157,14 +220,29 @@ class Robot:
         return int(self.links.shape[0])
 
     @property
+    def has_masses(self) -> bool:
+        """True when the robot carries link masses (and so the compliances ``c1 .. cn``)."""
+        return self.masses is not None
+
+    @property
+    def deflects(self) -> bool:
+        """True when gravity deflects the joints: masses and some non-zero compliance."""
+        return self.compliance is not None and bool(np.any(self.compliance != 0.0))
+
+    @property
+    def joint_compliance(self) -> Array:
+        """The compliances ``c1 .. cn`` (n,) [rad/(N m), m/N]; zeros without masses."""
+        return np.zeros(self.n_joints) if self.compliance is None else self.compliance
+
+    @property
     def n_parameters(self) -> int:
-        """Length of the full parameter vector, ``5 n + 12``."""
-        return 5 * self.n_joints + 12
+        """Length of the full parameter vector, ``5 n + 12`` (``6 n + 12`` with masses)."""
+        return 5 * self.n_joints + 12 + (self.n_joints if self.has_masses else 0)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """Names of the full parameter vector."""
-        return parameter_names(self.n_joints)
+        return parameter_names(self.n_joints, compliance=self.has_masses)
 
     @property
     def identified_names(self) -> tuple[str, ...]:
@@ -180,8 +258,16 @@ class Robot:
 
     @property
     def is_length(self) -> NDArray[np.bool_]:
-        """Boolean (5 n + 12,): True where a parameter is a length [m], False for angles."""
-        return np.array(_LINK_IS_LENGTH * self.n_joints + _FRAME_IS_LENGTH * 2, dtype=bool)
+        """Boolean (P,): True where a parameter is a length [m], False for angles (and ``c_i``)."""
+        extra = (False,) * (self.n_parameters - 5 * self.n_joints - 12)
+        return np.array(_LINK_IS_LENGTH * self.n_joints + _FRAME_IS_LENGTH * 2 + extra, dtype=bool)
+
+    @property
+    def is_compliance(self) -> NDArray[np.bool_]:
+        """Boolean (P,): True for the compliances ``c1 .. cn`` (only a robot with masses has them)."""
+        out = np.zeros(self.n_parameters, dtype=bool)
+        out[5 * self.n_joints + 12 :] = True
+        return out
 
     @property
     def revolute(self) -> NDArray[np.bool_]:
@@ -202,8 +288,9 @@ class Robot:
     # -- parameter vector -----------------------------------------------------------------
     @property
     def parameters(self) -> Array:
-        """The full parameter vector (5 n + 12,) [m, rad]."""
-        return np.concatenate([self.links.ravel(), self.base, self.tool])
+        """The full parameter vector (5 n + 12,) [m, rad]; with masses ``c1 .. cn`` follow."""
+        extra = () if self.compliance is None else (self.compliance,)
+        return np.concatenate([self.links.ravel(), self.base, self.tool, *extra])
 
     def parameter(self, name: str) -> float:
         """Value of one named parameter."""
@@ -231,8 +318,10 @@ class Robot:
             p = arr.copy()
         n = self.n_joints
         return dataclasses.replace(
-            self, links=p[: 5 * n].reshape(n, 5), base=p[5 * n : 5 * n + 6], tool=p[5 * n + 6 :]
-        )
+            self, links=p[: 5 * n].reshape(n, 5), base=p[5 * n : 5 * n + 6],
+            tool=p[5 * n + 6 : 5 * n + 12],
+            compliance=p[5 * n + 12 :] if self.has_masses else None,
+        )  # fmt: skip
 
     def with_identified(self, values: ArrayLike) -> Robot:
         """A copy with the identified parameters (in :attr:`identified_names` order) replaced."""
@@ -299,6 +388,17 @@ class Robot:
             and bool(np.allclose(self.parameters, other.parameters, atol=atol, rtol=0.0))
             and bool(np.allclose(self.limits, other.limits, atol=atol, rtol=0.0))
             and bool(np.array_equal(self.identify_mask, other.identify_mask))
+            and self._same_masses(other, atol)
+        )
+
+    def _same_masses(self, other: Robot, atol: float) -> bool:
+        if self.masses is None or other.masses is None:
+            return self.masses is None and other.masses is None
+        assert self.coms is not None and other.coms is not None  # set with the masses
+        pairs = [(self.masses, other.masses), (self.coms, other.coms),
+                 (self.payload_com, other.payload_com), (self.gravity, other.gravity)]  # fmt: skip
+        return self.payload_mass == other.payload_mass and all(
+            np.allclose(a, b, atol=atol, rtol=0.0) for a, b in pairs
         )
 
 
@@ -523,14 +623,16 @@ def identify_mask_from_spec(spec: str, robot: Robot) -> NDArray[np.bool_]:
         raise InputError("empty identify spec; expected e.g. 'default'")
     names = robot.parameter_names
     n = robot.n_joints
-    groups = {"base": names[5 * n : 5 * n + 6], "tool": names[5 * n + 6 :]}
+    groups = {"base": names[5 * n : 5 * n + 6], "tool": names[5 * n + 6 : 5 * n + 12]}
     for k, (sign, term) in enumerate(terms):
         if term == "default" and (sign == "-" or k > 0):
             raise InputError(f"'default' must be the first term of {text!r}")
         if term != "default" and term not in groups and term not in names:
             raise InputError(
                 f"unknown parameter {term!r} in {text!r}; expected default, base, tool or a "
-                f"parameter name (theta1 .. beta{n}, base_x .. base_rz, tool_x .. tool_rz)"
+                f"parameter name (theta1 .. beta{n}, base_x .. base_rz, tool_x .. tool_rz"
+                + (f", c1 .. c{n}" if robot.has_masses else "")
+                + ")"
             )
     mask = np.zeros(robot.n_parameters, dtype=bool)
     rest = terms
@@ -539,6 +641,7 @@ def identify_mask_from_spec(spec: str, robot: Robot) -> NDArray[np.bool_]:
         mask = default_identify_mask(robot.links, robot.joint_types, base="base" in plus,
                                      tool="tool" in plus, frames=np.concatenate(
                                          [robot.base, robot.tool]))  # fmt: skip
+        mask = np.concatenate([mask, np.zeros(robot.n_parameters - mask.size, dtype=bool)])
         rest = [(s, t) for s, t in terms[1:] if not (t in groups and s in "+,")]
     for sign, term in rest:
         for name in groups.get(term, (term,)):

@@ -447,11 +447,14 @@ def keep_order(robot: Robot) -> NDArray[np.intp]:
     Base and tool frames first (an unknown measurement frame is better estimated than frozen
     at a rough value), then the parameters of the default mask (:func:`default_identify_mask`,
     e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
-    order inside each group. The dropped parameters stay at their nominal values.
+    order inside each group; the compliances ``c_i`` of a robot with masses come last. The
+    dropped parameters stay at their nominal values.
     """
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
     default = default_identify_mask(robot.links, robot.joint_types)
-    rank = np.where(full >= n5, 0, np.where(default[full], 1, 2))
+    # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
+    # constant torque) or another c_i, the geometric parameter is kept
+    rank = np.where(full >= n5 + 12, 3, np.where(full >= n5, 0, np.where(default[full], 1, 2)))
     return np.lexsort((np.arange(full.size), rank)).astype(np.intp)

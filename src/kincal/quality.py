@@ -140,7 +140,7 @@ def _residual(robot: Robot, q: Array, T: Array) -> tuple[float, float]:
 
 
 def _frame_names(robot: Robot) -> tuple[str, ...]:
-    return robot.parameter_names[5 * robot.n_joints :]
+    return robot.parameter_names[5 * robot.n_joints : 5 * robot.n_joints + 12]
 
 
 def _with_frames(robot: Robot, data: Dataset) -> Robot:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -27,6 +28,7 @@ from kincal.cli._common import (
     fail,
     load_robot_or_fail,
 )
+from kincal.compliance import loaded_joints
 from kincal.dataset import Dataset, DatasetWarning, read_csv
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, CalibrationResult, bootstrap, identify
@@ -54,6 +56,8 @@ def _read(data: Path, robot: Robot) -> Dataset:
 
 
 def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
+    if robot.is_compliance[robot.index(name)]:
+        return f"{value:.4g} {'rad/(N m)' if robot.revolute[int(name[1:]) - 1] else 'm/N'}"
     if robot.is_length[robot.index(name)]:
         return f"{value * 1e3:{fmt}} mm"
     return f"{value * _DEG:{fmt}} deg"
@@ -126,6 +130,12 @@ def calibrate(
     n_bootstrap: int = typer.Option(
         0, "--bootstrap", help="Pose-bootstrap resamples for the chosen method (0: none)."
     ),
+    compliance: bool = typer.Option(
+        False,
+        "--compliance",
+        help="Also identify the compliance c_i of every joint gravity "
+        "loads (needs a model with masses).",
+    ),
 ) -> None:
     """Identify the model's parameters from measured poses; writes calibration.json and model.yaml.
 
@@ -153,6 +163,12 @@ def calibrate(
             model = model.with_identify(identify_mask_from_spec(identify_names, model))
         except ValueError as exc:
             fail(f"--identify: {exc}")
+    if compliance:
+        if not model.has_masses:
+            fail(f"--compliance: the model {model.name!r} has no link masses (see README)")
+        loaded = np.concatenate([np.zeros(model.n_parameters - model.n_joints, bool),
+                                 loaded_joints(model)])  # fmt: skip
+        model = model.with_identify(model.identify_mask | loaded)
     ds = _read(data, model)
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
@@ -201,6 +217,7 @@ def calibrate(
                "--out", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
     command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
     command += ["--identify", identify_names] if identify_names else []
+    command += ["--compliance"] * compliance
     command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
         "kincal_version": __version__,
@@ -244,10 +261,8 @@ def calibrate(
         err_console.print(f"[yellow]warning:[/] accepted despite {best_quality.status}: "
                           f"{escape(str(accept))}", highlight=False)  # fmt: skip
     calibrated = best.robot
-    calibrated = type(calibrated)(
-        links=calibrated.links, joint_types=calibrated.joint_types, limits=calibrated.limits,
-        base=calibrated.base, tool=calibrated.tool, identify=calibrated.identify_mask,
-        name=calibrated.name, joint_names=calibrated.joint_names,
+    calibrated = dataclasses.replace(
+        calibrated,
         metadata={**calibrated.metadata, "calibration": {
             "method": best.method, "input_sha256": ds.sha256, "input_file": str(data),
             "kincal_version": __version__, "dropped": list(best.dropped),

@@ -275,7 +275,7 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     r = _Reader(file)
     m = r.mapping(data, "(top level)")
     known = {"name", "convention", "angle_unit", "length_unit", "links", "identify", "base",
-             "tool", "description", "metadata"}  # fmt: skip
+             "tool", "description", "metadata", "payload", "gravity"}  # fmt: skip
     unknown = sorted(set(m) - known, key=str)
     if unknown:
         raise r.fail(str(unknown[0]), f"unknown key; expected one of {', '.join(sorted(known))}")
@@ -292,7 +292,8 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     types: list[str] = []
     limits = np.zeros((len(links_raw), 2))
     names: list[str] = []
-    link_keys = {*LINK_PARAMETERS, "type", "limits", "name"}
+    link_keys = {*LINK_PARAMETERS, "type", "limits", "name", *_MASS_KEYS}
+    mass_rows: list[tuple[float | None, list[float], float]] = []
     for i, lk in enumerate(links_raw):
         key = f"links[{i}]"
         lm = r.mapping(lk, key)
@@ -315,6 +316,7 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
         if not isinstance(nm, str):
             raise r.fail(f"{key}.name", f"expected a string, got {_show(nm)}")
         names.append(nm)
+        mass_rows.append(_link_mass(r, lm, key, lng))
     if len(set(names)) != len(names):
         raise r.fail("links", f"joint names must be distinct, got {names}")
     frames = {}
@@ -330,7 +332,8 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
         rpy = r.vector(fm.get("rpy", [0, 0, 0]), f"{fk}.rpy", 3)
         frames[fk] = np.array([v * lng for v in xyz] + [v * ang for v in rpy])
     n = len(links_raw)
-    probe = Robot(links=links, joint_types=tuple(types), limits=limits)  # type: ignore[arg-type]
+    masses = _masses(r, m, mass_rows, lng)
+    probe = Robot(links=links, joint_types=tuple(types), limits=limits, **masses)  # type: ignore[arg-type]
     ident = m.get("identify", "default")
     if isinstance(ident, str):
         try:
@@ -349,14 +352,15 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
                 "identify",
                 "an empty list identifies nothing; name the parameters or write 'default'",
             )
-        mask = np.zeros(5 * n + 12, dtype=bool)
+        mask = np.zeros(probe.n_parameters, dtype=bool)
         allowed = probe.parameter_names
         for i, p in enumerate(ident):
             if not isinstance(p, str) or p not in allowed:
                 raise r.fail(
                     f"identify[{i}]",
                     f"unknown parameter {_show(p)}; expected names like theta1, d1, a1, alpha1, "
-                    f"beta1 .. {allowed[5 * n - 1]}, base_x .. base_rz, tool_x .. tool_rz",
+                    f"beta1 .. {allowed[5 * n - 1]}, base_x .. base_rz, tool_x .. tool_rz"
+                    + (f", c1 .. c{n}" if probe.has_masses else ""),
                 )
             mask[allowed.index(p)] = True
     meta = m.get("metadata", {}) or {}
@@ -368,7 +372,70 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     return Robot(
         links=links, joint_types=tuple(types), limits=limits, base=frames["base"],  # type: ignore[arg-type]
         tool=frames["tool"], identify=mask, name=name, joint_names=tuple(names), metadata=meta,
+        **masses,
     )  # fmt: skip
+
+
+#: optional per-link keys of a robot with masses (all SI except ``com``, in ``length_unit``)
+_MASS_KEYS = ("mass", "com", "compliance")
+
+
+def _link_mass(
+    r: _Reader, lm: Mapping[str, Any], key: str, lng: float
+) -> tuple[float | None, list[float], float]:
+    """A link's ``mass`` [kg] (None: absent), ``com`` [length_unit] and ``compliance`` [SI]."""
+    if "mass" not in lm:
+        for k in ("com", "compliance"):
+            if k in lm:
+                raise r.fail(f"{key}.{k}", "needs the link's mass (key 'mass', kg)")
+        return None, [0.0, 0.0, 0.0], 0.0
+    mass = r.number(lm["mass"], f"{key}.mass")
+    if mass < 0:
+        raise r.fail(f"{key}.mass", f"expected a mass >= 0 [kg], got {mass!r}")
+    com = [v * lng for v in r.vector(lm.get("com", [0, 0, 0]), f"{key}.com", 3)]
+    c = r.number(lm.get("compliance", 0.0), f"{key}.compliance")
+    return mass, com, c
+
+
+def _masses(
+    r: _Reader,
+    m: Mapping[str, Any],
+    rows: list[tuple[float | None, list[float], float]],
+    lng: float,
+) -> dict[str, Any]:
+    """The Robot keywords of the mass distribution: every link has a mass, or none does."""
+    given = [row[0] is not None for row in rows]
+    if not any(given):
+        if m.get("payload") is not None:
+            raise r.fail("payload", "needs the links' masses (key 'mass' on every link)")
+        out: dict[str, Any] = {}
+        if m.get("gravity") is not None:
+            out["gravity"] = np.array(r.vector(m["gravity"], "gravity", 3))
+        return out
+    if not all(given):
+        i = given.index(False)
+        raise r.fail(f"links[{i}].mass", "required key is missing (every link has a mass, "
+                     "or none does)")  # fmt: skip
+    out = {
+        "masses": np.array([row[0] for row in rows], dtype=np.float64),
+        "coms": np.array([row[1] for row in rows], dtype=np.float64),
+        "compliance": np.array([row[2] for row in rows], dtype=np.float64),
+    }
+    if m.get("gravity") is not None:
+        out["gravity"] = np.array(r.vector(m["gravity"], "gravity", 3))
+    if m.get("payload") is not None:
+        pm = r.mapping(m["payload"], "payload")
+        bad = sorted(set(pm) - {"mass", "com"}, key=str)
+        if bad:
+            raise r.fail(f"payload.{bad[0]}", "unknown key; expected mass, com")
+        mass = r.number(r.require(pm, "mass", "payload"), "payload.mass")
+        if mass < 0:
+            raise r.fail("payload.mass", f"expected a mass >= 0 [kg], got {mass!r}")
+        out["payload_mass"] = mass
+        out["payload_com"] = np.array(
+            [v * lng for v in r.vector(pm.get("com", [0, 0, 0]), "payload.com", 3)]
+        )
+    return out
 
 
 def robot_to_dict(robot: Robot, *, degrees: bool = False, mm: bool = False) -> dict[str, Any]:
@@ -385,6 +452,10 @@ def robot_to_dict(robot: Robot, *, degrees: bool = False, mm: bool = False) -> d
         entry["type"] = robot.joint_types[i]
         s = ang if robot.joint_types[i] == "revolute" else lng
         entry["limits"] = [float(robot.limits[i, 0]) * s, float(robot.limits[i, 1]) * s]
+        if robot.masses is not None and robot.coms is not None:
+            entry["mass"] = float(robot.masses[i])
+            entry["com"] = [float(v) * lng for v in robot.coms[i]]
+            entry["compliance"] = float(robot.joint_compliance[i])
         links.append(entry)
     out: dict[str, Any] = {
         "name": robot.name,
@@ -398,6 +469,10 @@ def robot_to_dict(robot: Robot, *, degrees: bool = False, mm: bool = False) -> d
         "tool": {"xyz": [float(v) * lng for v in robot.tool[:3]],
                  "rpy": [float(v) * ang for v in robot.tool[3:]]},
     }  # fmt: skip
+    if robot.has_masses:
+        out["payload"] = {"mass": robot.payload_mass,
+                          "com": [float(v) * lng for v in robot.payload_com]}  # fmt: skip
+        out["gravity"] = [float(v) for v in robot.gravity]
     if robot.metadata:
         out["metadata"] = _plain(dict(robot.metadata))
     return out
