@@ -456,5 +456,6 @@ def keep_order(robot: Robot) -> NDArray[np.intp]:
     default = default_identify_mask(robot.links, robot.joint_types)
     # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
     # constant torque) or another c_i, the geometric parameter is kept
-    rank = np.where(full >= n5 + 12, 3, np.where(full >= n5, 0, np.where(default[full], 1, 2)))
+    in_default = default[np.minimum(full, default.size - 1)] & (full < default.size)
+    rank = np.where(full >= n5 + 12, 3, np.where(full >= n5, 0, np.where(in_default, 1, 2)))
     return np.lexsort((np.arange(full.size), rank)).astype(np.intp)
