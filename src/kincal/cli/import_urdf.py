@@ -28,7 +28,7 @@ def import_urdf(
     from kincal.io.urdf import import_urdf as import_chain
 
     try:
-        robot = import_chain(urdf, base=base, tip=tip, tool=tool, name=name)
+        robot = import_chain(urdf, base=base, tip=tip, tool=tool, name=name, masses=True)
         save_robot(robot, out)
     except InputError as exc:  # OutputError (an unwritable --out) included
         fail(str(exc))
@@ -37,6 +37,12 @@ def import_urdf(
             f"wrote {out}: {robot.name!r}, {robot.n_joints} joints "
             f"({', '.join(robot.joint_names or ())}), {len(robot.identified_names)} parameters "
             "identified by default"
+            + (
+                f"; link masses {robot.masses.sum():.4g} kg from <inertial>, compliances c1 .. "
+                f"c{robot.n_joints} not identified (--compliance)"
+                if robot.masses is not None
+                else ""
+            )
         ),
         highlight=False,
     )

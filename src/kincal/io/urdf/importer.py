@@ -21,13 +21,24 @@ normal of consecutive axes, or for (nearly) parallel axes the Hayati form with `
 tilt in ``alpha``/``beta``. The derivation is in ``docs/conventions.md`` ("From URDF to the
 Hayati/mDH model"). Each ``C_(k+1)`` is computed from the *rounded* parameters of ``K_k``, so
 rounding does not accumulate along the chain.
+
+Masses (:func:`link_masses`): when the URDF gives ``<inertial>`` elements, kincal link ``k`` (the
+body moved by joint ``k``) gets the mass of every URDF link it carries rigidly: the chain's links
+from joint ``k``'s child up to joint ``k + 1``, and every side branch hanging from them (the
+other arm and the head of a humanoid's torso), taken at zero values of the side branches' own
+joints. Its centre of mass is the mass-weighted mean of the URDF centres of mass
+(``<inertial><origin xyz>``, in each URDF link's own frame), moved into kincal frame ``k`` by
+the constant transform between the two frames, both fixed in the same body. Links before
+joint 1 (the base's own) load no joint and are left out.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +57,7 @@ __all__ = [
     "UrdfChain",
     "import_urdf",
     "import_urdf_text",
+    "link_masses",
     "urdf_chain",
 ]
 
@@ -297,6 +309,93 @@ def _robot_from_chain(chain: UrdfChain, name: str, file: str | None, tol: float)
     return robot
 
 
+def _inertials(urdf_text: str, file: str | None) -> dict[str, tuple[float, Array]]:
+    """``link -> (mass [kg], centre of mass (3,) in the link frame [m])`` of each ``<inertial>``."""
+    root = ET.fromstring(urdf_text.encode("utf-8"))  # parse_urdf has checked it
+    out: dict[str, tuple[float, Array]] = {}
+    for el in root.findall("link"):
+        name, inertial = el.get("name"), el.find("inertial")
+        if name is None or inertial is None:
+            continue
+        where = f"link {name!r} inertial"
+        m_el = inertial.find("mass")
+        if m_el is None:
+            continue
+        try:
+            mass = float(m_el.get("value", ""))
+        except ValueError:
+            raise InputError(f"expected a mass, got {m_el.get('value')!r}", file=file,
+                             key=f"{where} mass") from None  # fmt: skip
+        if not (math.isfinite(mass) and mass >= 0.0):
+            raise InputError(f"expected a finite mass >= 0 [kg], got {mass!r}", file=file,
+                             key=f"{where} mass")  # fmt: skip
+        o = inertial.find("origin")
+        raw = "0 0 0" if o is None else o.get("xyz", "0 0 0")
+        try:
+            com = np.array([float(t) for t in raw.split()], dtype=np.float64)
+        except ValueError:
+            com = np.zeros(0)
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise InputError(f"expected 3 finite numbers, got {raw!r}", file=file,
+                             key=f"{where} origin xyz")  # fmt: skip
+        out[name] = (mass, com)
+    return out
+
+
+def link_masses(
+    robot: Robot, model: UrdfModel, chain: UrdfChain, inertials: dict[str, tuple[float, Array]]
+) -> Robot:
+    """``robot`` (imported from ``chain``) with the masses and centres of mass of the URDF.
+
+    See the module docstring. A robot whose bodies carry no ``<inertial>`` mass is returned
+    unchanged (no masses).
+    """
+    n = robot.n_joints
+    body = {chain.links[0]: 0}  # URDF link -> kincal body (0: the base, loads no joint)
+    k = 0
+    movable = {j.name for j in chain.joints}
+    chain_joints = {j.child: j for j in model.joints.values() if j.child in chain.links[1:]}
+    for link in chain.links[1:]:
+        if chain_joints[link].name in movable:
+            k += 1
+        body[link] = k
+    # poses at zero joint values, from the base link down the whole subtree
+    pose = {chain.links[0]: np.eye(4)}
+    children: dict[str, list[UrdfJoint]] = {}
+    for j in model.joints.values():
+        children.setdefault(j.parent, []).append(j)
+    stack = [chain.links[0]]
+    while stack:
+        parent = stack.pop()
+        for j in children.get(parent, []):
+            if j.child in pose:
+                continue
+            pose[j.child] = pose[parent] @ j.origin
+            body.setdefault(j.child, body[parent])  # a side branch rides on its parent's body
+            stack.append(j.child)
+    M = np.zeros(n)
+    S = np.zeros((n, 3))
+    for link, (mass, com) in inertials.items():
+        b = body.get(link, 0)
+        if b == 0 or link not in pose:
+            continue
+        M[b - 1] += mass
+        S[b - 1] += mass * (pose[link][:3, :3] @ com + pose[link][:3, 3])
+    if not np.any(M > 0.0):
+        return robot
+    # kincal frames at q = 0 in the base link's frame (the model's base frame)
+    F = np.empty((n + 1, 4, 4))
+    F[0] = robot.T_base_0
+    for i in range(n):
+        F[i + 1] = F[i] @ _constant_part(robot.links[i])
+    coms = np.zeros((n, 3))
+    for b in range(n):
+        if M[b] > 0.0:
+            p = S[b] / M[b]
+            coms[b] = F[b + 1][:3, :3].T @ (p - F[b + 1][:3, 3])
+    return dataclasses.replace(robot, masses=M, coms=coms)
+
+
 def import_urdf_text(
     urdf_text: str,
     *,
@@ -306,6 +405,7 @@ def import_urdf_text(
     name: str | None = None,
     file: str | None = None,
     parallel_tol: float = PARALLEL_TOL_RAD,
+    masses: bool = False,
 ) -> Robot:
     """The chain ``base`` -> ``tip`` (-> ``tool``) of a URDF text as an exact Hayati/mDH model.
 
@@ -329,6 +429,11 @@ def import_urdf_text(
     parallel_tol : float
         Axes closer than this angle [rad] are parallel (Hayati's ``beta``); default
         :data:`kincal.model.PARALLEL_TOL_RAD` (1e-4), the default identify mask's too.
+    masses : bool
+        Also take link masses and centres of mass from the ``<inertial>`` elements when there
+        are any (module docstring; gravity ``(0, 0, -9.81)`` in the base link's frame,
+        compliances 0 and not identified); default False, the geometry only (``kincal import
+        urdf`` passes True).
 
     Returns
     -------
@@ -364,11 +469,14 @@ def import_urdf_text(
         }
     }
     mask = default_identify_mask(robot.links, robot.joint_types, parallel_tol=float(parallel_tol))
-    return Robot(
+    robot = Robot(
         links=robot.links, joint_types=robot.joint_types, limits=robot.limits, base=robot.base,
         tool=robot.tool, identify=mask, name=robot.name, joint_names=robot.joint_names,
         metadata=meta,
     )  # fmt: skip
+    if masses:
+        robot = link_masses(robot, model, chain, _inertials(urdf_text, file))
+    return robot
 
 
 def import_urdf(
@@ -379,12 +487,13 @@ def import_urdf(
     tool: str | None = None,
     name: str | None = None,
     parallel_tol: float = PARALLEL_TOL_RAD,
+    masses: bool = False,
 ) -> Robot:
     """:func:`import_urdf_text` of a URDF file (a ``str`` starting with ``<`` is URDF text)."""
     if isinstance(path_or_text, str) and path_or_text.lstrip().startswith("<"):
         return import_urdf_text(path_or_text, base=base, tip=tip, tool=tool, name=name,
-                                parallel_tol=parallel_tol)  # fmt: skip
+                                parallel_tol=parallel_tol, masses=masses)  # fmt: skip
     src = Path(path_or_text)
     text = read_urdf_text(src)
     return import_urdf_text(text, base=base, tip=tip, tool=tool, name=name, file=str(src),
-                            parallel_tol=parallel_tol)  # fmt: skip
+                            parallel_tol=parallel_tol, masses=masses)  # fmt: skip
