@@ -7,11 +7,16 @@ Cramer-Rao bound, the named unidentifiable cases)."""
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from typer.testing import CliRunner
 
 from conftest import perturbed_aria, random_joints, random_robot
+from kincal.cli import app
 from kincal.compliance import (
     deflected_joints,
     gravity_torques,
@@ -21,7 +26,9 @@ from kincal.compliance import (
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, analyze_identifiability, identify
-from kincal.io.model_file import dumps_robot, loads_robot
+from kincal.io.export import compliance_table, compliance_table_path, export_robot
+from kincal.io.model_file import dumps_robot, loads_robot, robot_from_dict
+from kincal.io.urdf.export import urdf_chain_poses
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, inverse_kinematics, link_frames
 from kincal.model import Robot, identify_mask_from_spec
@@ -386,3 +393,52 @@ def test_a_mass_scale_is_absorbed_by_the_compliances() -> None:
     np.testing.assert_allclose(r.robot.parameters[c_cols], true.parameters[c_cols] / s,
                                rtol=1e-7)  # fmt: skip
     np.testing.assert_allclose(r.robot.parameters[:42], true.parameters[:42], atol=1e-9)
+
+
+# -- export --------------------------------------------------------------------------------------
+def test_model_exports_carry_the_compliance() -> None:
+    """The YAML and JSON exports of a compliant robot read back with its masses and
+    compliances (their self-check compares them and the deflected FK); the URDF export is the
+    rigid geometry (checked undeflected), and the compliance table lists every c_i with its
+    unit, saying that URDF cannot carry it."""
+    robot = compliant_aria(np.random.default_rng(10)).with_identify(
+        [*aria().identified_names, "c2"]
+    )
+    back_yaml = loads_robot(export_robot(robot, "yaml"))
+    back_json = robot_from_dict(json.loads(export_robot(robot, "json")))
+    for back in (back_yaml, back_json):
+        np.testing.assert_array_equal(back.joint_compliance, robot.joint_compliance)
+        assert back.masses is not None and robot.masses is not None
+        np.testing.assert_array_equal(back.masses, robot.masses)
+        assert back.identified_names == robot.identified_names
+    text = export_robot(robot, "urdf")
+    q = random_joints(robot, np.random.default_rng(11), 5)
+    assert robot.joint_names is not None
+    T = urdf_chain_poses(text, "base_link", "tool", dict(zip(robot.joint_names, q.T, strict=True)))
+    np.testing.assert_allclose(T, forward_kinematics(robot, q, deflection=False), atol=1e-12)
+    table = yaml.safe_load(compliance_table(robot))
+    assert "URDF cannot carry joint compliance" in table["note"]
+    assert [j["compliance"] for j in table["joints"]] == robot.joint_compliance.tolist()
+    assert [j["identified"] for j in table["joints"]] == [False, True] + [False] * 4
+    assert table["joints"][0]["compliance_unit"] == "rad/(N m)"
+    assert compliance_table_path("out/arm.urdf").name == "arm.compliance.yaml"
+    with pytest.raises(ValueError, match="no masses"):
+        compliance_table(aria())
+
+
+def test_cli_export_urdf_writes_the_compliance_table_beside(tmp_path: Path) -> None:
+    """``kincal export --format urdf --out X.urdf`` of a model with masses writes
+    ``X.compliance.yaml`` beside the URDF and says that URDF cannot carry compliance; a model
+    without masses writes the URDF alone, as before."""
+    model = tmp_path / "m.yaml"
+    model.write_text(dumps_robot(compliant_aria(np.random.default_rng(12))), encoding="utf-8")
+    res = CliRunner().invoke(app, ["export", "--robot", str(model), "--format", "urdf",
+                                   "--out", str(tmp_path / "arm.urdf")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "URDF cannot carry joint compliance" in " ".join(res.output.split())
+    assert (tmp_path / "arm.compliance.yaml").is_file()
+    res = CliRunner().invoke(app, ["export", "--robot", "aria", "--format", "urdf",
+                                   "--out", str(tmp_path / "plain.urdf")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "plain.compliance.yaml").exists()
+    assert "compliance" not in res.output

@@ -14,10 +14,24 @@ from pathlib import Path
 import typer
 
 from kincal._files import write_text
-from kincal.cli._common import check_output_or_fail, console, fail, load_robot_or_fail
+from kincal.cli._common import (
+    check_output_or_fail,
+    console,
+    err_console,
+    fail,
+    load_robot_or_fail,
+)
 from kincal.errors import InputError
-from kincal.io.export import EXPORT_FORMATS, ExportCheckError, export_robot, provenance_record
+from kincal.io.export import (
+    EXPORT_FORMATS,
+    ExportCheckError,
+    compliance_table,
+    compliance_table_path,
+    export_robot,
+    provenance_record,
+)
 from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
+from kincal.model import Robot
 
 __all__ = ["export"]
 
@@ -52,6 +66,7 @@ def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> 
     where = out if out is not None else into
     console.print(f"updated joints {', '.join(plan.rewritten)} in {where}"
                   + (f" (original kept as {backup})" if backup else ""))  # fmt: skip
+    _compliance_beside(model, where, model_spec)
     if plan.writes_base and plan.writes_tool:
         console.print(f"{plan.base_link} -> {plan.tool_link} is the model's base -> tool; "
                       "read back: FK equal to 1e-9")  # fmt: skip
@@ -95,9 +110,29 @@ def export(
         fail(str(exc))
     if out is None:
         typer.echo(text, nl=False)
+        if fmt == "urdf" and model.has_masses:
+            err_console.print("note: URDF cannot carry joint compliance; with --out the "
+                              "compliance table is written beside it (or use --format yaml)")  # fmt: skip
         return
     try:
         write_text(out, text)
     except InputError as exc:  # OutputError: names the path; nothing written
         fail(f"--out: {exc}")
     console.print(f"wrote {out}")
+    if fmt == "urdf":
+        _compliance_beside(model, out, robot)
+
+
+def _compliance_beside(model: Robot, urdf: Path, source: str) -> None:
+    """A robot with masses: the compliance table beside the URDF, and say why."""
+    if not model.has_masses:
+        return
+    table = compliance_table_path(urdf)
+    try:
+        write_text(
+            table, compliance_table(model, provenance=provenance_record(model, source=source))
+        )
+    except InputError as exc:
+        fail(f"compliance table: {exc}")
+    console.print(f"URDF cannot carry joint compliance: wrote the compliance table {table} "
+                  "(c, masses, payload, gravity; the URDF is the rigid geometry)")  # fmt: skip

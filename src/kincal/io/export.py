@@ -19,6 +19,7 @@ import math
 import re
 from collections.abc import Mapping
 from datetime import datetime
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -43,6 +44,8 @@ __all__ = [
     "EXPORT_FORMATS",
     "ExportCheckError",
     "check_export",
+    "compliance_table",
+    "compliance_table_path",
     "display_error_statistics",
     "display_pose_accuracy",
     "export_robot",
@@ -181,10 +184,11 @@ def _check_model_file(robot: Robot, fmt: str, text: str, prov: Mapping[str, Any]
     same = (back.n_joints == robot.n_joints and back.joint_types == robot.joint_types
             and back.joint_names == robot.joint_names
             and np.array_equal(back.limits, robot.limits)
-            and np.array_equal(back.identify_mask, robot.identify_mask))  # fmt: skip
+            and np.array_equal(back.identify_mask, robot.identify_mask)
+            and _same_mass_data(back, robot))  # fmt: skip
     if not same:
         raise ExportCheckError(f"{what} self-check failed: the model read back has other joints, "
-                               "limits or identify mask; nothing written")  # fmt: skip
+                               "limits, identify mask, masses or compliances; nothing written")  # fmt: skip
     q = check_joint_values(robot)
     require_fk_match(what, forward_kinematics(back, q), forward_kinematics(robot, q), q.shape[0])
     got = back.metadata.get("provenance")
@@ -193,6 +197,68 @@ def _check_model_file(robot: Robot, fmt: str, text: str, prov: Mapping[str, Any]
     if not isinstance(got, Mapping) or dict(got) != dict(prov):
         raise ExportCheckError(f"{what} self-check failed: metadata.provenance read back is "
                                f"{got!r}, not {dict(prov)!r}; nothing written")  # fmt: skip
+
+
+def _same_mass_data(a: Robot, b: Robot) -> bool:
+    """Masses, centres of mass, payload, gravity and compliances exactly equal (or both absent)."""
+    if a.masses is None or b.masses is None:
+        return a.masses is None and b.masses is None
+    pairs: list[tuple[Any, Any]] = [(a.masses, b.masses), (a.coms, b.coms),
+             (a.payload_com, b.payload_com),
+             (a.gravity, b.gravity), (a.joint_compliance, b.joint_compliance)]  # fmt: skip
+    return a.payload_mass == b.payload_mass and all(np.array_equal(x, y) for x, y in pairs)
+
+
+# -- the compliance table beside a URDF -------------------------------------------------------
+def compliance_table_path(urdf_path: str | Path) -> Path:
+    """Where the compliance table of a URDF export goes: ``NAME.compliance.yaml`` beside it."""
+    p = Path(urdf_path)
+    return p.with_name(p.stem + ".compliance.yaml")
+
+
+def compliance_table(robot: Robot, *, provenance: Mapping[str, Any] | None = None) -> str:
+    """The joint compliances and the mass data of a robot with masses, as YAML (SI units).
+
+    A URDF cannot carry joint compliance (it has no element for it; its ``<inertial>`` masses
+    are not this model's), so a URDF export of a robot with masses comes with this table: per
+    joint ``c`` [rad/(N m) or m/N], the link mass [kg] and centre of mass in kincal's link
+    frame [m], then the payload and the gravity vector in the base frame. The controller
+    deflects joint ``i`` by ``c_i tau_i(q)`` (``kincal.compliance``); the URDF is the rigid
+    geometry. The kincal model YAML/JSON exports carry all of it.
+
+    Raises
+    ------
+    ValueError
+        The robot has no masses (nothing to write).
+    """
+    if robot.masses is None or robot.coms is None:
+        raise ValueError(f"robot {robot.name!r} has no masses: it has no compliance table")
+    assert robot.joint_names is not None
+    joints = []
+    for i, name in enumerate(robot.joint_names):
+        rev = robot.joint_types[i] == "revolute"
+        joints.append({
+            "joint": name, "type": robot.joint_types[i],
+            "compliance": float(robot.joint_compliance[i]),
+            "compliance_unit": "rad/(N m)" if rev else "m/N",
+            "identified": bool(robot.identify_mask[robot.index(f"c{i + 1}")]),
+            "link_mass_kg": float(robot.masses[i]),
+            "link_com_m": [float(v) for v in robot.coms[i]],
+        })  # fmt: skip
+    data: dict[str, Any] = {
+        "note": "URDF cannot carry joint compliance: the URDF beside this file is the rigid "
+        "geometry; the loaded arm at commanded q is at q + c * tau(q), tau_i the gravity "
+        "torque about joint i of the links beyond it and the payload, evaluated at q "
+        "(kincal.compliance). COMs are in kincal's link frame i (paper eq. 8), not the URDF's.",
+        "robot": robot.name,
+        "joints": joints,
+        "payload": {"mass_kg": robot.payload_mass,
+                    "com_m": [float(v) for v in robot.payload_com]},
+        "gravity_m_s2": [float(v) for v in robot.gravity],
+    }  # fmt: skip
+    if provenance is not None:
+        data["provenance"] = dict(provenance)
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
 
 
 def _check_value(shown: str, value: float, decimals: int, where: str) -> None:

@@ -200,7 +200,9 @@ def check_urdf_export(robot: Robot, urdf_text: str, *, frm: str = "base_link",
     except InputError as exc:
         raise ExportCheckError(f"URDF self-check: the written text does not read back ({exc}); "
                                "nothing written") from None  # fmt: skip
-    return require_fk_match("URDF", T, forward_kinematics(robot, q), q.shape[0])
+    # a URDF carries the rigid geometry only (no joint compliance): compared undeflected
+    T_model = forward_kinematics(robot, q, deflection=False)
+    return require_fk_match("URDF", T, T_model, q.shape[0])
 
 
 def require_fk_match(what: str, T_out: Array, T_model: Array, count: int) -> tuple[float, float]:

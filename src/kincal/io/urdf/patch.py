@@ -468,9 +468,11 @@ def check_urdf_update(
                                "nothing written") from None  # fmt: skip
     T_0_base = invert_transform(robot.T_base_0)
     if plan.writes_tool:
-        T_model = plan.T_link_0 @ T_0_base @ forward_kinematics(robot, q)
+        # the URDF carries the rigid geometry only (no joint compliance): undeflected
+        T_model = plan.T_link_0 @ T_0_base @ forward_kinematics(robot, q, deflection=False)
     else:
-        T_model = plan.T_link_0 @ T_0_base @ link_frames(robot, q)[:, -1] @ plan.T_n_child
+        F = link_frames(robot, q, deflection=False)
+        T_model = plan.T_link_0 @ T_0_base @ F[:, -1] @ plan.T_n_child
     return require_fk_match("URDF --into", T_out, T_model, q.shape[0])
 
 
