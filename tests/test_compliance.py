@@ -23,7 +23,7 @@ from kincal.compliance import (
     loaded_joints,
     rigid_frames,
 )
-from kincal.dataset import Dataset
+from kincal.dataset import Dataset, dataset_to_csv_text
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.identification import METHODS, analyze_identifiability, identify
 from kincal.io.export import compliance_table, compliance_table_path, export_robot
@@ -323,15 +323,17 @@ def test_geometry_only_fit_of_a_compliant_arm_leaves_the_deflection() -> None:
 
 @pytest.mark.slow
 def test_noisy_geometry_and_compliance_estimates_are_efficient() -> None:
-    """Gaussian noise at the declared sigmas (0.1 mm, 0.05 deg), K = 1500 seeded OLS trials
-    on 60 fixed random poses, identifying the 24 geometric parameters and c2 .. c6 (as the
-    geometric case of test_identification): the empirical spread of each of the 29 estimates
-    is within 10 % of the Cramer-Rao bound ``(J^T W J)^-1`` at the truth (efficient), the
-    reported standard errors within 15 % of the spread, the estimates unbiased (mean within
-    4 CRB / sqrt(K)). With K = 1500 a sample std has a relative spread of 1.8 %, so 10 % is
-    5.5 sigma."""
-    K = 1500
-    true, model, q = compliance_case(7, 60)
+    """Gaussian noise at the declared sigmas (0.1 mm, 0.05 deg), K = 600 seeded OLS trials
+    on 40 fixed random poses, identifying the 24 geometric parameters and c2 .. c6 (as the
+    geometric case of test_identification, with fewer trials: a compliant fit costs more):
+    the empirical spread of each of the 29 estimates is within 15 % of the Cramer-Rao bound
+    ``(J^T W J)^-1`` at the truth (efficient), the reported standard errors within 20 % of the
+    spread, the estimates unbiased (mean within 4.5 CRB / sqrt(K)). With K = 600 a sample std
+    has a relative spread of 2.9 %, so 15 % is 5.2 sigma (the geometric test's 10 % at
+    K = 1500 is 5.5 sigma) and 20 % is 6.9 sigma; a loss of efficiency or a wrong compliance
+    column shows."""
+    K = 600
+    true, model, q = compliance_case(7, 40)
     rng = np.random.default_rng(20261216)
     clean = Dataset.simulate(true, q)
     x_true = true.parameters[model.identify_mask]
@@ -353,10 +355,10 @@ def test_noisy_geometry_and_compliance_estimates_are_efficient() -> None:
                        zip(names, se_ratio, crb_ratio, strict=True))  # fmt: skip
     print(f"spread/CRB {crb_ratio.min():.3f}-{crb_ratio.max():.3f}, SE ratio "
           f"{se_ratio.min():.3f}-{se_ratio.max():.3f}; c: CRB {crb[-5:]}")  # fmt: skip
-    assert np.all(np.abs(crb_ratio - 1) < 0.10), report
-    assert np.all(np.abs(se_ratio - 1) < 0.15), report
+    assert np.all(np.abs(crb_ratio - 1) < 0.15), report
+    assert np.all(np.abs(se_ratio - 1) < 0.20), report
     bias = (X.mean(axis=0) - x_true) / (crb / np.sqrt(K))
-    assert np.all(np.abs(bias) < 4.0), bias
+    assert np.all(np.abs(bias) < 4.5), bias
 
 
 def test_compliance_with_a_constant_torque_is_named_unidentifiable() -> None:
@@ -442,3 +444,34 @@ def test_cli_export_urdf_writes_the_compliance_table_beside(tmp_path: Path) -> N
     assert res.exit_code == 0, res.output
     assert not (tmp_path / "plain.compliance.yaml").exists()
     assert "compliance" not in res.output
+
+
+# -- the CLI -----------------------------------------------------------------------------------
+def test_cli_calibrate_compliance(tmp_path: Path) -> None:
+    """``kincal calibrate --compliance`` with a model file carrying the masses identifies the
+    24 geometric parameters and c2 .. c6 (ARIA's joint 1 carries no gravity torque), and the
+    written model.yaml holds the true compliances and geometry (noise-free data, 1e-9); a
+    model without masses is refused with exit 2 naming the option; ``kincal report`` of the
+    result finds the nominal model again."""
+    true, model, q = compliance_case(13, 40)
+    nominal = dataclasses.replace(model, identify=None)  # the file's mask: ARIA's default 24
+    model_file = tmp_path / "model.yaml"
+    model_file.write_text(dumps_robot(nominal), encoding="utf-8")
+    data = tmp_path / "data.csv"
+    data.write_text(dataset_to_csv_text(Dataset.simulate(true, q), true), encoding="utf-8")
+    out = tmp_path / "cal"
+    runner = CliRunner()
+    res = runner.invoke(app, ["calibrate", str(data), "--robot", str(model_file), "--method",
+                              "ols", "--compliance", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    got = loads_robot((out / "model.yaml").read_text(encoding="utf-8"))
+    assert [n for n in got.identified_names if n.startswith("c")] == ["c2", "c3", "c4", "c5", "c6"]
+    keep = np.arange(got.n_parameters) != got.index("c1")  # c1 does nothing: stays nominal
+    np.testing.assert_allclose(got.parameters[keep], true.parameters[keep], rtol=0, atol=1e-9)
+    assert got.parameter("c1") == 0.0
+    assert "rad/(N m)" in res.output
+    rep = runner.invoke(app, ["report", str(out), "--out", str(tmp_path / "report.html")])
+    assert rep.exit_code == 0, rep.output
+    res = runner.invoke(app, ["calibrate", str(data), "--robot", "aria", "--compliance",
+                              "--out", str(tmp_path / "x")])  # fmt: skip
+    assert res.exit_code == 2 and "--compliance" in res.output

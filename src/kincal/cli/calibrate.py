@@ -222,7 +222,10 @@ def calibrate(
     record: dict[str, Any] = {
         "kincal_version": __version__,
         "command": shlex.join(command),
-        "nominal_model": _nominal_record(robot, model, identify_names),
+        # --compliance: the mask as a plain list, so that kincal report rebuilds this model
+        "nominal_model": _nominal_record(
+            robot, model, ",".join(model.identified_names) if compliance else identify_names
+        ),
         "input": {
             "file": str(data),
             "sha256": ds.sha256,

@@ -1,0 +1,131 @@
+"""Does joint compliance help on real data? TALOS torso + arm, Qualisys, k-fold with and without.
+
+The data and the steps are those of ``calibrate_talos_mocap.py`` (FIGAROH's two real sessions,
+read from ``shared/data/real/figaroh_talos_mocap/``, never copied into the project; the flipped
+end-effector orientations found by the same rule and left out). The model is imported with
+its link masses (``import_urdf(..., masses=True)``: every URDF ``<inertial>``, the other arm,
+the head and the grippers lumped on the torso links at their zero joint values), gravity
+``(0, 0, -9.81)`` in ``base_link`` (the waist: the robot stands upright, an assumption).
+
+For each parameter set of that example (frames only; + joint offsets; the default set) the
+5-fold held-out RMS error is computed three ways: (1) geometry only, as there; (2) + the
+compliance of the torso joints the gravity loads (``torso_1`` turns about the vertical and
+carries no gravity torque, so this is ``c2``, ``torso_2``); (3) + the compliance of every loaded
+joint (``c2 .. c9``). The folds are the same for the three.
+
+Run: ``python examples/talos_compliance.py`` (prints the table; a test runs it when the data
+are there). The numbers are what they are: the script reports them, it does not assert that
+compliance helps.
+"""
+
+from __future__ import annotations
+
+import runpy
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kincal.compliance import loaded_joints
+from kincal.dataset import Dataset
+from kincal.identification import identify
+from kincal.io.urdf import import_urdf
+from kincal.kinematics import forward_kinematics
+from kincal.model import Robot, identify_mask_from_spec
+from kincal.spatial import pose_error
+
+_BASE = runpy.run_path(str(Path(__file__).resolve().with_name("calibrate_talos_mocap.py")),
+                       run_name="talos_base")  # fmt: skip
+URDF: Path = _BASE["URDF"]
+SESSIONS: dict[str, tuple[str, Path]] = _BASE["SESSIONS"]
+K_FOLDS: int = _BASE["K_FOLDS"]
+SEED: int = _BASE["SEED"]
+
+
+def talos_arm_with_masses(side: str) -> Robot:
+    """TALOS ``base_link`` -> ``arm_<side>_7_link`` with the URDF's masses (compliances 0)."""
+    return import_urdf(URDF, base="base_link", tip=f"arm_{side}_7_link", name=f"talos_{side}",
+                       masses=True)  # fmt: skip
+
+
+def compliance_terms(robot: Robot, joints: list[int]) -> str:
+    """``+c<i>`` for the listed joints (1-based) that gravity loads."""
+    loaded = loaded_joints(robot)
+    return "".join(f"+c{i}" for i in joints if loaded[i - 1])
+
+
+def kfold(robot: Robot, data: Dataset, spec: str, noise: Any, k: int = K_FOLDS) -> dict[str, Any]:
+    """Row-wise k-fold (the base example's folds): held-out RMS position [mm], angle [deg]."""
+    folds = np.array_split(np.random.default_rng(SEED).permutation(len(data)), k)
+    err = np.zeros((len(data), 6))
+    statuses: list[str] = []
+    c_values: list[list[float]] = []
+    model = robot.with_identify(identify_mask_from_spec(spec, robot))
+    for test in folds:
+        train = np.setdiff1d(np.arange(len(data)), test)
+        res = identify(model, data.subset(train), "ols", sigma_pos=noise.sigma_pos,
+                       sigma_rot=noise.sigma_rot)  # fmt: skip
+        statuses.append(res.status)
+        c_values.append([float(v) for n, v in zip(res.names, res.x, strict=True)
+                         if n.startswith("c")])  # fmt: skip
+        sub = data.subset(test)
+        err[test] = pose_error(sub.T, forward_kinematics(res.robot, sub.q))
+    pos = float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1))) * 1e3)
+    ang = float(np.degrees(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))))
+    return {"pos_mm": pos, "rot_deg": ang, "statuses": statuses, "c": c_values}
+
+
+def session_table(session: str, tmp: Path) -> dict[str, Any]:
+    """The k-fold errors of one session, per parameter set and compliance variant."""
+    side, path = SESSIONS[session]
+    robot = talos_arm_with_masses(side)
+    data = _BASE["convert_session"](path, robot, tmp / f"talos_{session}.csv")
+    noise = _BASE["declared_noise"](path)
+    flipped, _ = _BASE["flipped_rows"](robot, data, noise)
+    clean = data.subset(np.setdiff1d(np.arange(len(data)), flipped))
+    n = robot.n_joints
+    variants = {
+        "geometry": "",
+        "+torso c": compliance_terms(robot, [1, 2]),
+        "+all c": compliance_terms(robot, list(range(1, n + 1))),
+    }
+    out: dict[str, Any] = {"session": session, "side": side, "rows": len(clean),
+                           "mass_kg": 0.0 if robot.masses is None else float(robot.masses.sum()),
+                           "sets": {}}  # fmt: skip
+    for label, spec in _BASE["parameter_sets"](robot).items():
+        out["sets"][label] = {
+            name: {"spec": spec + extra, **kfold(robot, clean, spec + extra, noise)}
+            for name, extra in variants.items()
+        }
+    return out
+
+
+def report(r: dict[str, Any]) -> str:
+    """A plain-text table of one session's k-fold figures."""
+    lines = [f"session {r['session']} ({r['side']} arm): {r['rows']} rows after the flipped "
+             f"ones, moving mass {r['mass_kg']:.1f} kg",
+             f"  {'set':<10} {'variant':<9} {'5-fold mm':>9} {'5-fold deg':>10}  "
+             "c [rad/(N m)] per fold (first c)"]  # fmt: skip
+    for label, variants in r["sets"].items():
+        for name, v in variants.items():
+            cs = ", ".join(f"{c[0]:.2e}" for c in v["c"] if c) or "-"
+            bad = [s for s in v["statuses"] if s != "converged"]
+            lines.append(f"  {label:<10} {name:<9} {v['pos_mm']:>9.2f} {v['rot_deg']:>10.2f}  "
+                         f"{cs}" + (f"  (not converged: {bad})" if bad else ""))  # fmt: skip
+    return "\n".join(lines)
+
+
+def main(tmp: Path | None = None) -> dict[str, dict[str, Any]]:
+    """Both sessions; prints the tables and returns the figures."""
+    if tmp is None:
+        tmp = Path(tempfile.mkdtemp(prefix="talos-c-"))
+    results = {}
+    for session in SESSIONS:
+        results[session] = session_table(session, tmp)
+        print(report(results[session]), flush=True)
+    return results
+
+
+if __name__ == "__main__":
+    main()
