@@ -13,6 +13,27 @@ compliance of the torso joints the gravity loads (``torso_1`` turns about the ve
 carries no gravity torque, so this is ``c2``, ``torso_2``); (3) + the compliance of every loaded
 joint (``c2 .. c9``). The folds are the same for the three.
 
+Measured (this script, 2026-12-16; 5-fold held-out RMS position [mm] / angle [deg]):
+
+=========  ===========  ===========  ===========  ===========  ===========  ===========
+session    1354 geom.   + torso c    + all c      1418 geom.   + torso c    + all c
+=========  ===========  ===========  ===========  ===========  ===========  ===========
+frames     8.04 / 2.17  8.01 / 2.09  4.47 / 1.18  4.42 / 1.18  4.46 / 1.19  4.36 / 1.29
++ offsets  3.16 / 1.01  2.58 / 1.05  2.62 / 1.08  3.02 / 1.08  2.86 / 1.05  3.58 / 1.04
+default    1.36 / 0.76  1.43 / 0.77  0.93 / 0.57  2.29 / 0.71  2.32 / 0.70  2.48 / 0.65
+=========  ===========  ===========  ===========  ===========  ===========  ===========
+
+Honestly: with frames + joint offsets, ``c2`` (torso_2) lowers the held-out error a little in
+both sessions (3.16 -> 2.58 mm, 3.02 -> 2.86 mm) with a consistent, physical value (2.3e-4 ..
+3.7e-4 rad/(N m) over the folds and sessions, a stiffness near 3e3 N m/rad). With the full
+geometric set (the calibration one would use) the torso compliance does not help (1.36 ->
+1.43 mm, 2.29 -> 2.32 mm): its estimate drops to 0.5e-4 .. 1.6e-4 (1354) and changes sign
+between folds (1418), so it aliases with the geometry at these 56 / 25 postures. The
+compliance of every loaded joint lowers 1354's error (1.36 -> 0.93 mm) but with a *negative*
+``c2`` in every fold (unphysical: the fit absorbs something else, e.g. the lumped masses of the
+other arm, or joint-side readings that already include the deflection) and raises 1418's
+(2.29 -> 2.48 mm). On these data compliance is not a reliable improvement.
+
 Run: ``python examples/talos_compliance.py`` (prints the table; a test runs it when the data
 are there). The numbers are what they are: the script reports them, it does not assert that
 compliance helps.

@@ -15,9 +15,11 @@ base frame. A positive ``tau_i`` turns joint ``i`` in its positive direction, so
 ``c_i`` deflects it that way (``k_i = 1 / c_i`` is the joint stiffness).
 
 **The torque is evaluated at the commanded joint values** ``q``, not at the deflected ones:
-the deflected pose is ``FK(q + c * tau(q))``. The difference, ``c tau'(q) c tau(q)``, is second
-order in the compliance (about 1e-4 of the deflection for a medical arm, ``c tau' ~ 1e-4``);
-the choice keeps the model explicit (no fixed point) and its Jacobian exact.
+the deflected pose is ``FK(q + c * tau(q))``. The difference from the fixed point
+``q_d = q + c tau(q_d)``, ``c tau'(q) c tau(q)``, is second order in the compliance: about 1e-3
+of the deflection for an ARIA-like arm (at most 3 um at the tool against a 2.4 mm deflection
+over 2000 random poses; :class:`kincal.simulation.VirtualRobot` solves the fixed point). The
+choice keeps the model explicit and its Jacobian exact.
 
 The derivatives (:func:`torque_derivatives`) take the rigid motion a parameter (or a joint)
 gives to the frames after it, as the tool twist of its identification Jacobian column, and
