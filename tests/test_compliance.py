@@ -21,7 +21,9 @@ from kincal.compliance import (
     deflected_joints,
     gravity_torques,
     loaded_joints,
+    parameter_frames,
     rigid_frames,
+    torque_derivatives,
 )
 from kincal.dataset import Dataset, dataset_to_csv_text
 from kincal.errors import IdentifiabilityError, InputError
@@ -269,6 +271,29 @@ def test_jacobian_columns_match_central_differences(seed: int) -> None:
     # named subsets are the same columns
     sub = identification_jacobian(robot, q, ["c2", "theta3", "c5"])
     np.testing.assert_array_equal(sub, J[:, :, [robot.index(n) for n in ("c2", "theta3", "c5")]])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_torque_derivatives_in_the_joints_match_central_differences(seed: int) -> None:
+    """``d tau / d q`` (the derivative inverse kinematics uses for the deflected arm,
+    ``J(q_d) (I + diag(c) d tau / d q)``) from :func:`torque_derivatives` with the joint columns'
+    twists equals central differences of :func:`gravity_torques` to 1e-7 of its largest entry
+    (seed 1: a prismatic joint)."""
+    rng = np.random.default_rng(seed)
+    robot = with_random_masses(random_robot(rng, prismatic=seed == 1), rng)
+    q = random_joints(robot, rng, 7)
+    names = [("theta" if rev else "d") + str(i + 1) for i, rev in enumerate(robot.revolute)]
+    cols = np.array([robot.index(nm) for nm in names], dtype=np.int64)
+    rigid = dataclasses.replace(robot, compliance=np.zeros(robot.n_joints))
+    twists = identification_jacobian(rigid, q, names)
+    D = torque_derivatives(robot, q, twists, parameter_frames(robot, cols))
+    h = 1e-6
+    ref = np.empty_like(D)
+    for j in range(robot.n_joints):
+        dq = np.zeros(robot.n_joints)
+        dq[j] = h
+        ref[:, :, j] = (gravity_torques(robot, q + dq) - gravity_torques(robot, q - dq)) / (2 * h)
+    np.testing.assert_allclose(D, ref, rtol=0, atol=1e-7 * np.abs(ref).max())
 
 
 def test_geometric_columns_unchanged_without_compliance() -> None:
