@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from conftest import perturbed_aria, random_joints, random_robot
 from kincal.cli import app
 from kincal.compliance import (
+    coms_on_segments,
     deflected_joints,
     gravity_torques,
     loaded_joints,
@@ -35,6 +36,8 @@ from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, inverse_kinematics, link_frames
 from kincal.model import Robot, identify_mask_from_spec
 from kincal.robots import aria
+from kincal.simulation import Compliance
+from kincal.simulation import gravity_torques as simulation_torques
 from kincal.spatial import exp_so3, pose_error
 
 SIGMA_POS = 1e-4
@@ -210,6 +213,28 @@ def test_gravity_torques_equal_the_potential_energy_derivative(seed: int) -> Non
     np.testing.assert_allclose(F[:, :-1], link_frames(robot, q, deflection=False), atol=1e-14)
     np.testing.assert_allclose(F[:, -1], forward_kinematics(robot, q, deflection=False),
                                atol=1e-14)  # fmt: skip
+
+
+def test_gravity_torques_equal_the_simulations() -> None:
+    """The study's virtual ARIA (``kincal.simulation.Compliance.aria``, its own torque code)
+    and a Robot with the same masses placed by :func:`coms_on_segments` (com offsets and a
+    payload off the tool axis added; the simulation's 9.80665 m/s^2) have the same gravity
+    torques, to 1e-12 N m."""
+    rng = np.random.default_rng(14)
+    geometry = perturbed_aria(rng).with_base(np.r_[0.1, -0.2, 0.3, 0.05, -0.04, 0.3])
+    geometry = geometry.with_tool(np.r_[0.01, 0.02, 0.1, 0.1, 0.2, 0.3])
+    offset = rng.uniform(-0.03, 0.03, (6, 3))
+    sim = dataclasses.replace(Compliance.aria(), com_offset=tuple(map(tuple, offset)),
+                              payload_com=(0.01, -0.02, 0.04))  # fmt: skip
+    robot = dataclasses.replace(
+        geometry, masses=np.array(sim.masses),
+        coms=coms_on_segments(geometry, sim.com_fraction, offset),
+        payload_mass=sim.payload_mass, payload_com=np.array(sim.payload_com),
+        compliance=1.0 / np.array(sim.stiffness), gravity=np.array([0.0, 0.0, -sim.gravity]),
+    )  # fmt: skip
+    q = random_joints(robot, rng, 25)
+    np.testing.assert_allclose(gravity_torques(robot, q), simulation_torques(geometry, sim, q),
+                               rtol=0, atol=1e-12)  # fmt: skip
 
 
 def test_forward_kinematics_poses_the_deflected_arm() -> None:

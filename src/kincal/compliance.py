@@ -41,6 +41,7 @@ from kincal.spatial import rot_x, rot_y
 
 __all__ = [
     "body_points",
+    "coms_on_segments",
     "deflected_joints",
     "gravity_torques",
     "loaded_joints",
@@ -238,6 +239,31 @@ def torque_derivatives(
     d_pri = (dz @ g) * Mi[None, None, :]
     out: Array = np.where(robot.revolute[None, None, :], d_rev, d_pri)  # (N, P, n)
     return np.ascontiguousarray(np.swapaxes(out, 1, 2))
+
+
+def coms_on_segments(robot: Robot, fraction: ArrayLike, offset: ArrayLike | None = None) -> Array:
+    """Centres of mass (n, 3) in the link frames for masses placed along the links' segments.
+
+    Link ``i``'s centre of mass at ``fraction[i]`` of the way from the origin of frame ``i``
+    (0) to that of frame ``i - 1`` (1), plus ``offset[i]`` in frame ``i`` [m]: the placement of
+    :class:`kincal.simulation.Compliance`. Frame ``i - 1``'s origin lies on joint ``i``'s axis,
+    so for a revolute joint it is fixed in link ``i``, at ``-(Rx(alpha) Ry(beta))^T (a, 0, d)``
+    in frame ``i``; a prismatic joint moves it, and is refused.
+    """
+    L = robot.links
+    n = robot.n_joints
+    f = np.asarray(fraction, dtype=np.float64)
+    if f.shape != (n,) or not np.all(np.isfinite(f)):
+        raise ValueError(f"fraction: expected {n} finite numbers, got shape {f.shape}")
+    off = np.zeros((n, 3)) if offset is None else np.asarray(offset, dtype=np.float64)
+    if off.shape != (n, 3) or not np.all(np.isfinite(off)):
+        raise ValueError(f"offset: expected finite shape ({n}, 3), got {off.shape}")
+    if not np.all(robot.revolute):
+        raise ValueError("coms_on_segments: a prismatic joint's segment changes length")
+    K = rot_x(L[:, 3]) @ rot_y(L[:, 4])  # (n, 3, 3)
+    o_prev = -np.einsum("nji,nj->ni", K, np.column_stack([L[:, 2], np.zeros(n), L[:, 1]]))
+    out: Array = f[:, None] * o_prev + off
+    return out
 
 
 def loaded_joints(robot: Robot, *, rtol: float = LOADED_RTOL) -> NDArray[np.bool_]:

@@ -60,7 +60,7 @@ FRAME_PARAMETERS: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 #: which link parameters are lengths (the others are angles)
 _LINK_IS_LENGTH = (False, True, True, False, False)
 _FRAME_IS_LENGTH = (True, True, True, False, False, False)
-#: default gravity vector in the base frame [m/s^2] (standard gravity, base z up)
+#: default gravity vector in the base frame [m/s^2] (9.81 m/s^2, base z up)
 GRAVITY: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
 
