@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shlex
@@ -62,6 +63,8 @@ def _read(data: Path, robot: Robot) -> Dataset:
 
 
 def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
+    if robot.is_compliance[robot.index(name)]:
+        return f"{value:.4g} {'rad/(N m)' if robot.revolute[int(name[1:]) - 1] else 'm/N'}"
     if robot.is_length[robot.index(name)]:
         return f"{value * 1e3:{fmt}} mm"
     return f"{value * _DEG:{fmt}} deg"
@@ -141,6 +144,12 @@ def calibrate(
     verbose: bool = typer.Option(
         False, "--verbose", "-v", help="Print each method's parameters and per-pose errors."
     ),
+    compliance: bool = typer.Option(
+        False,
+        "--compliance",
+        help="Also identify the compliance c_i of every joint gravity "
+        "loads (needs a model with masses).",
+    ),
 ) -> None:
     """Identify the model's parameters from measured poses; writes calibration.json and model.yaml.
 
@@ -177,7 +186,20 @@ def calibrate(
             model = model.with_identify(identify_mask_from_spec(identify_names, model))
         except ValueError as exc:
             fail(f"--identify: {exc}")
-    nominal = robot_record(robot, model, identify_names)
+    if compliance:
+        import numpy as np
+
+        from kincal.compliance import loaded_joints
+
+        if not model.has_masses:
+            fail(f"--compliance: the model {model.name!r} has no link masses (see README)")
+        loaded = np.concatenate([np.zeros(model.n_parameters - model.n_joints, bool),
+                                 loaded_joints(model)])  # fmt: skip
+        model = model.with_identify(model.identify_mask | loaded)
+    # --compliance: the mask as a plain list, so that kincal report rebuilds this model
+    nominal = robot_record(
+        robot, model, ",".join(model.identified_names) if compliance else identify_names
+    )
     console.print(escape(robot_line(nominal)), highlight=False)
     ds = _read(data, model)
     if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
@@ -239,6 +261,7 @@ def calibrate(
                "--out-dir", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
     command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
     command += ["--identify", identify_names] if identify_names else []
+    command += ["--compliance"] * compliance
     command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
         "kincal_version": __version__,
@@ -282,10 +305,8 @@ def calibrate(
         err_console.print(f"[yellow]warning:[/] accepted despite {best_quality.status}: "
                           f"{escape(str(accept))}", highlight=False)  # fmt: skip
     calibrated = best.robot
-    calibrated = type(calibrated)(
-        links=calibrated.links, joint_types=calibrated.joint_types, limits=calibrated.limits,
-        base=calibrated.base, tool=calibrated.tool, identify=calibrated.identify_mask,
-        name=calibrated.name, joint_names=calibrated.joint_names,
+    calibrated = dataclasses.replace(
+        calibrated,
         metadata={**calibrated.metadata, "calibration": {
             "method": best.method, "input_sha256": ds.sha256, "input_file": str(data),
             "nominal_model": {"name": nominal["name"], "sha256": nominal["sha256"]},
@@ -382,9 +403,8 @@ def _calibrate_markers(
         "quality": {m: q.to_dict() for m, q in quality.items()}, "accepted": accepted,
     }  # fmt: skip
     c = best.robot
-    calibrated = type(c)(
-        links=c.links, joint_types=c.joint_types, limits=c.limits, base=c.base, tool=c.tool,
-        identify=c.identify_mask, name=c.name, joint_names=c.joint_names,
+    calibrated = dataclasses.replace(
+        c,
         metadata={**c.metadata, "calibration": {
             "method": best.result.method, "input_sha256": ds.sha256, "input_file": str(data),
             "kincal_version": __version__, "dropped": list(best.result.dropped),
