@@ -5,6 +5,9 @@ Private: the public, validated entry points are in :mod:`kincal.kinematics` and
 path serves one pose and a million. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
+
+``sincos`` is the scalar sine/cosine; the batch kernels use its branch-free twin
+``_sincos_lanes`` so that LLVM vectorises across poses (see the block comment below).
 """
 
 from __future__ import annotations
@@ -52,263 +55,422 @@ def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
     return -c, s
 
 
-@_JIT
-def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` for every row of ``q``.
+# -- the two-pass block kernels ---------------------------------------------------------------
+# Poses are processed in blocks of BLOCK in structure-of-arrays layout (row ``r`` of a work array
+# holds one scalar of every pose of the block): pass 1 computes every sin/cos(theta_i + q_ki) of
+# the block in a loop LLVM vectorises across poses (_sincos_lanes has no branch), pass 2 runs the
+# chain link by link, again vectorised across poses, with the link's constants hoisted into
+# scalars. Revolute/prismatic enters as a 0/1 weight, ``phi = theta + w q``, ``dz = d + (1 - w) q``
+# (exact: ``w q`` is ``q`` or ``0``), so no loop branches on the joint type. The results are
+# bitwise those of the per-pose scalar kernels this replaced (tests/test_kernels.py keeps them).
+BLOCK = 64
+# parallel kernels: one task per CHUNK poses (each with its own work arrays)
+CHUNK = 16 * BLOCK
 
-    The link product is written out in scalars here on purpose rather than shared with
-    :func:`_pose_frames`: factoring the joint-angle step into an inlined helper measured 30 %
-    slower (4.7 vs 6.8 M poses/s, ``benchmarks/bench_kinematics.py``).
+_INLINE = numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+_PARALLEL = numba.njit(cache=True, nogil=True, fastmath={"contract"}, parallel=True)
+
+# layout of the packed constants ``P`` (one float64 vector per robot, kincal.kinematics): offsets
+# in units of n (the joint count), then the fixed-size tail
+# theta, d, a, w (1 revolute / 0 prismatic), cos(beta), sin(beta): n each; Kr = Rx(alpha) Ry(beta)
+# row-major: 9 n; T_base_0 and T_n_tool rows 0-2: 12 each; base rotation axes (rx, ry, rz) and
+# tool rotation axes (rx, ry) in the flange frame: 3 each.
+P_THETA, P_D, P_A, P_W, P_CB, P_SB, P_K = 0, 1, 2, 3, 4, 5, 6
+P_TAIL = 15  # first entry after the per-joint ones: 15 n
+P_TB, P_TT, P_WBX, P_WBY, P_WBZ, P_LTX, P_LTY = 0, 12, 24, 27, 30, 33, 36
+P_SIZE_TAIL = 39
+
+
+@_INLINE
+def _sincos_lanes(x):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``sincos(x)`` without branches (selects), for ``|x| < 1e5``: equal to it bit for bit."""
+    fn = math.floor(x * _INV_PIO2 + 0.5)
+    r = (x - fn * _PIO2_HI) - fn * _PIO2_LO
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * (_S6 + z * _S7))))))
+    c = 1.0 + z * (
+        _C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * (_C6 + z * (_C7 + z * _C8))))))
+    )
+    # quadrant fn mod 4 in floating point (a packed double -> int64 conversion needs AVX-512)
+    fq = fn - 4.0 * math.floor(fn * 0.25)
+    odd = (fq == 1.0) | (fq == 3.0)
+    ss = c if odd else s
+    cc = s if odd else c
+    sn = -ss if fq >= 2.0 else ss
+    cs = -cc if (fq == 1.0) | (fq == 2.0) else cc
+    return sn, cs
+
+
+@_INLINE
+def _trig_block(q, k0, m, P, S, C, Z):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Pass 1 for poses ``k0 .. k0 + m``: ``S[i, j], C[i, j] = sincos(phi)``, ``Z[i, j] = dz``.
+
+    Returns ``0 * sum(q)`` over the block: NaN when a joint value is not finite, else 0.
     """
-    N, n = q.shape
-    for k in range(N):
-        r00 = Tb[0, 0]
-        r01 = Tb[0, 1]
-        r02 = Tb[0, 2]
-        r10 = Tb[1, 0]
-        r11 = Tb[1, 1]
-        r12 = Tb[1, 2]
-        r20 = Tb[2, 0]
-        r21 = Tb[2, 1]
-        r22 = Tb[2, 2]
-        px = Tb[0, 3]
-        py = Tb[1, 3]
-        pz = Tb[2, 3]
+    n = q.shape[1]
+    chk = 0.0
+    for j in range(m):
         for i in range(n):
-            if rev[i]:
-                phi = theta[i] + q[k, i]
-                dz = d[i]
-            else:
-                phi = theta[i]
-                dz = d[i] + q[k, i]
-            s, c = sincos(phi)
-            # rotation of A_i: rows (c K0 - s K1, s K0 + c K1, K2) with K = Rx(alpha) Ry(beta)
-            a00 = c * Kr[i, 0, 0] - s * Kr[i, 1, 0]
-            a01 = c * Kr[i, 0, 1] - s * Kr[i, 1, 1]
-            a02 = c * Kr[i, 0, 2] - s * Kr[i, 1, 2]
-            a10 = s * Kr[i, 0, 0] + c * Kr[i, 1, 0]
-            a11 = s * Kr[i, 0, 1] + c * Kr[i, 1, 1]
-            a12 = s * Kr[i, 0, 2] + c * Kr[i, 1, 2]
-            a20 = Kr[i, 2, 0]
-            a21 = Kr[i, 2, 1]
-            a22 = Kr[i, 2, 2]
-            tx = a[i] * c
-            ty = a[i] * s
-            tz = dz
-            px, py, pz = (
-                px + r00 * tx + r01 * ty + r02 * tz,
-                py + r10 * tx + r11 * ty + r12 * tz,
-                pz + r20 * tx + r21 * ty + r22 * tz,
-            )
-            r00, r01, r02 = (
-                r00 * a00 + r01 * a10 + r02 * a20,
-                r00 * a01 + r01 * a11 + r02 * a21,
-                r00 * a02 + r01 * a12 + r02 * a22,
-            )
-            r10, r11, r12 = (
-                r10 * a00 + r11 * a10 + r12 * a20,
-                r10 * a01 + r11 * a11 + r12 * a21,
-                r10 * a02 + r11 * a12 + r12 * a22,
-            )
-            r20, r21, r22 = (
-                r20 * a00 + r21 * a10 + r22 * a20,
-                r20 * a01 + r21 * a11 + r22 * a21,
-                r20 * a02 + r21 * a12 + r22 * a22,
-            )
-        # tool
-        tx = Tt[0, 3]
-        ty = Tt[1, 3]
-        tz = Tt[2, 3]
-        out[k, 0, 3] = px + r00 * tx + r01 * ty + r02 * tz
-        out[k, 1, 3] = py + r10 * tx + r11 * ty + r12 * tz
-        out[k, 2, 3] = pz + r20 * tx + r21 * ty + r22 * tz
-        for j in range(3):
-            out[k, 0, j] = r00 * Tt[0, j] + r01 * Tt[1, j] + r02 * Tt[2, j]
-            out[k, 1, j] = r10 * Tt[0, j] + r11 * Tt[1, j] + r12 * Tt[2, j]
-            out[k, 2, j] = r20 * Tt[0, j] + r21 * Tt[1, j] + r22 * Tt[2, j]
+            x = q[k0 + j, i]
+            chk += x
+            w = P[P_W * n + i]
+            S[i, j] = P[P_THETA * n + i] + w * x
+            Z[i, j] = P[P_D * n + i] + (1.0 - w) * x
+    bad = 0
+    for i in range(n):
+        for j in range(m):
+            phi = S[i, j]
+            s, c = _sincos_lanes(phi)
+            S[i, j] = s
+            C[i, j] = c
+            bad += not (abs(phi) < 1e5)
+    if bad:  # huge or non-finite angles: libm
+        for i in range(n):
+            for j in range(m):
+                phi = P[P_THETA * n + i] + P[P_W * n + i] * q[k0 + j, i]
+                if not (abs(phi) < 1e5):
+                    S[i, j] = math.sin(phi)
+                    C[i, j] = math.cos(phi)
+    return 0.0 * chk
+
+
+@_INLINE
+def _base_block(m, P, X):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``X`` (12, BLOCK) = rows 0-2 of ``T_base_0`` for every pose."""
+    n = (P.shape[0] - P_SIZE_TAIL) // P_TAIL
+    for r in range(12):
+        v = P[P_TAIL * n + P_TB + r]
+        for j in range(m):
+            X[r, j] = v
+
+
+@_INLINE
+def _link_block(m, P, i, S, C, Z, X, Y):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Pass 2, link ``i``: ``Y = X A_i`` for every pose (X, Y: (12, BLOCK), rows 0-2 row-major).
+
+    ``A_i`` has rotation rows ``(c K0 - s K1, s K0 + c K1, K2)`` with ``K = Rx(alpha) Ry(beta)``
+    and translation ``(a c, a s, dz)``.
+    """
+    n = S.shape[0]
+    o = P_K * n + 9 * i
+    k00, k01, k02 = P[o], P[o + 1], P[o + 2]
+    k10, k11, k12 = P[o + 3], P[o + 4], P[o + 5]
+    a20, a21, a22 = P[o + 6], P[o + 7], P[o + 8]
+    ai = P[P_A * n + i]
+    for j in range(m):
+        s = S[i, j]
+        c = C[i, j]
+        tz = Z[i, j]
+        a00 = c * k00 - s * k10
+        a01 = c * k01 - s * k11
+        a02 = c * k02 - s * k12
+        a10 = s * k00 + c * k10
+        a11 = s * k01 + c * k11
+        a12 = s * k02 + c * k12
+        tx = ai * c
+        ty = ai * s
+        r00, r01, r02 = X[0, j], X[1, j], X[2, j]
+        r10, r11, r12 = X[4, j], X[5, j], X[6, j]
+        r20, r21, r22 = X[8, j], X[9, j], X[10, j]
+        Y[3, j] = X[3, j] + r00 * tx + r01 * ty + r02 * tz
+        Y[7, j] = X[7, j] + r10 * tx + r11 * ty + r12 * tz
+        Y[11, j] = X[11, j] + r20 * tx + r21 * ty + r22 * tz
+        Y[0, j] = r00 * a00 + r01 * a10 + r02 * a20
+        Y[1, j] = r00 * a01 + r01 * a11 + r02 * a21
+        Y[2, j] = r00 * a02 + r01 * a12 + r02 * a22
+        Y[4, j] = r10 * a00 + r11 * a10 + r12 * a20
+        Y[5, j] = r10 * a01 + r11 * a11 + r12 * a21
+        Y[6, j] = r10 * a02 + r11 * a12 + r12 * a22
+        Y[8, j] = r20 * a00 + r21 * a10 + r22 * a20
+        Y[9, j] = r20 * a01 + r21 * a11 + r22 * a21
+        Y[10, j] = r20 * a02 + r21 * a12 + r22 * a22
+
+
+@_INLINE
+def _fk_block(q, k0, m, P, S, C, Z, X, Y, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses of ``k0 .. k0 + m`` into ``out``; returns the finiteness check of pass 1."""
+    n = q.shape[1]
+    chk = _trig_block(q, k0, m, P, S, C, Z)
+    _base_block(m, P, X)
+    for i in range(n):  # ping-pong X -> Y -> X: in and out never alias, so LLVM vectorises
+        if i % 2 == 0:
+            _link_block(m, P, i, S, C, Z, X, Y)
+        else:
+            _link_block(m, P, i, S, C, Z, Y, X)
+    R = Y if n % 2 == 1 else X
+    o = P_TAIL * n + P_TT
+    t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+    t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+    t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+    for j in range(m):
+        k = k0 + j
+        r00, r01, r02 = R[0, j], R[1, j], R[2, j]
+        r10, r11, r12 = R[4, j], R[5, j], R[6, j]
+        r20, r21, r22 = R[8, j], R[9, j], R[10, j]
+        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[k, 0, 3] = R[3, j] + r00 * t03 + r01 * t13 + r02 * t23
+        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+        out[k, 1, 3] = R[7, j] + r10 * t03 + r11 * t13 + r12 * t23
+        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+        out[k, 2, 3] = R[11, j] + r20 * t03 + r21 * t13 + r22 * t23
         out[k, 3, 0] = 0.0
         out[k, 3, 1] = 0.0
         out[k, 3, 2] = 0.0
         out[k, 3, 3] = 1.0
+    return chk
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Link frames of pose ``k`` into ``F`` (n + 1, 4, 4); ``A`` is a (4, 4) work array."""
+@_JIT
+def fk_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` for every row of ``q``.
+
+    ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
+    value is not finite (the caller raises; ``out`` then holds garbage).
+    """
+    N, n = q.shape
+    S = np.empty((n, BLOCK))
+    C = np.empty((n, BLOCK))
+    Z = np.empty((n, BLOCK))
+    X = np.empty((12, BLOCK))
+    Y = np.empty((12, BLOCK))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        chk += _fk_block(q, k0, min(BLOCK, N - k0), P, S, C, Z, X, Y, out)
+    return chk
+
+
+@_PARALLEL
+def fk_kernel_parallel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`fk_kernel` on numba's threads, one task per CHUNK poses."""
+    N, n = q.shape
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    chk = 0.0
+    for t in numba.prange(n_chunks):
+        S = np.empty((n, BLOCK))
+        C = np.empty((n, BLOCK))
+        Z = np.empty((n, BLOCK))
+        X = np.empty((12, BLOCK))
+        Y = np.empty((12, BLOCK))
+        end = min(N, (t + 1) * CHUNK)
+        part = 0.0
+        for k0 in range(t * CHUNK, end, BLOCK):
+            part += _fk_block(q, k0, min(BLOCK, end - k0), P, S, C, Z, X, Y, out)
+        chk += part
+    return chk
+
+
+@_INLINE
+def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames of ``k0 .. k0 + m``: ``F[i]`` (12, BLOCK) = frame i, rows 0-2; returns the check."""
     n = q.shape[1]
-    for r in range(4):
-        for c_ in range(4):
-            F[0, r, c_] = Tb[r, c_]
+    chk = _trig_block(q, k0, m, P, S, C, Z)
+    _base_block(m, P, F[0])
     for i in range(n):
-        if rev[i]:
-            phi = theta[i] + q[k, i]
-            dz = d[i]
-        else:
-            phi = theta[i]
-            dz = d[i] + q[k, i]
-        s, c = sincos(phi)
-        for j in range(3):
-            A[0, j] = c * Kr[i, 0, j] - s * Kr[i, 1, j]
-            A[1, j] = s * Kr[i, 0, j] + c * Kr[i, 1, j]
-            A[2, j] = Kr[i, 2, j]
-        A[0, 3] = a[i] * c
-        A[1, 3] = a[i] * s
-        A[2, 3] = dz
-        for r in range(3):
-            for c_ in range(4):
-                F[i + 1, r, c_] = (
-                    F[i, r, 0] * A[0, c_]
-                    + F[i, r, 1] * A[1, c_]
-                    + F[i, r, 2] * A[2, c_]
-                    + F[i, r, 3] * A[3, c_]
-                )
-        F[i + 1, 3, 0] = 0.0
-        F[i + 1, 3, 1] = 0.0
-        F[i + 1, 3, 2] = 0.0
-        F[i + 1, 3, 3] = 1.0
+        _link_block(m, P, i, S, C, Z, F[i], F[i + 1])
+    return chk
 
 
 @_JIT
-def frames_kernel(q, theta, d, a, Kr, rev, Tb, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform)."""
-    A = np.zeros((4, 4))
-    A[3, 3] = 1.0
-    for k in range(q.shape[0]):
-        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, out[k], A)
+def frames_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform).
+
+    Returns 0.0, or NaN when a joint value is not finite.
+    """
+    N, n = q.shape
+    S = np.empty((n, BLOCK))
+    C = np.empty((n, BLOCK))
+    Z = np.empty((n, BLOCK))
+    F = np.empty((n + 1, 12, BLOCK))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        m = min(BLOCK, N - k0)
+        chk += _frames_block(q, k0, m, P, S, C, Z, F)
+        for j in range(m):
+            for i in range(n + 1):
+                for r in range(12):
+                    out[k0 + j, i, r // 4, r % 4] = F[i, r, j]
+                out[k0 + j, i, 3, 0] = 0.0
+                out[k0 + j, i, 3, 1] = 0.0
+                out[k0 + j, i, 3, 2] = 0.0
+                out[k0 + j, i, 3, 3] = 1.0
+    return chk
+
+
+@_INLINE
+def _put_cross(out, k0, m, jj, u0, u1, u2, r0, r1, r2, w0, w1, w2):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Column ``jj`` of poses ``k0 .. k0 + m``: ``(u x r, w)`` with u, r, w arrays (BLOCK,)."""
+    for j in range(m):
+        k = k0 + j
+        out[k, 0, jj] = u1[j] * r2[j] - u2[j] * r1[j]
+        out[k, 1, jj] = u2[j] * r0[j] - u0[j] * r2[j]
+        out[k, 2, jj] = u0[j] * r1[j] - u1[j] * r0[j]
+        out[k, 3, jj] = w0[j]
+        out[k, 4, jj] = w1[j]
+        out[k, 5, jj] = w2[j]
+
+
+@_INLINE
+def _put_vector(out, k0, m, jj, row, u0, u1, u2):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Column ``jj``: rows ``row .. row + 3`` = u (arrays (BLOCK,)), the other three 0."""
+    other = 3 - row
+    for j in range(m):
+        k = k0 + j
+        out[k, row, jj] = u0[j]
+        out[k, row + 1, jj] = u1[j]
+        out[k, row + 2, jj] = u2[j]
+        out[k, other, jj] = 0.0
+        out[k, other + 1, jj] = 0.0
+        out[k, other + 2, jj] = 0.0
+
+
+@_INLINE
+def _put_axis_cross(out, k0, m, jj, u0, u1, u2, r0, r1, r2):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Column ``jj``: ``(u x r, u)`` with a constant axis u and arrays r (BLOCK,)."""
+    for j in range(m):
+        k = k0 + j
+        out[k, 0, jj] = u1 * r2[j] - u2 * r1[j]
+        out[k, 1, jj] = u2 * r0[j] - u0 * r2[j]
+        out[k, 2, jj] = u0 * r1[j] - u1 * r0[j]
+        out[k, 3, jj] = u0
+        out[k, 4, jj] = u1
+        out[k, 5, jj] = u2
+
+
+@_INLINE
+def _jacobian_block(q, k0, m, P, cols, S, C, Z, F, W, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Columns ``cols`` of the identification Jacobian of poses ``k0 .. k0 + m``.
+
+    Only the requested columns are computed; the column's kind is decided once per block.
+    ``W`` (9, BLOCK) is work space: the tool point, then per column the lever arm and axis.
+    """
+    n = q.shape[1]
+    chk = _frames_block(q, k0, m, P, S, C, Z, F)
+    Fn = F[n]
+    o = P_TAIL * n + P_TT
+    t03, t13, t23 = P[o + 3], P[o + 7], P[o + 11]
+    pe0, pe1, pe2 = W[0], W[1], W[2]
+    for j in range(m):
+        pe0[j] = Fn[3, j] + Fn[0, j] * t03 + Fn[1, j] * t13 + Fn[2, j] * t23
+        pe1[j] = Fn[7, j] + Fn[4, j] * t03 + Fn[5, j] * t13 + Fn[6, j] * t23
+        pe2[j] = Fn[11, j] + Fn[8, j] * t03 + Fn[9, j] * t13 + Fn[10, j] * t23
+    r0, r1, r2 = W[3], W[4], W[5]
+    x0, x1, x2 = W[6], W[7], W[8]
+    for jj in range(cols.shape[0]):
+        col = cols[jj]
+        if col < 5 * n:
+            i = col // 5
+            kind = col - 5 * i
+            if kind <= 1:  # theta_i: rotation about z_{i-1} through o_{i-1}; d_i: along z_{i-1}
+                Fp = F[i]
+                if kind == 0:
+                    for j in range(m):
+                        r0[j] = pe0[j] - Fp[3, j]
+                        r1[j] = pe1[j] - Fp[7, j]
+                        r2[j] = pe2[j] - Fp[11, j]
+                    _put_cross(out, k0, m, jj, Fp[2], Fp[6], Fp[10], r0, r1, r2,
+                               Fp[2], Fp[6], Fp[10])  # fmt: skip
+                else:
+                    _put_vector(out, k0, m, jj, 0, Fp[2], Fp[6], Fp[10])
+                continue
+            Fi = F[i + 1]
+            if kind == 4:  # beta_i: rotation about y_i through o_i
+                for j in range(m):
+                    r0[j] = pe0[j] - Fi[3, j]
+                    r1[j] = pe1[j] - Fi[7, j]
+                    r2[j] = pe2[j] - Fi[11, j]
+                _put_cross(out, k0, m, jj, Fi[1], Fi[5], Fi[9], r0, r1, r2, Fi[1], Fi[5], Fi[9])
+                continue
+            # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
+            cb = P[P_CB * n + i]
+            sb = P[P_SB * n + i]
+            for j in range(m):
+                x0[j] = cb * Fi[0, j] + sb * Fi[2, j]
+                x1[j] = cb * Fi[4, j] + sb * Fi[6, j]
+                x2[j] = cb * Fi[8, j] + sb * Fi[10, j]
+            if kind == 2:  # a_i: translation along x'_i
+                _put_vector(out, k0, m, jj, 0, x0, x1, x2)
+            else:  # alpha_i: rotation about x'_i through o_i
+                for j in range(m):
+                    r0[j] = pe0[j] - Fi[3, j]
+                    r1[j] = pe1[j] - Fi[7, j]
+                    r2[j] = pe2[j] - Fi[11, j]
+                _put_cross(out, k0, m, jj, x0, x1, x2, r0, r1, r2, x0, x1, x2)
+        elif col < 5 * n + 6:  # base: translations along the base axes, rotations about rpy axes
+            kind = col - 5 * n
+            ob = P_TAIL * n
+            if kind < 3:
+                for j in range(m):
+                    k = k0 + j
+                    for r in range(6):
+                        out[k, r, jj] = 0.0
+                    out[k, kind, jj] = 1.0
+            else:
+                for j in range(m):
+                    r0[j] = pe0[j] - P[ob + P_TB + 3]
+                    r1[j] = pe1[j] - P[ob + P_TB + 7]
+                    r2[j] = pe2[j] - P[ob + P_TB + 11]
+                oa = ob + P_WBX + 3 * (kind - 3)
+                _put_axis_cross(out, k0, m, jj, P[oa], P[oa + 1], P[oa + 2], r0, r1, r2)
+        else:  # tool: translations along the flange axes, rotations about axes through the tool
+            kind = col - 5 * n - 6
+            if kind < 3:
+                _put_vector(out, k0, m, jj, 0, Fn[kind], Fn[4 + kind], Fn[8 + kind])
+            elif kind == 5:
+                _put_vector(out, k0, m, jj, 3, Fn[2], Fn[6], Fn[10])
+            else:
+                oa = P_TAIL * n + P_LTX + 3 * (kind - 3)
+                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
+                for j in range(m):
+                    x0[j] = Fn[0, j] * l0 + Fn[1, j] * l1 + Fn[2, j] * l2
+                    x1[j] = Fn[4, j] * l0 + Fn[5, j] * l1 + Fn[6, j] * l2
+                    x2[j] = Fn[8, j] * l0 + Fn[9, j] * l1 + Fn[10, j] * l2
+                _put_vector(out, k0, m, jj, 3, x0, x1, x2)
+    return chk
 
 
 @_JIT
-def _cross_into(u0, u1, u2, v0, v1, v2, J, row, col):  # type: ignore[no-untyped-def]  # pragma: no cover
-    J[row, col] = u1 * v2 - u2 * v1
-    J[row + 1, col] = u2 * v0 - u0 * v2
-    J[row + 2, col] = u0 * v1 - u1 * v0
-
-
-@_JIT
-def jacobian_kernel(q, theta, d, a, beta, Kr, rev, Tb, Tt, base_rpy, tool_rpy, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Identification Jacobian (N, 6, len(cols)) of the tool pose w.r.t. the named parameters.
 
     Rows are ``(dp, dphi)``: the change of the tool position and the spatial rotation vector
     of the tool orientation (both in the base frame) per unit change of each parameter.
-    Exact for any ``beta`` (see ``docs/conventions.md``).
+    Exact for any ``beta`` (see ``docs/conventions.md``). ``cols`` index the full parameter
+    vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
+    is not finite.
     """
     N, n = q.shape
-    P = 5 * n + 12
-    F = np.zeros((n + 1, 4, 4))
-    Jbuf = np.zeros((6, P))
-    A = np.zeros((4, 4))
-    A[3, 3] = 1.0
-    cbz = math.cos(base_rpy[2])
-    sbz = math.sin(base_rpy[2])
-    cby = math.cos(base_rpy[1])
-    sby = math.sin(base_rpy[1])
-    # base rotation axes: rz -> e_z, ry -> Rz e_y, rx -> Rz Ry e_x
-    wbz0, wbz1, wbz2 = 0.0, 0.0, 1.0
-    wby0, wby1, wby2 = -sbz, cbz, 0.0
-    wbx0, wbx1, wbx2 = cbz * cby, sbz * cby, -sby
-    ctz = math.cos(tool_rpy[2])
-    stz = math.sin(tool_rpy[2])
-    cty = math.cos(tool_rpy[1])
-    sty = math.sin(tool_rpy[1])
-    # tool rotation axes in the flange frame
-    lty0, lty1, lty2 = -stz, ctz, 0.0
-    ltx0, ltx1, ltx2 = ctz * cty, stz * cty, -sty
-    # all columns in vector order: write each pose's Jacobian in place, no gather
-    identity = cols.shape[0] == P
-    for j in range(cols.shape[0]):
-        if cols[j] != j:
-            identity = False
-    for k in range(N):
-        Jf = out[k] if identity else Jbuf
-        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A)
-        # tool point
-        Fn = F[n]
-        pe0 = Fn[0, 3] + Fn[0, 0] * Tt[0, 3] + Fn[0, 1] * Tt[1, 3] + Fn[0, 2] * Tt[2, 3]
-        pe1 = Fn[1, 3] + Fn[1, 0] * Tt[0, 3] + Fn[1, 1] * Tt[1, 3] + Fn[1, 2] * Tt[2, 3]
-        pe2 = Fn[2, 3] + Fn[2, 0] * Tt[0, 3] + Fn[2, 1] * Tt[1, 3] + Fn[2, 2] * Tt[2, 3]
-        for i in range(n):
-            Fp = F[i]
-            Fi = F[i + 1]
-            col = 5 * i
-            # theta_i: rotation about z_{i-1} through o_{i-1}
-            z0 = Fp[0, 2]
-            z1 = Fp[1, 2]
-            z2 = Fp[2, 2]
-            _cross_into(z0, z1, z2, pe0 - Fp[0, 3], pe1 - Fp[1, 3], pe2 - Fp[2, 3], Jf, 0, col)
-            Jf[3, col] = z0
-            Jf[4, col] = z1
-            Jf[5, col] = z2
-            # d_i: translation along z_{i-1}
-            Jf[0, col + 1] = z0
-            Jf[1, col + 1] = z1
-            Jf[2, col + 1] = z2
-            Jf[3, col + 1] = 0.0
-            Jf[4, col + 1] = 0.0
-            Jf[5, col + 1] = 0.0
-            # a_i: translation along x'_i = cos(beta) x_i + sin(beta) z_i (x before Ry(beta))
-            cb = math.cos(beta[i])
-            sb = math.sin(beta[i])
-            x0 = cb * Fi[0, 0] + sb * Fi[0, 2]
-            x1 = cb * Fi[1, 0] + sb * Fi[1, 2]
-            x2 = cb * Fi[2, 0] + sb * Fi[2, 2]
-            Jf[0, col + 2] = x0
-            Jf[1, col + 2] = x1
-            Jf[2, col + 2] = x2
-            Jf[3, col + 2] = 0.0
-            Jf[4, col + 2] = 0.0
-            Jf[5, col + 2] = 0.0
-            # alpha_i: rotation about x'_i through o_i
-            r0 = pe0 - Fi[0, 3]
-            r1 = pe1 - Fi[1, 3]
-            r2 = pe2 - Fi[2, 3]
-            _cross_into(x0, x1, x2, r0, r1, r2, Jf, 0, col + 3)
-            Jf[3, col + 3] = x0
-            Jf[4, col + 3] = x1
-            Jf[5, col + 3] = x2
-            # beta_i: rotation about y_i through o_i
-            y0 = Fi[0, 1]
-            y1 = Fi[1, 1]
-            y2 = Fi[2, 1]
-            _cross_into(y0, y1, y2, r0, r1, r2, Jf, 0, col + 4)
-            Jf[3, col + 4] = y0
-            Jf[4, col + 4] = y1
-            Jf[5, col + 4] = y2
-        # base: translations along the base-frame axes, rotations about the rpy axes through b
-        cb_ = 5 * n
-        for j in range(3):
-            for r in range(6):
-                Jf[r, cb_ + j] = 0.0
-            Jf[j, cb_ + j] = 1.0
-        rb0 = pe0 - Tb[0, 3]
-        rb1 = pe1 - Tb[1, 3]
-        rb2 = pe2 - Tb[2, 3]
-        _cross_into(wbx0, wbx1, wbx2, rb0, rb1, rb2, Jf, 0, cb_ + 3)
-        Jf[3, cb_ + 3] = wbx0
-        Jf[4, cb_ + 3] = wbx1
-        Jf[5, cb_ + 3] = wbx2
-        _cross_into(wby0, wby1, wby2, rb0, rb1, rb2, Jf, 0, cb_ + 4)
-        Jf[3, cb_ + 4] = wby0
-        Jf[4, cb_ + 4] = wby1
-        Jf[5, cb_ + 4] = wby2
-        _cross_into(wbz0, wbz1, wbz2, rb0, rb1, rb2, Jf, 0, cb_ + 5)
-        Jf[3, cb_ + 5] = wbz0
-        Jf[4, cb_ + 5] = wbz1
-        Jf[5, cb_ + 5] = wbz2
-        # tool: translations along the flange axes, rotations about axes through the tool point
-        ct_ = 5 * n + 6
-        for j in range(3):
-            for r in range(3):
-                Jf[r, ct_ + j] = Fn[r, j]
-                Jf[r + 3, ct_ + j] = 0.0
-        for r in range(3):
-            Jf[r, ct_ + 3] = 0.0
-            Jf[r, ct_ + 4] = 0.0
-            Jf[r, ct_ + 5] = 0.0
-            Jf[r + 3, ct_ + 3] = Fn[r, 0] * ltx0 + Fn[r, 1] * ltx1 + Fn[r, 2] * ltx2
-            Jf[r + 3, ct_ + 4] = Fn[r, 0] * lty0 + Fn[r, 1] * lty1 + Fn[r, 2] * lty2
-            Jf[r + 3, ct_ + 5] = Fn[r, 2]
-        if not identity:
-            for j in range(cols.shape[0]):
-                cj = cols[j]
-                for r in range(6):
-                    out[k, r, j] = Jf[r, cj]
+    S = np.empty((n, BLOCK))
+    C = np.empty((n, BLOCK))
+    Z = np.empty((n, BLOCK))
+    F = np.empty((n + 1, 12, BLOCK))
+    W = np.empty((9, BLOCK))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        chk += _jacobian_block(q, k0, min(BLOCK, N - k0), P, cols, S, C, Z, F, W, out)
+    return chk
+
+
+@_PARALLEL
+def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`jacobian_kernel` on numba's threads, one task per CHUNK poses."""
+    N, n = q.shape
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    chk = 0.0
+    for t in numba.prange(n_chunks):
+        S = np.empty((n, BLOCK))
+        C = np.empty((n, BLOCK))
+        Z = np.empty((n, BLOCK))
+        F = np.empty((n + 1, 12, BLOCK))
+        W = np.empty((9, BLOCK))
+        end = min(N, (t + 1) * CHUNK)
+        part = 0.0
+        for k0 in range(t * CHUNK, end, BLOCK):
+            part += _jacobian_block(q, k0, min(BLOCK, end - k0), P, cols, S, C, Z, F, W, out)
+        chk += part
+    return chk

@@ -15,8 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kincal import _kernels
-from kincal.kinematics import joint_parameter_columns, kernel_arguments
+from kincal.kinematics import joint_parameter_columns, kernel_arguments, run_jacobian_kernel
 from kincal.model import Robot
 
 __all__ = ["identification_jacobian", "joint_jacobian", "parameter_columns"]
@@ -59,22 +58,10 @@ def identification_jacobian(
     """
     qa = robot.check_joints(q)
     cols = parameter_columns(robot, parameters)
-    pr = kernel_arguments(robot)
-    out = np.empty((qa.shape[0], 6, cols.size))
-    _kernels.jacobian_kernel(
-        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, cols, out,
-    )  # fmt: skip
-    return out
+    return run_jacobian_kernel(qa, kernel_arguments(robot), cols)
 
 
 def joint_jacobian(robot: Robot, q: ArrayLike) -> Array:
     """Geometric joint Jacobian (N, 6, n) of the tool point, rows ``(v, omega)`` in the base frame."""
     qa = robot.check_joints(q)
-    pr = kernel_arguments(robot)
-    out = np.empty((qa.shape[0], 6, robot.n_joints))
-    _kernels.jacobian_kernel(
-        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, joint_parameter_columns(robot), out,
-    )  # fmt: skip
-    return out
+    return run_jacobian_kernel(qa, kernel_arguments(robot), joint_parameter_columns(robot))

@@ -7,9 +7,12 @@ kernel whatever ``N`` is.
 
 from __future__ import annotations
 
+import math
+import os
 import weakref
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -20,20 +23,76 @@ from kincal.spatial import pose_error, rot_x, rot_y
 __all__ = [
     "IKResult",
     "KernelArguments",
+    "THREADS_ENV",
     "forward_kinematics",
+    "get_threads",
     "inverse_kinematics",
     "joint_parameter_columns",
     "kernel_arguments",
     "link_frames",
+    "run_jacobian_kernel",
     "same_branch",
+    "set_threads",
 ]
 
 Array = NDArray[np.float64]
 
+#: environment variable read at import: the number of threads of the batch kernels (default 1)
+THREADS_ENV = "KINCAL_THREADS"
+#: batches smaller than this run on one thread whatever the setting (a task is CHUNK poses)
+_PARALLEL_MIN_POSES = 2 * _kernels.CHUNK
+
+
+def _threads_from_env() -> int:
+    raw = os.environ.get(THREADS_ENV, "").strip()
+    if not raw:
+        return 1
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"{THREADS_ENV}: expected a positive integer, got {raw!r}") from None
+    if value < 1:
+        raise ValueError(f"{THREADS_ENV}: expected a positive integer, got {raw!r}")
+    return value
+
+
+_THREADS = [_threads_from_env()]
+
+
+def set_threads(n: int) -> None:
+    """Threads of the batch kernels (forward kinematics, link frames, Jacobians).
+
+    One thread by default (or ``KINCAL_THREADS``). With ``n > 1``, batches of at least
+    ``2 * _kernels.CHUNK`` poses are split into tasks of ``CHUNK`` poses on numba's thread pool
+    (``min(n, NUMBA_NUM_THREADS)`` threads); every pose gets exactly the same result as on
+    one thread. The parallel kernels compile on first use.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"set_threads: expected a positive integer, got {n!r}")
+    _THREADS[0] = int(n)
+
+
+def get_threads() -> int:
+    """The threads setting of :func:`set_threads`."""
+    return _THREADS[0]
+
+
+def _parallel(n_poses: int) -> bool:
+    """True when this batch goes to the parallel kernels (and numba's pool is sized for it)."""
+    if _THREADS[0] <= 1 or n_poses < _PARALLEL_MIN_POSES:
+        return False
+    numba.set_num_threads(min(_THREADS[0], numba.config.NUMBA_NUM_THREADS))
+    return True
+
 
 @dataclass(frozen=True)
 class KernelArguments:
-    """A robot's constants laid out for the compiled kernels (link columns, ``Rx Ry`` products)."""
+    """A robot's constants laid out for the compiled kernels.
+
+    ``packed`` is what the kernels take (layout in :mod:`kincal._kernels`: link columns, joint
+    weights, ``cos/sin(beta)``, the ``Rx Ry`` products, base, tool and their rotation axes);
+    the other fields are the same constants as separate arrays.
+    """
 
     theta: Array
     d: Array
@@ -45,22 +104,48 @@ class KernelArguments:
     Tt: Array
     base_rpy: Array
     tool_rpy: Array
+    packed: Array
 
 
 _ARGUMENTS: weakref.WeakKeyDictionary[Robot, KernelArguments] = weakref.WeakKeyDictionary()
+# the last robot asked for and its arguments: one identity test on the one-pose fast path
+_LAST: list[tuple[Robot, KernelArguments] | None] = [None]
 
 
 def kernel_arguments(robot: Robot) -> KernelArguments:
     """Kernel arguments of a robot, computed once per (immutable) Robot object."""
+    last = _LAST[0]
+    if last is not None and last[0] is robot:
+        return last[1]
     pr = _ARGUMENTS.get(robot)
     if pr is None:
         pr = _ARGUMENTS[robot] = _compute_arguments(robot)
+    _LAST[0] = (robot, pr)
     return pr
+
+
+def _rotation_axes(rpy: Array) -> tuple[float, ...]:
+    """Axes of ``Rz(rz) Ry(ry) Rx(rx)``'s three rotations: rx -> Rz Ry e_x, ry -> Rz e_y, rz -> e_z."""
+    cz, sz = math.cos(float(rpy[2])), math.sin(float(rpy[2]))
+    cy, sy = math.cos(float(rpy[1])), math.sin(float(rpy[1]))
+    return (cz * cy, sz * cy, -sy, -sz, cz, 0.0, 0.0, 0.0, 1.0)
 
 
 def _compute_arguments(robot: Robot) -> KernelArguments:
     L = robot.links
     Kr = np.ascontiguousarray(rot_x(L[:, 3]) @ rot_y(L[:, 4]))
+    Tb = np.ascontiguousarray(robot.T_base_0)
+    Tt = np.ascontiguousarray(robot.T_n_tool)
+    base_rpy = np.ascontiguousarray(robot.base[3:])
+    tool_rpy = np.ascontiguousarray(robot.tool[3:])
+    weight = robot.revolute.astype(np.float64)
+    cos_beta = np.array([math.cos(float(b)) for b in L[:, 4]])
+    sin_beta = np.array([math.sin(float(b)) for b in L[:, 4]])
+    packed = np.concatenate([
+        L[:, 0], L[:, 1], L[:, 2], weight, cos_beta, sin_beta, Kr.ravel(),
+        Tb[:3].ravel(), Tt[:3].ravel(), _rotation_axes(base_rpy), _rotation_axes(tool_rpy)[:6],
+    ])  # fmt: skip
+    assert packed.size == _kernels.P_TAIL * robot.n_joints + _kernels.P_SIZE_TAIL
     return KernelArguments(
         theta=np.ascontiguousarray(L[:, 0]),
         d=np.ascontiguousarray(L[:, 1]),
@@ -68,10 +153,11 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
         beta=np.ascontiguousarray(L[:, 4]),
         Kr=Kr,
         rev=robot.revolute,
-        Tb=np.ascontiguousarray(robot.T_base_0),
-        Tt=np.ascontiguousarray(robot.T_n_tool),
-        base_rpy=np.ascontiguousarray(robot.base[3:]),
-        tool_rpy=np.ascontiguousarray(robot.tool[3:]),
+        Tb=Tb,
+        Tt=Tt,
+        base_rpy=base_rpy,
+        tool_rpy=tool_rpy,
+        packed=np.ascontiguousarray(packed),
     )
 
 
@@ -88,6 +174,47 @@ def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
         got = getattr(out, "shape", type(out).__name__)
         raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
     return out
+
+
+def _joints(robot: Robot, q: ArrayLike) -> Array:
+    """``q`` as the kernels take it: a C-contiguous float64 (N, n) array used as is (its
+    finiteness is checked by the kernel), anything else through ``robot.check_joints``."""
+    if (
+        type(q) is np.ndarray
+        and q.dtype == np.float64
+        and q.ndim == 2
+        and q.shape[1] == robot.n_joints
+        and q.flags.c_contiguous
+    ):
+        return q
+    return robot.check_joints(q)
+
+
+def _finite(check: float, name: str = "q") -> None:
+    """Raise the ``check_joints`` error when a kernel's finiteness check is NaN."""
+    if check != 0.0:
+        raise ValueError(f"{name}: every value must be finite")
+
+
+def _run_fk(q: Array, packed: Array, out: Array) -> float:
+    if _parallel(q.shape[0]):
+        return float(_kernels.fk_kernel_parallel(q, packed, out))
+    return float(_FK_ENTRY[0](q, packed, out))
+
+
+def _fk_dispatch(q: Array, packed: Array, out: Array) -> float:
+    """First call: compile (or load) ``fk_kernel`` for these types, then call its compiled
+    overload directly from now on (skips the dispatcher's type matching, ~1 us per call)."""
+    check = float(_kernels.fk_kernel(q, packed, out))
+    sig = tuple(numba.typeof(x) for x in (q, packed, out))
+    overload = _kernels.fk_kernel.overloads.get(sig)
+    if overload is not None:
+        _FK_ENTRY[0] = overload.entry_point
+    return check
+
+
+# the compiled entry point of fk_kernel for C-contiguous float64 arrays, once known
+_FK_ENTRY: list[object] = [_fk_dispatch]
 
 
 def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) -> Array:
@@ -107,10 +234,10 @@ def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) 
     T : ndarray, shape (N, 4, 4)
         Tool frame in the base frame [m].
     """
-    qa = robot.check_joints(q)
+    qa = _joints(robot, q)
     pr = kernel_arguments(robot)
     out = _check_out(out, (qa.shape[0], 4, 4))
-    _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
+    _finite(_run_fk(qa, pr.packed, out))
     return out
 
 
@@ -120,10 +247,10 @@ def link_frames(robot: Robot, q: ArrayLike) -> Array:
     Frame 0 is ``T_base_0``; frame i is ``T_base_0 A_1 ... A_i``. The tool frame is
     ``link_frames(...)[:, -1] @ robot.T_n_tool``.
     """
-    qa = robot.check_joints(q)
+    qa = _joints(robot, q)
     pr = kernel_arguments(robot)
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
-    _kernels.frames_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, out)
+    _finite(_kernels.frames_kernel(qa, pr.packed, out))
     return out
 
 
@@ -134,15 +261,22 @@ def joint_parameter_columns(robot: Robot) -> NDArray[np.int64]:
     )
 
 
+def run_jacobian_kernel(q: Array, pr: KernelArguments, cols: NDArray[np.int64]) -> Array:
+    """Columns ``cols`` (indices into the full parameter vector) of the identification
+    Jacobian ``(N, 6, len(cols))`` of validated joint values (one or more threads)."""
+    out = np.empty((q.shape[0], 6, cols.size))
+    if _parallel(q.shape[0]):
+        check = _kernels.jacobian_kernel_parallel(q, pr.packed, cols, out)
+    else:
+        check = _kernels.jacobian_kernel(q, pr.packed, cols, out)
+    _finite(check)
+    return out
+
+
 def _fk_and_joint_jacobian(robot: Robot, pr: KernelArguments, q: Array) -> tuple[Array, Array]:
     T = np.empty((q.shape[0], 4, 4))
-    _kernels.fk_kernel(q, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, T)
-    J = np.empty((q.shape[0], 6, robot.n_joints))
-    _kernels.jacobian_kernel(
-        q, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, joint_parameter_columns(robot), J,
-    )  # fmt: skip
-    return T, J
+    _finite(_run_fk(q, pr.packed, T))
+    return T, run_jacobian_kernel(q, pr, joint_parameter_columns(robot))
 
 
 @dataclass(frozen=True)
