@@ -64,6 +64,11 @@ def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
 # (exact: ``w q`` is ``q`` or ``0``), so no loop branches on the joint type. The results are
 # bitwise those of the per-pose scalar kernels this replaced (tests/test_kernels.py keeps them).
 BLOCK = 64
+# padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
+# same L1 cache sets
+PAD = 8
+# poses per block of the Jacobian kernels (their n + 1 frames per pose stay in L1)
+JBLOCK = 64
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
 
@@ -105,14 +110,14 @@ def _sincos_lanes(x):  # type: ignore[no-untyped-def]  # pragma: no cover
 def _trig_block(q, k0, m, P, S, C, Z):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Pass 1 for poses ``k0 .. k0 + m``: ``S[i, j], C[i, j] = sincos(phi)``, ``Z[i, j] = dz``.
 
-    Returns ``0 * sum(q)`` over the block: NaN when a joint value is not finite, else 0.
+    Returns the sum of ``q - q`` over the block: NaN when a joint value is not finite, else 0.
     """
     n = q.shape[1]
     chk = 0.0
     for j in range(m):
         for i in range(n):
             x = q[k0 + j, i]
-            chk += x
+            chk += x - x
             w = P[P_W * n + i]
             S[i, j] = P[P_THETA * n + i] + w * x
             Z[i, j] = P[P_D * n + i] + (1.0 - w) * x
@@ -131,7 +136,7 @@ def _trig_block(q, k0, m, P, S, C, Z):  # type: ignore[no-untyped-def]  # pragma
                 if not (abs(phi) < 1e5):
                     S[i, j] = math.sin(phi)
                     C[i, j] = math.cos(phi)
-    return 0.0 * chk
+    return chk
 
 
 @_INLINE
@@ -234,14 +239,95 @@ def fk_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     value is not finite (the caller raises; ``out`` then holds garbage).
     """
     N, n = q.shape
-    S = np.empty((n, BLOCK))
-    C = np.empty((n, BLOCK))
-    Z = np.empty((n, BLOCK))
-    X = np.empty((12, BLOCK))
-    Y = np.empty((12, BLOCK))
+    # one allocation (a single pose pays for one): rows S, C, Z (n each), X, Y (12 each)
+    work = np.empty((3 * n + 24, min(BLOCK, N) + PAD))
+    S = work[:n]
+    C = work[n : 2 * n]
+    Z = work[2 * n : 3 * n]
+    X = work[3 * n : 3 * n + 12]
+    Y = work[3 * n + 12 :]
     chk = 0.0
     for k0 in range(0, N, BLOCK):
         chk += _fk_block(q, k0, min(BLOCK, N - k0), P, S, C, Z, X, Y, out)
+    return chk
+
+
+@_JIT
+def fk_pose_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`fk_kernel` for a few poses: per pose, scalar, no work arrays.
+
+    For one pose the block kernel's loop set-up (alias checks, epilogues) costs more than the
+    arithmetic. The expressions are those of the block kernel, so every pose gets the same
+    result bit for bit (tested).
+    """
+    N, n = q.shape
+    ob = P_TAIL * n
+    chk = 0.0
+    for k in range(N):
+        r00, r01, r02, px = P[ob], P[ob + 1], P[ob + 2], P[ob + 3]
+        r10, r11, r12, py = P[ob + 4], P[ob + 5], P[ob + 6], P[ob + 7]
+        r20, r21, r22, pz = P[ob + 8], P[ob + 9], P[ob + 10], P[ob + 11]
+        for i in range(n):
+            x = q[k, i]
+            chk += x - x
+            w = P[P_W * n + i]
+            phi = P[P_THETA * n + i] + w * x
+            tz = P[P_D * n + i] + (1.0 - w) * x
+            if abs(phi) < 1e5:
+                s, c = _sincos_lanes(phi)
+            else:
+                s, c = math.sin(phi), math.cos(phi)
+            o = P_K * n + 9 * i
+            a00 = c * P[o] - s * P[o + 3]
+            a01 = c * P[o + 1] - s * P[o + 4]
+            a02 = c * P[o + 2] - s * P[o + 5]
+            a10 = s * P[o] + c * P[o + 3]
+            a11 = s * P[o + 1] + c * P[o + 4]
+            a12 = s * P[o + 2] + c * P[o + 5]
+            a20, a21, a22 = P[o + 6], P[o + 7], P[o + 8]
+            ai = P[P_A * n + i]
+            tx = ai * c
+            ty = ai * s
+            px, py, pz = (
+                px + r00 * tx + r01 * ty + r02 * tz,
+                py + r10 * tx + r11 * ty + r12 * tz,
+                pz + r20 * tx + r21 * ty + r22 * tz,
+            )
+            r00, r01, r02 = (
+                r00 * a00 + r01 * a10 + r02 * a20,
+                r00 * a01 + r01 * a11 + r02 * a21,
+                r00 * a02 + r01 * a12 + r02 * a22,
+            )
+            r10, r11, r12 = (
+                r10 * a00 + r11 * a10 + r12 * a20,
+                r10 * a01 + r11 * a11 + r12 * a21,
+                r10 * a02 + r11 * a12 + r12 * a22,
+            )
+            r20, r21, r22 = (
+                r20 * a00 + r21 * a10 + r22 * a20,
+                r20 * a01 + r21 * a11 + r22 * a21,
+                r20 * a02 + r21 * a12 + r22 * a22,
+            )
+        o = ob + P_TT
+        t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+        t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+        t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[k, 0, 3] = px + r00 * t03 + r01 * t13 + r02 * t23
+        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+        out[k, 1, 3] = py + r10 * t03 + r11 * t13 + r12 * t23
+        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+        out[k, 2, 3] = pz + r20 * t03 + r21 * t13 + r22 * t23
+        out[k, 3, 0] = 0.0
+        out[k, 3, 1] = 0.0
+        out[k, 3, 2] = 0.0
+        out[k, 3, 3] = 1.0
     return chk
 
 
@@ -252,11 +338,11 @@ def fk_kernel_parallel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S = np.empty((n, BLOCK))
-        C = np.empty((n, BLOCK))
-        Z = np.empty((n, BLOCK))
-        X = np.empty((12, BLOCK))
-        Y = np.empty((12, BLOCK))
+        S = np.empty((n, BLOCK + PAD))
+        C = np.empty((n, BLOCK + PAD))
+        Z = np.empty((n, BLOCK + PAD))
+        X = np.empty((12, BLOCK + PAD))
+        Y = np.empty((12, BLOCK + PAD))
         end = min(N, (t + 1) * CHUNK)
         part = 0.0
         for k0 in range(t * CHUNK, end, BLOCK):
@@ -283,154 +369,132 @@ def frames_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cove
     Returns 0.0, or NaN when a joint value is not finite.
     """
     N, n = q.shape
-    S = np.empty((n, BLOCK))
-    C = np.empty((n, BLOCK))
-    Z = np.empty((n, BLOCK))
-    F = np.empty((n + 1, 12, BLOCK))
+    S = np.empty((n, BLOCK + PAD))
+    C = np.empty((n, BLOCK + PAD))
+    Z = np.empty((n, BLOCK + PAD))
+    F = np.empty((n + 1, 12, BLOCK + PAD))
     chk = 0.0
     for k0 in range(0, N, BLOCK):
         m = min(BLOCK, N - k0)
         chk += _frames_block(q, k0, m, P, S, C, Z, F)
         for j in range(m):
+            k = k0 + j
             for i in range(n + 1):
-                for r in range(12):
-                    out[k0 + j, i, r // 4, r % 4] = F[i, r, j]
-                out[k0 + j, i, 3, 0] = 0.0
-                out[k0 + j, i, 3, 1] = 0.0
-                out[k0 + j, i, 3, 2] = 0.0
-                out[k0 + j, i, 3, 3] = 1.0
+                Fi = F[i]
+                out[k, i, 0, 0] = Fi[0, j]
+                out[k, i, 0, 1] = Fi[1, j]
+                out[k, i, 0, 2] = Fi[2, j]
+                out[k, i, 0, 3] = Fi[3, j]
+                out[k, i, 1, 0] = Fi[4, j]
+                out[k, i, 1, 1] = Fi[5, j]
+                out[k, i, 1, 2] = Fi[6, j]
+                out[k, i, 1, 3] = Fi[7, j]
+                out[k, i, 2, 0] = Fi[8, j]
+                out[k, i, 2, 1] = Fi[9, j]
+                out[k, i, 2, 2] = Fi[10, j]
+                out[k, i, 2, 3] = Fi[11, j]
+                out[k, i, 3, 0] = 0.0
+                out[k, i, 3, 1] = 0.0
+                out[k, i, 3, 2] = 0.0
+                out[k, i, 3, 3] = 1.0
     return chk
 
 
 @_INLINE
-def _put_cross(out, k0, m, jj, u0, u1, u2, r0, r1, r2, w0, w1, w2):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Column ``jj`` of poses ``k0 .. k0 + m``: ``(u x r, w)`` with u, r, w arrays (BLOCK,)."""
-    for j in range(m):
-        k = k0 + j
-        out[k, 0, jj] = u1[j] * r2[j] - u2[j] * r1[j]
-        out[k, 1, jj] = u2[j] * r0[j] - u0[j] * r2[j]
-        out[k, 2, jj] = u0[j] * r1[j] - u1[j] * r0[j]
-        out[k, 3, jj] = w0[j]
-        out[k, 4, jj] = w1[j]
-        out[k, 5, jj] = w2[j]
-
-
-@_INLINE
-def _put_vector(out, k0, m, jj, row, u0, u1, u2):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Column ``jj``: rows ``row .. row + 3`` = u (arrays (BLOCK,)), the other three 0."""
-    other = 3 - row
-    for j in range(m):
-        k = k0 + j
-        out[k, row, jj] = u0[j]
-        out[k, row + 1, jj] = u1[j]
-        out[k, row + 2, jj] = u2[j]
-        out[k, other, jj] = 0.0
-        out[k, other + 1, jj] = 0.0
-        out[k, other + 2, jj] = 0.0
-
-
-@_INLINE
-def _put_axis_cross(out, k0, m, jj, u0, u1, u2, r0, r1, r2):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Column ``jj``: ``(u x r, u)`` with a constant axis u and arrays r (BLOCK,)."""
-    for j in range(m):
-        k = k0 + j
-        out[k, 0, jj] = u1 * r2[j] - u2 * r1[j]
-        out[k, 1, jj] = u2 * r0[j] - u0 * r2[j]
-        out[k, 2, jj] = u0 * r1[j] - u1 * r0[j]
-        out[k, 3, jj] = u0
-        out[k, 4, jj] = u1
-        out[k, 5, jj] = u2
-
-
-@_INLINE
-def _jacobian_block(q, k0, m, P, cols, S, C, Z, F, W, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _jacobian_block(q, k0, m, P, cols, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Columns ``cols`` of the identification Jacobian of poses ``k0 .. k0 + m``.
 
-    Only the requested columns are computed; the column's kind is decided once per block.
-    ``W`` (9, BLOCK) is work space: the tool point, then per column the lever arm and axis.
+    The frames come from the vectorised passes (``F``); the columns are then written pose by
+    pose (contiguous stores), each only where requested. The branch on a column's kind
+    repeats the same pattern every pose, so it is predicted.
     """
     n = q.shape[1]
+    nc = cols.shape[0]
+    ob = P_TAIL * n
+    t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
+    b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
     chk = _frames_block(q, k0, m, P, S, C, Z, F)
-    Fn = F[n]
-    o = P_TAIL * n + P_TT
-    t03, t13, t23 = P[o + 3], P[o + 7], P[o + 11]
-    pe0, pe1, pe2 = W[0], W[1], W[2]
     for j in range(m):
-        pe0[j] = Fn[3, j] + Fn[0, j] * t03 + Fn[1, j] * t13 + Fn[2, j] * t23
-        pe1[j] = Fn[7, j] + Fn[4, j] * t03 + Fn[5, j] * t13 + Fn[6, j] * t23
-        pe2[j] = Fn[11, j] + Fn[8, j] * t03 + Fn[9, j] * t13 + Fn[10, j] * t23
-    r0, r1, r2 = W[3], W[4], W[5]
-    x0, x1, x2 = W[6], W[7], W[8]
-    for jj in range(cols.shape[0]):
-        col = cols[jj]
-        if col < 5 * n:
-            i = col // 5
-            kind = col - 5 * i
-            if kind <= 1:  # theta_i: rotation about z_{i-1} through o_{i-1}; d_i: along z_{i-1}
-                Fp = F[i]
-                if kind == 0:
-                    for j in range(m):
-                        r0[j] = pe0[j] - Fp[3, j]
-                        r1[j] = pe1[j] - Fp[7, j]
-                        r2[j] = pe2[j] - Fp[11, j]
-                    _put_cross(out, k0, m, jj, Fp[2], Fp[6], Fp[10], r0, r1, r2,
-                               Fp[2], Fp[6], Fp[10])  # fmt: skip
+        k = k0 + j
+        Fn = F[n]
+        pe0 = Fn[3, j] + Fn[0, j] * t03 + Fn[1, j] * t13 + Fn[2, j] * t23
+        pe1 = Fn[7, j] + Fn[4, j] * t03 + Fn[5, j] * t13 + Fn[6, j] * t23
+        pe2 = Fn[11, j] + Fn[8, j] * t03 + Fn[9, j] * t13 + Fn[10, j] * t23
+        for jj in range(nc):
+            col = cols[jj]
+            if col < 5 * n:
+                i = col // 5
+                kind = col - 5 * i
+                if kind <= 1:
+                    Fp = F[i]
+                    u0, u1, u2 = Fp[2, j], Fp[6, j], Fp[10, j]  # z_{i-1}
+                    if kind == 1:  # d_i: translation along z_{i-1}
+                        v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                    else:  # theta_i: rotation about z_{i-1} through o_{i-1}
+                        r0 = pe0 - Fp[3, j]
+                        r1 = pe1 - Fp[7, j]
+                        r2 = pe2 - Fp[11, j]
+                        v0 = u1 * r2 - u2 * r1
+                        v1 = u2 * r0 - u0 * r2
+                        v2 = u0 * r1 - u1 * r0
+                        w0, w1, w2 = u0, u1, u2
                 else:
-                    _put_vector(out, k0, m, jj, 0, Fp[2], Fp[6], Fp[10])
-                continue
-            Fi = F[i + 1]
-            if kind == 4:  # beta_i: rotation about y_i through o_i
-                for j in range(m):
-                    r0[j] = pe0[j] - Fi[3, j]
-                    r1[j] = pe1[j] - Fi[7, j]
-                    r2[j] = pe2[j] - Fi[11, j]
-                _put_cross(out, k0, m, jj, Fi[1], Fi[5], Fi[9], r0, r1, r2, Fi[1], Fi[5], Fi[9])
-                continue
-            # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
-            cb = P[P_CB * n + i]
-            sb = P[P_SB * n + i]
-            for j in range(m):
-                x0[j] = cb * Fi[0, j] + sb * Fi[2, j]
-                x1[j] = cb * Fi[4, j] + sb * Fi[6, j]
-                x2[j] = cb * Fi[8, j] + sb * Fi[10, j]
-            if kind == 2:  # a_i: translation along x'_i
-                _put_vector(out, k0, m, jj, 0, x0, x1, x2)
-            else:  # alpha_i: rotation about x'_i through o_i
-                for j in range(m):
-                    r0[j] = pe0[j] - Fi[3, j]
-                    r1[j] = pe1[j] - Fi[7, j]
-                    r2[j] = pe2[j] - Fi[11, j]
-                _put_cross(out, k0, m, jj, x0, x1, x2, r0, r1, r2, x0, x1, x2)
-        elif col < 5 * n + 6:  # base: translations along the base axes, rotations about rpy axes
-            kind = col - 5 * n
-            ob = P_TAIL * n
-            if kind < 3:
-                for j in range(m):
-                    k = k0 + j
-                    for r in range(6):
-                        out[k, r, jj] = 0.0
-                    out[k, kind, jj] = 1.0
-            else:
-                for j in range(m):
-                    r0[j] = pe0[j] - P[ob + P_TB + 3]
-                    r1[j] = pe1[j] - P[ob + P_TB + 7]
-                    r2[j] = pe2[j] - P[ob + P_TB + 11]
-                oa = ob + P_WBX + 3 * (kind - 3)
-                _put_axis_cross(out, k0, m, jj, P[oa], P[oa + 1], P[oa + 2], r0, r1, r2)
-        else:  # tool: translations along the flange axes, rotations about axes through the tool
-            kind = col - 5 * n - 6
-            if kind < 3:
-                _put_vector(out, k0, m, jj, 0, Fn[kind], Fn[4 + kind], Fn[8 + kind])
-            elif kind == 5:
-                _put_vector(out, k0, m, jj, 3, Fn[2], Fn[6], Fn[10])
-            else:
-                oa = P_TAIL * n + P_LTX + 3 * (kind - 3)
-                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
-                for j in range(m):
-                    x0[j] = Fn[0, j] * l0 + Fn[1, j] * l1 + Fn[2, j] * l2
-                    x1[j] = Fn[4, j] * l0 + Fn[5, j] * l1 + Fn[6, j] * l2
-                    x2[j] = Fn[8, j] * l0 + Fn[9, j] * l1 + Fn[10, j] * l2
-                _put_vector(out, k0, m, jj, 3, x0, x1, x2)
+                    Fi = F[i + 1]
+                    if kind == 4:  # beta_i: rotation about y_i through o_i
+                        u0, u1, u2 = Fi[1, j], Fi[5, j], Fi[9, j]
+                    else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
+                        cb = P[P_CB * n + i]
+                        sb = P[P_SB * n + i]
+                        u0 = cb * Fi[0, j] + sb * Fi[2, j]
+                        u1 = cb * Fi[4, j] + sb * Fi[6, j]
+                        u2 = cb * Fi[8, j] + sb * Fi[10, j]
+                    if kind == 2:  # a_i: translation along x'_i
+                        v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                    else:  # alpha_i about x'_i, beta_i about y_i, through o_i
+                        r0 = pe0 - Fi[3, j]
+                        r1 = pe1 - Fi[7, j]
+                        r2 = pe2 - Fi[11, j]
+                        v0 = u1 * r2 - u2 * r1
+                        v1 = u2 * r0 - u0 * r2
+                        v2 = u0 * r1 - u1 * r0
+                        w0, w1, w2 = u0, u1, u2
+            elif col < 5 * n + 3:  # base translations along the base axes
+                kind = col - 5 * n
+                v0 = 1.0 if kind == 0 else 0.0
+                v1 = 1.0 if kind == 1 else 0.0
+                v2 = 1.0 if kind == 2 else 0.0
+                w0, w1, w2 = 0.0, 0.0, 0.0
+            elif col < 5 * n + 6:  # base rotations about the rpy axes through the base origin
+                oa = ob + P_WBX + 3 * (col - 5 * n - 3)
+                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
+                r0 = pe0 - b03
+                r1 = pe1 - b13
+                r2 = pe2 - b23
+                v0 = u1 * r2 - u2 * r1
+                v1 = u2 * r0 - u0 * r2
+                v2 = u0 * r1 - u1 * r0
+                w0, w1, w2 = u0, u1, u2
+            else:  # tool: translations along the flange axes, rotations about its rpy axes
+                kind = col - 5 * n - 6
+                if kind < 3:
+                    v0, v1, v2 = Fn[kind, j], Fn[4 + kind, j], Fn[8 + kind, j]
+                    w0, w1, w2 = 0.0, 0.0, 0.0
+                elif kind == 5:
+                    v0, v1, v2 = 0.0, 0.0, 0.0
+                    w0, w1, w2 = Fn[2, j], Fn[6, j], Fn[10, j]
+                else:
+                    oa = ob + P_LTX + 3 * (kind - 3)
+                    l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
+                    v0, v1, v2 = 0.0, 0.0, 0.0
+                    w0 = Fn[0, j] * l0 + Fn[1, j] * l1 + Fn[2, j] * l2
+                    w1 = Fn[4, j] * l0 + Fn[5, j] * l1 + Fn[6, j] * l2
+                    w2 = Fn[8, j] * l0 + Fn[9, j] * l1 + Fn[10, j] * l2
+            out[k, 0, jj] = v0
+            out[k, 1, jj] = v1
+            out[k, 2, jj] = v2
+            out[k, 3, jj] = w0
+            out[k, 4, jj] = w1
+            out[k, 5, jj] = w2
     return chk
 
 
@@ -445,14 +509,13 @@ def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma:
     is not finite.
     """
     N, n = q.shape
-    S = np.empty((n, BLOCK))
-    C = np.empty((n, BLOCK))
-    Z = np.empty((n, BLOCK))
-    F = np.empty((n + 1, 12, BLOCK))
-    W = np.empty((9, BLOCK))
+    S = np.empty((n, JBLOCK + PAD))
+    C = np.empty((n, JBLOCK + PAD))
+    Z = np.empty((n, JBLOCK + PAD))
+    F = np.empty((n + 1, 12, JBLOCK + PAD))
     chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        chk += _jacobian_block(q, k0, min(BLOCK, N - k0), P, cols, S, C, Z, F, W, out)
+    for k0 in range(0, N, JBLOCK):
+        chk += _jacobian_block(q, k0, min(JBLOCK, N - k0), P, cols, S, C, Z, F, out)
     return chk
 
 
@@ -463,14 +526,13 @@ def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S = np.empty((n, BLOCK))
-        C = np.empty((n, BLOCK))
-        Z = np.empty((n, BLOCK))
-        F = np.empty((n + 1, 12, BLOCK))
-        W = np.empty((9, BLOCK))
+        S = np.empty((n, JBLOCK + PAD))
+        C = np.empty((n, JBLOCK + PAD))
+        Z = np.empty((n, JBLOCK + PAD))
+        F = np.empty((n + 1, 12, JBLOCK + PAD))
         end = min(N, (t + 1) * CHUNK)
         part = 0.0
-        for k0 in range(t * CHUNK, end, BLOCK):
-            part += _jacobian_block(q, k0, min(BLOCK, end - k0), P, cols, S, C, Z, F, W, out)
+        for k0 in range(t * CHUNK, end, JBLOCK):
+            part += _jacobian_block(q, k0, min(JBLOCK, end - k0), P, cols, S, C, Z, F, out)
         chk += part
     return chk

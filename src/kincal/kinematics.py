@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -105,6 +106,7 @@ class KernelArguments:
     base_rpy: Array
     tool_rpy: Array
     packed: Array
+    n_joints: int
 
 
 _ARGUMENTS: weakref.WeakKeyDictionary[Robot, KernelArguments] = weakref.WeakKeyDictionary()
@@ -158,6 +160,7 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
         base_rpy=base_rpy,
         tool_rpy=tool_rpy,
         packed=np.ascontiguousarray(packed),
+        n_joints=robot.n_joints,
     )
 
 
@@ -176,17 +179,22 @@ def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
     return out
 
 
-def _joints(robot: Robot, q: ArrayLike) -> Array:
-    """``q`` as the kernels take it: a C-contiguous float64 (N, n) array used as is (its
-    finiteness is checked by the kernel), anything else through ``robot.check_joints``."""
-    if (
-        type(q) is np.ndarray
-        and q.dtype == np.float64
-        and q.ndim == 2
-        and q.shape[1] == robot.n_joints
-        and q.flags.c_contiguous
-    ):
-        return q
+_F64 = np.dtype(np.float64)
+
+
+def _joints(robot: Robot, q: ArrayLike, n_joints: int) -> Array:
+    """``q`` as the kernels take it, shape (N, n).
+
+    A C-contiguous float64 array of shape (N, n) or (n,) is used as is (a view): its
+    finiteness is checked by the kernels, which return NaN for a non-finite value (see
+    :func:`_finite`). Anything else goes through ``robot.check_joints``.
+    """
+    if type(q) is np.ndarray and q.dtype is _F64 and q.flags.c_contiguous:
+        shape = q.shape
+        if len(shape) == 2 and shape[1] == n_joints:
+            return q
+        if len(shape) == 1 and shape[0] == n_joints:
+            return q.reshape(1, n_joints)
     return robot.check_joints(q)
 
 
@@ -196,25 +204,43 @@ def _finite(check: float, name: str = "q") -> None:
         raise ValueError(f"{name}: every value must be finite")
 
 
+#: batches up to this many poses go to the per-pose scalar kernel (no block set-up)
+_SMALL_BATCH = 4
+
+
 def _run_fk(q: Array, packed: Array, out: Array) -> float:
-    if _parallel(q.shape[0]):
+    """``fk_kernel`` (or its per-pose or parallel twin) on validated arrays; its check value."""
+    N = q.shape[0]
+    if N <= _SMALL_BATCH:
+        return _ENTRY["fk_pose_kernel"](q, packed, out)
+    if _THREADS[0] > 1 and _parallel(N):
         return float(_kernels.fk_kernel_parallel(q, packed, out))
-    return float(_FK_ENTRY[0](q, packed, out))
+    return _ENTRY["fk_kernel"](q, packed, out)
 
 
-def _fk_dispatch(q: Array, packed: Array, out: Array) -> float:
-    """First call: compile (or load) ``fk_kernel`` for these types, then call its compiled
-    overload directly from now on (skips the dispatcher's type matching, ~1 us per call)."""
-    check = float(_kernels.fk_kernel(q, packed, out))
-    sig = tuple(numba.typeof(x) for x in (q, packed, out))
-    overload = _kernels.fk_kernel.overloads.get(sig)
-    if overload is not None:
-        _FK_ENTRY[0] = overload.entry_point
-    return check
+class _Entries(dict[str, Callable[[Array, Array, Array], float]]):
+    """Compiled entry points of the FK kernels for C-contiguous float64 (2-D, 1-D, 3-D) arrays.
+
+    The first call of a kernel goes through its numba dispatcher (compile or load from the
+    cache); later calls use the compiled overload directly, skipping the dispatcher's type
+    matching of the arguments (the callers have checked dtype, layout and shape).
+    """
+
+    def __missing__(self, name: str) -> Callable[[Array, Array, Array], float]:
+        kernel = getattr(_kernels, name)
+
+        def first_call(q: Array, packed: Array, out: Array) -> float:
+            check = float(kernel(q, packed, out))
+            sig = tuple(numba.typeof(x) for x in (q, packed, out))
+            overload = kernel.overloads.get(sig)
+            if overload is not None:
+                self[name] = overload.entry_point
+            return check
+
+        return first_call
 
 
-# the compiled entry point of fk_kernel for C-contiguous float64 arrays, once known
-_FK_ENTRY: list[object] = [_fk_dispatch]
+_ENTRY = _Entries()
 
 
 def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) -> Array:
@@ -234,10 +260,14 @@ def forward_kinematics(robot: Robot, q: ArrayLike, *, out: Array | None = None) 
     T : ndarray, shape (N, 4, 4)
         Tool frame in the base frame [m].
     """
-    qa = _joints(robot, q)
     pr = kernel_arguments(robot)
-    out = _check_out(out, (qa.shape[0], 4, 4))
-    _finite(_run_fk(qa, pr.packed, out))
+    qa = _joints(robot, q, pr.n_joints)
+    if out is None:
+        out = np.empty((qa.shape[0], 4, 4))
+    else:
+        out = _check_out(out, (qa.shape[0], 4, 4))
+    if _run_fk(qa, pr.packed, out) != 0.0:
+        _finite(np.nan)
     return out
 
 
@@ -247,8 +277,8 @@ def link_frames(robot: Robot, q: ArrayLike) -> Array:
     Frame 0 is ``T_base_0``; frame i is ``T_base_0 A_1 ... A_i``. The tool frame is
     ``link_frames(...)[:, -1] @ robot.T_n_tool``.
     """
-    qa = _joints(robot, q)
     pr = kernel_arguments(robot)
+    qa = _joints(robot, q, pr.n_joints)
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
     _finite(_kernels.frames_kernel(qa, pr.packed, out))
     return out
@@ -275,7 +305,8 @@ def run_jacobian_kernel(q: Array, pr: KernelArguments, cols: NDArray[np.int64]) 
 
 def _fk_and_joint_jacobian(robot: Robot, pr: KernelArguments, q: Array) -> tuple[Array, Array]:
     T = np.empty((q.shape[0], 4, 4))
-    _finite(_run_fk(q, pr.packed, T))
+    if _run_fk(q, pr.packed, T) != 0.0:
+        _finite(np.nan)
     return T, run_jacobian_kernel(q, pr, joint_parameter_columns(robot))
 
 
