@@ -74,9 +74,7 @@ def _wrap(fn: ctypes._CFuncPtr) -> Callable[[Robot, np.ndarray, np.ndarray], Non
                 np.ascontiguousarray(robot.revolute, dtype=np.intc),
                 np.ascontiguousarray(robot.T_base_0), np.ascontiguousarray(robot.T_n_tool),
             )  # fmt: skip
-            ptrs = tuple(
-                x.ctypes.data_as(_IPTR if x.dtype == np.intc else _PTR) for x in arrays
-            )
+            ptrs = tuple(x.ctypes.data_as(_IPTR if x.dtype == np.intc else _PTR) for x in arrays)
             cache[key] = (robot, arrays, ptrs)
         ptrs = cache[key][2]
         if q.dtype != np.float64 or not q.flags.c_contiguous or q.shape[1] != robot.n_joints:

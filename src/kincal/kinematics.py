@@ -22,9 +22,9 @@ from kincal.model import Robot
 from kincal.spatial import pose_error, rot_x, rot_y
 
 __all__ = [
+    "THREADS_ENV",
     "IKResult",
     "KernelArguments",
-    "THREADS_ENV",
     "forward_kinematics",
     "get_threads",
     "inverse_kinematics",
@@ -82,7 +82,7 @@ def _parallel(n_poses: int) -> bool:
     """True when this batch goes to the parallel kernels (and numba's pool is sized for it)."""
     if _THREADS[0] <= 1 or n_poses < _PARALLEL_MIN_POSES:
         return False
-    numba.set_num_threads(min(_THREADS[0], numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(min(_THREADS[0], numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     return True
 
 
@@ -231,7 +231,7 @@ class _Entries(dict[str, Callable[[Array, Array, Array], float]]):
 
         def first_call(q: Array, packed: Array, out: Array) -> float:
             check = float(kernel(q, packed, out))
-            sig = tuple(numba.typeof(x) for x in (q, packed, out))
+            sig = tuple(numba.typeof(x) for x in (q, packed, out))  # type: ignore[no-untyped-call]
             overload = kernel.overloads.get(sig)
             if overload is not None:
                 self[name] = overload.entry_point
