@@ -9,13 +9,21 @@ Measures, for N ARIA poses drawn uniformly inside the joint limits (default N = 
   pose in a Python loop: ``pin.forwardKinematics`` + ``data.oMi`` and
   ``pin.computeFrameJacobian``; pinocchio has no batched forward-kinematics API;
 * a plain numpy ``(N, 4, 4)`` matmul chain of eq. 6-8;
+* a C reference FK kernel of the same chain (``fk_reference.c``, built here with
+  ``gcc -O3 -march=native -ffast-math``; see ``c_reference.py``), scalar (libm sin/cos per
+  pose) and vectorised (all sin/cos of a block first, glibc libmvec), checked against kincal to
+  1e-12 before timing; skipped with a message where no compiler exists;
+* kincal with 2 threads against 1 thread (``kincal.kinematics.set_threads``, in a subprocess
+  with ``NUMBA_NUM_THREADS=2``);
 * numba's first-call compile time (fresh ``NUMBA_CACHE_DIR``, in a subprocess) against the
   load time from that cache (a second subprocess).
 
-Targets: forward kinematics >= 5,000,000 poses/s, identification Jacobian (42 columns)
->= 1,000,000 poses/s, single thread. Run ``benchmarks/run.sh`` or
+Targets (issue 15; ratios are measured in the same run): FK >= 0.9x the vectorised C kernel;
+identification Jacobian (24 columns) >= 0.5x FK; 2 threads >= 1.8x one; one pose per call
+< 3 us; and the absolute FK >= 5,000,000 poses/s, Jacobian (42 columns) >= 1,000,000 poses/s
+of before. Run ``benchmarks/run.sh`` or
 ``.venv/bin/python benchmarks/bench_kinematics.py [--n N] [--repeats R]``.
-Exit status 1 only when a model equivalence check fails; a missed target prints FAIL.
+Exit status 1 only when an equivalence check fails; a missed target prints FAIL.
 """
 
 from __future__ import annotations
@@ -46,6 +54,9 @@ from kincal.model import Robot  # noqa: E402
 from kincal.robots import aria  # noqa: E402
 from kincal.spatial import rot_x, rot_y, rot_z, xyz_rpy_from_transform  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import c_reference  # noqa: E402
+
 try:
     import pinocchio as pin
 
@@ -57,6 +68,11 @@ except Exception as exc:  # pragma: no cover - depends on the environment
 FK_TARGET = 5_000_000.0
 JAC_TARGET = 1_000_000.0
 EQUIV_TOL = 1e-10
+C_TOL = 1e-12
+FK_OVER_C_TARGET = 0.9
+JAC_OVER_FK_TARGET = 0.5
+THREADS_TARGET = 1.8
+ONE_POSE_TARGET_US = 3.0
 
 Array = np.ndarray
 
@@ -266,6 +282,63 @@ print(json.dumps(out))
 """
 
 
+_THREADS_PROBE = r"""
+import json, sys, time
+import numpy as np
+from kincal.kinematics import forward_kinematics, set_threads
+from kincal.jacobian import identification_jacobian
+from kincal.robots import aria
+N, repeats = int(sys.argv[1]), int(sys.argv[2])
+r = aria()
+q = np.random.default_rng(7).uniform(r.limits[:, 0], r.limits[:, 1], size=(N, 6))
+out = np.empty((N, 4, 4))
+res = {}
+for label, fn in (("fk", lambda: forward_kinematics(r, q, out=out)),
+                  ("jac24", lambda: identification_jacobian(r, q))):
+    for threads in (1, 2, 1, 2):  # interleaved: both see the same machine load
+        set_threads(threads)
+        fn()
+        key = f"{label}_{threads}"
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            res[key] = min(res.get(key, float("inf")), time.perf_counter() - t0)
+set_threads(1)
+print(json.dumps(res))
+"""
+
+
+def thread_times(n: int, repeats: int) -> dict[str, float]:
+    """Best times [s] of FK and the 24-column Jacobian on 1 and 2 threads (a subprocess with
+    NUMBA_NUM_THREADS=2; 1 and 2 threads interleaved)."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run(
+        [sys.executable, "-c", _THREADS_PROBE, str(n), str(repeats)], env=env,
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        raise RuntimeError(f"threads probe failed:\n{proc.stderr}")
+    return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
+
+
+def verify_c(kernels: dict[str, Any], rng: np.random.Generator) -> list[str]:
+    """Check both C kernels against kincal on the test robots (500 poses each)."""
+    failures = []
+    for k, robot in enumerate(test_robots(rng)):
+        q = random_joints(robot, rng, 500)
+        T = forward_kinematics(robot, q)
+        errs = []
+        for name, fn in kernels.items():
+            out = np.empty((q.shape[0], 4, 4))
+            fn(robot, q, out)
+            err = float(np.abs(out - T).max())
+            errs.append(f"|FK - C {name}| = {err:.1e}")
+            if not err <= C_TOL:
+                failures.append(f"robot {k}: C {name} kernel differs from kincal by {err:.2e}")
+        print(f"  robot {k} ({robot.joint_types.count('prismatic')} prismatic): {', '.join(errs)}")
+    return failures
+
+
 def compile_times() -> dict[str, dict[str, Any]]:
     """First-call times in a fresh NUMBA_CACHE_DIR (cold compile) and again (cache load)."""
     results: dict[str, dict[str, Any]] = {}
@@ -326,9 +399,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pin-poses", type=int, default=20_000,
                         help="poses in the per-pose pinocchio loops")  # fmt: skip
     parser.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
+    parser.add_argument("--no-threads", action="store_true", help="skip the 2-thread probe")
     args = parser.parse_args(argv)
 
-    print("# bench_kinematics: single-thread kinematics throughput")
+    print("# bench_kinematics: single-thread kinematics throughput (and a 2-thread probe)")
     print(f"date     {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}")  # noqa: UP017
     print(f"machine  {machine()}")
     pin_version = pin.__version__ if pin is not None else "unavailable"
@@ -358,6 +432,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"check    pinocchio unavailable ({PIN_ERROR}); install: "
               ".venv/bin/python -m pip install pin")  # fmt: skip
+    c_kernels, c_message = c_reference.load()
+    if c_kernels is not None:
+        print(f"check    C reference kernels equivalent to kincal (500 poses each), built with\n"
+              f"         {c_message}")  # fmt: skip
+        failures += verify_c(c_kernels, rng)
+    else:
+        print(f"check    C reference kernel skipped: {c_message}")
     for f in failures:
         print(f"EQUIVALENCE FAIL  {f}")
 
@@ -370,8 +451,8 @@ def main(argv: list[str] | None = None) -> int:
         "kincal identification_jacobian, 42 cols", N,
         lambda: identification_jacobian(robot, q, "all"), JAC_TARGET,
     )  # fmt: skip
-    add("kincal identification_jacobian, 24 cols", N,
-        lambda: identification_jacobian(robot, q, "identified"))  # fmt: skip
+    jac24_rate = add("kincal identification_jacobian, 24 cols", N,
+                     lambda: identification_jacobian(robot, q, "identified"))  # fmt: skip
     jj_rate = add("kincal joint_jacobian", N, lambda: joint_jacobian(robot, q))
     Nn = min(N, 20_000)
     np_rate = add("numpy (N,4,4) matmul chain", Nn, lambda: numpy_fk(robot, q[:Nn]))
@@ -381,7 +462,12 @@ def main(argv: list[str] | None = None) -> int:
         for qk in q1:
             forward_kinematics(robot, qk)
 
-    add("kincal forward_kinematics, 1 pose per call", len(q1), one_pose_calls)
+    one_rate = add("kincal forward_kinematics, 1 pose per call", len(q1), one_pose_calls)
+
+    c_rates: dict[str, float] = {}
+    if c_kernels is not None and not failures:
+        for name, fn in c_kernels.items():
+            c_rates[name] = add(f"C reference FK, {name}", N, lambda fn=fn: fn(robot, q, buf))
 
     pin_fk_rate = pin_j_rate = pin_floor_rate = None
     if pin is not None and not failures:
@@ -422,9 +508,37 @@ def main(argv: list[str] | None = None) -> int:
     if pin_j_rate:
         print(f"ratio    kincal joint_jacobian / pinocchio loop = {jj_rate / pin_j_rate:8.1f} x")
     print(f"ratio    kincal FK / numpy chain                = {fk_rate / np_rate:8.1f} x")
-    print(f"targets  FK >= {FK_TARGET:,.0f}/s: {'PASS' if fk_rate >= FK_TARGET else 'FAIL'}; "
-          f"identification Jacobian (42) >= {JAC_TARGET:,.0f}/s: "
-          f"{'PASS' if jac_rate >= JAC_TARGET else 'FAIL'}")  # fmt: skip
+    verdicts = []
+
+    def verdict(label: str, ok: bool) -> None:
+        verdicts.append(f"{label}: {'PASS' if ok else 'FAIL'}")
+
+    for name, rate in c_rates.items():
+        print(f"ratio    kincal FK / C {name + ' kernel':17s}   = {fk_rate / rate:8.2f} x")
+    if "vectorised" in c_rates:
+        verdict(f"FK >= {FK_OVER_C_TARGET}x C vectorised",
+                fk_rate / c_rates["vectorised"] >= FK_OVER_C_TARGET)  # fmt: skip
+    print(f"ratio    kincal Jacobian (24) / kincal FK       = {jac24_rate / fk_rate:8.2f} x")
+    verdict(
+        f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK", jac24_rate / fk_rate >= JAC_OVER_FK_TARGET
+    )
+    one_us = 1e6 / one_rate
+    print(f"per call kincal forward_kinematics, 1 pose      = {one_us:8.2f} us")
+    if pin_floor_rate:
+        print(f"per call pinocchio forwardKinematics, 1 pose    = {1e6 / pin_floor_rate:8.2f} us")
+    verdict(f"1 pose < {ONE_POSE_TARGET_US} us", one_us < ONE_POSE_TARGET_US)
+    verdict(f"FK >= {FK_TARGET:,.0f}/s", fk_rate >= FK_TARGET)
+    verdict(f"Jacobian (42) >= {JAC_TARGET:,.0f}/s", jac_rate >= JAC_TARGET)
+    if not args.no_threads:
+        tt = thread_times(N, args.repeats)
+        print(f"\nthreads  NUMBA_NUM_THREADS=2 subprocess, best of {args.repeats}, N = {N:,}")
+        for label, key in (("forward_kinematics", "fk"), ("identification_jacobian, 24", "jac24")):
+            r1, r2 = N / tt[f"{key}_1"], N / tt[f"{key}_2"]
+            print(f"  {label:30s} 1 thread {r1:12,.0f}/s  2 threads {r2:12,.0f}/s  "
+                  f"ratio {r2 / r1:5.2f} x")  # fmt: skip
+        ratio = tt["fk_1"] / tt["fk_2"]
+        verdict(f"FK 2 threads >= {THREADS_TARGET}x 1 thread", ratio >= THREADS_TARGET)
+    print("targets  " + "; ".join(verdicts))
 
     if not args.no_compile:
         ct = compile_times()

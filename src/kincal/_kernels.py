@@ -68,7 +68,7 @@ BLOCK = 64
 # same L1 cache sets
 PAD = 8
 # poses per block of the Jacobian kernels (their n + 1 frames per pose stay in L1)
-JBLOCK = 64
+JBLOCK = 32
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
 
@@ -400,72 +400,96 @@ def frames_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cove
     return chk
 
 
+# column kinds of the Jacobian kernels (decoded once per call from the parameter index)
+K_THETA, K_D, K_A, K_ALPHA, K_BETA, K_BASE_T, K_BASE_R, K_TOOL_T, K_TOOL_RXY, K_TOOL_RZ = range(10)
+
+
 @_INLINE
-def _jacobian_block(q, k0, m, P, cols, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Columns ``cols`` of the identification Jacobian of poses ``k0 .. k0 + m``.
+def _column_kinds(n, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``(kind, index)`` per column: the link (or axis) a parameter index refers to."""
+    nc = cols.shape[0]
+    kinds = np.empty(nc, dtype=np.int64)
+    index = np.empty(nc, dtype=np.int64)
+    for jj in range(nc):
+        col = cols[jj]
+        if col < 5 * n:
+            index[jj] = col // 5
+            kinds[jj] = col - 5 * (col // 5)  # K_THETA .. K_BETA
+        elif col < 5 * n + 3:
+            kinds[jj], index[jj] = K_BASE_T, col - 5 * n
+        elif col < 5 * n + 6:
+            kinds[jj], index[jj] = K_BASE_R, col - 5 * n - 3
+        elif col < 5 * n + 9:
+            kinds[jj], index[jj] = K_TOOL_T, col - 5 * n - 6
+        elif col < 5 * n + 11:
+            kinds[jj], index[jj] = K_TOOL_RXY, col - 5 * n - 9
+        else:
+            kinds[jj], index[jj] = K_TOOL_RZ, 0
+    return kinds, index
+
+
+@_INLINE
+def _jacobian_block(q, k0, m, P, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Columns ``(kinds, index)`` of the identification Jacobian of poses ``k0 .. k0 + m``.
 
     The frames come from the vectorised passes (``F``); the columns are then written pose by
     pose (contiguous stores), each only where requested. The branch on a column's kind
-    repeats the same pattern every pose, so it is predicted.
+    repeats the same pattern every pose, so it is predicted. ``F`` is indexed directly (no
+    per-column array views: each would cost a reference count).
     """
     n = q.shape[1]
-    nc = cols.shape[0]
+    nc = kinds.shape[0]
     ob = P_TAIL * n
     t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
     b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
     chk = _frames_block(q, k0, m, P, S, C, Z, F)
     for j in range(m):
         k = k0 + j
-        Fn = F[n]
-        pe0 = Fn[3, j] + Fn[0, j] * t03 + Fn[1, j] * t13 + Fn[2, j] * t23
-        pe1 = Fn[7, j] + Fn[4, j] * t03 + Fn[5, j] * t13 + Fn[6, j] * t23
-        pe2 = Fn[11, j] + Fn[8, j] * t03 + Fn[9, j] * t13 + Fn[10, j] * t23
+        pe0 = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
+        pe1 = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
+        pe2 = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
         for jj in range(nc):
-            col = cols[jj]
-            if col < 5 * n:
-                i = col // 5
-                kind = col - 5 * i
-                if kind <= 1:
-                    Fp = F[i]
-                    u0, u1, u2 = Fp[2, j], Fp[6, j], Fp[10, j]  # z_{i-1}
-                    if kind == 1:  # d_i: translation along z_{i-1}
-                        v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                    else:  # theta_i: rotation about z_{i-1} through o_{i-1}
-                        r0 = pe0 - Fp[3, j]
-                        r1 = pe1 - Fp[7, j]
-                        r2 = pe2 - Fp[11, j]
-                        v0 = u1 * r2 - u2 * r1
-                        v1 = u2 * r0 - u0 * r2
-                        v2 = u0 * r1 - u1 * r0
-                        w0, w1, w2 = u0, u1, u2
-                else:
-                    Fi = F[i + 1]
-                    if kind == 4:  # beta_i: rotation about y_i through o_i
-                        u0, u1, u2 = Fi[1, j], Fi[5, j], Fi[9, j]
-                    else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
-                        cb = P[P_CB * n + i]
-                        sb = P[P_SB * n + i]
-                        u0 = cb * Fi[0, j] + sb * Fi[2, j]
-                        u1 = cb * Fi[4, j] + sb * Fi[6, j]
-                        u2 = cb * Fi[8, j] + sb * Fi[10, j]
-                    if kind == 2:  # a_i: translation along x'_i
-                        v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                    else:  # alpha_i about x'_i, beta_i about y_i, through o_i
-                        r0 = pe0 - Fi[3, j]
-                        r1 = pe1 - Fi[7, j]
-                        r2 = pe2 - Fi[11, j]
-                        v0 = u1 * r2 - u2 * r1
-                        v1 = u2 * r0 - u0 * r2
-                        v2 = u0 * r1 - u1 * r0
-                        w0, w1, w2 = u0, u1, u2
-            elif col < 5 * n + 3:  # base translations along the base axes
-                kind = col - 5 * n
-                v0 = 1.0 if kind == 0 else 0.0
-                v1 = 1.0 if kind == 1 else 0.0
-                v2 = 1.0 if kind == 2 else 0.0
+            kind = kinds[jj]
+            i = index[jj]
+            if kind <= K_D:  # about / along z_{i-1} (frame i)
+                u0, u1, u2 = F[i, 2, j], F[i, 6, j], F[i, 10, j]
+                if kind == K_D:  # d_i: translation along z_{i-1}
+                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                else:  # theta_i: rotation about z_{i-1} through o_{i-1}
+                    r0 = pe0 - F[i, 3, j]
+                    r1 = pe1 - F[i, 7, j]
+                    r2 = pe2 - F[i, 11, j]
+                    v0 = u1 * r2 - u2 * r1
+                    v1 = u2 * r0 - u0 * r2
+                    v2 = u0 * r1 - u1 * r0
+                    w0, w1, w2 = u0, u1, u2
+            elif kind <= K_BETA:  # frame i + 1
+                f = i + 1
+                if kind == K_BETA:  # about y_i
+                    u0, u1, u2 = F[f, 1, j], F[f, 5, j], F[f, 9, j]
+                else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
+                    cb = P[P_CB * n + i]
+                    sb = P[P_SB * n + i]
+                    u0 = cb * F[f, 0, j] + sb * F[f, 2, j]
+                    u1 = cb * F[f, 4, j] + sb * F[f, 6, j]
+                    u2 = cb * F[f, 8, j] + sb * F[f, 10, j]
+                if kind == K_A:  # a_i: translation along x'_i
+                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                else:  # alpha_i about x'_i, beta_i about y_i, through o_i
+                    r0 = pe0 - F[f, 3, j]
+                    r1 = pe1 - F[f, 7, j]
+                    r2 = pe2 - F[f, 11, j]
+                    v0 = u1 * r2 - u2 * r1
+                    v1 = u2 * r0 - u0 * r2
+                    v2 = u0 * r1 - u1 * r0
+                    w0, w1, w2 = u0, u1, u2
+            elif kind == K_BASE_T:  # base translations along the base axes
+                v0 = 1.0 if i == 0 else 0.0
+                v1 = 1.0 if i == 1 else 0.0
+                v2 = 1.0 if i == 2 else 0.0
                 w0, w1, w2 = 0.0, 0.0, 0.0
-            elif col < 5 * n + 6:  # base rotations about the rpy axes through the base origin
-                oa = ob + P_WBX + 3 * (col - 5 * n - 3)
+            elif kind == K_BASE_R:  # base rotations about the rpy axes through the base origin
+                oa = ob + P_WBX + 3 * i
                 u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
                 r0 = pe0 - b03
                 r1 = pe1 - b13
@@ -474,21 +498,19 @@ def _jacobian_block(q, k0, m, P, cols, S, C, Z, F, out):  # type: ignore[no-unty
                 v1 = u2 * r0 - u0 * r2
                 v2 = u0 * r1 - u1 * r0
                 w0, w1, w2 = u0, u1, u2
-            else:  # tool: translations along the flange axes, rotations about its rpy axes
-                kind = col - 5 * n - 6
-                if kind < 3:
-                    v0, v1, v2 = Fn[kind, j], Fn[4 + kind, j], Fn[8 + kind, j]
-                    w0, w1, w2 = 0.0, 0.0, 0.0
-                elif kind == 5:
-                    v0, v1, v2 = 0.0, 0.0, 0.0
-                    w0, w1, w2 = Fn[2, j], Fn[6, j], Fn[10, j]
-                else:
-                    oa = ob + P_LTX + 3 * (kind - 3)
-                    l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
-                    v0, v1, v2 = 0.0, 0.0, 0.0
-                    w0 = Fn[0, j] * l0 + Fn[1, j] * l1 + Fn[2, j] * l2
-                    w1 = Fn[4, j] * l0 + Fn[5, j] * l1 + Fn[6, j] * l2
-                    w2 = Fn[8, j] * l0 + Fn[9, j] * l1 + Fn[10, j] * l2
+            elif kind == K_TOOL_T:  # tool translations along the flange axes
+                v0, v1, v2 = F[n, i, j], F[n, 4 + i, j], F[n, 8 + i, j]
+                w0, w1, w2 = 0.0, 0.0, 0.0
+            elif kind == K_TOOL_RZ:  # tool rz: about the flange z axis
+                v0, v1, v2 = 0.0, 0.0, 0.0
+                w0, w1, w2 = F[n, 2, j], F[n, 6, j], F[n, 10, j]
+            else:  # tool rx, ry: about the flange-frame rpy axes
+                oa = ob + P_LTX + 3 * i
+                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
+                v0, v1, v2 = 0.0, 0.0, 0.0
+                w0 = F[n, 0, j] * l0 + F[n, 1, j] * l1 + F[n, 2, j] * l2
+                w1 = F[n, 4, j] * l0 + F[n, 5, j] * l1 + F[n, 6, j] * l2
+                w2 = F[n, 8, j] * l0 + F[n, 9, j] * l1 + F[n, 10, j] * l2
             out[k, 0, jj] = v0
             out[k, 1, jj] = v1
             out[k, 2, jj] = v2
@@ -509,13 +531,14 @@ def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma:
     is not finite.
     """
     N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
     S = np.empty((n, JBLOCK + PAD))
     C = np.empty((n, JBLOCK + PAD))
     Z = np.empty((n, JBLOCK + PAD))
     F = np.empty((n + 1, 12, JBLOCK + PAD))
     chk = 0.0
     for k0 in range(0, N, JBLOCK):
-        chk += _jacobian_block(q, k0, min(JBLOCK, N - k0), P, cols, S, C, Z, F, out)
+        chk += _jacobian_block(q, k0, min(JBLOCK, N - k0), P, kinds, index, S, C, Z, F, out)
     return chk
 
 
@@ -523,6 +546,7 @@ def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma:
 def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`jacobian_kernel` on numba's threads, one task per CHUNK poses."""
     N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
@@ -533,6 +557,6 @@ def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  
         end = min(N, (t + 1) * CHUNK)
         part = 0.0
         for k0 in range(t * CHUNK, end, JBLOCK):
-            part += _jacobian_block(q, k0, min(JBLOCK, end - k0), P, cols, S, C, Z, F, out)
+            part += _jacobian_block(q, k0, min(JBLOCK, end - k0), P, kinds, index, S, C, Z, F, out)
         chk += part
     return chk
