@@ -78,14 +78,20 @@ Array = np.ndarray
 
 
 # -- timing ---------------------------------------------------------------------------------
+#: the clock of the single-thread rows: "cpu" (this thread's CPU time, time.thread_time: on a
+#: shared machine it leaves out the time other processes hold the core) or "wall"
+CLOCK = ["cpu"]
+
+
 def best_of(fn: Callable[[], object], repeats: int) -> float:
-    """Best wall time [s] of ``repeats`` calls after one warm-up call (time.perf_counter)."""
+    """Best time [s] of ``repeats`` calls after one warm-up call (clock: ``CLOCK``)."""
+    clock = time.thread_time if CLOCK[0] == "cpu" else time.perf_counter
     fn()
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 
@@ -400,7 +406,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="poses in the per-pose pinocchio loops")  # fmt: skip
     parser.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
     parser.add_argument("--no-threads", action="store_true", help="skip the 2-thread probe")
+    parser.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                        help="single-thread rows: thread CPU time (default) or wall time")  # fmt: skip
     args = parser.parse_args(argv)
+    CLOCK[0] = args.clock
 
     print("# bench_kinematics: single-thread kinematics throughput (and a 2-thread probe)")
     print(f"date     {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}")  # noqa: UP017
@@ -409,7 +418,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"versions python {platform.python_version()}, numpy {np.__version__}, "
           f"numba {numba.__version__}, pinocchio {pin_version}")  # fmt: skip
     print(f"threads  NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}, "
-          f"OMP/OPENBLAS/MKL=1; N = {args.n:,}, best of {args.repeats}")  # fmt: skip
+          f"OMP/OPENBLAS/MKL=1; N = {args.n:,}, best of {args.repeats}, "
+          f"clock {args.clock}")  # fmt: skip
 
     rng = np.random.default_rng(20240501)
     robot = aria()

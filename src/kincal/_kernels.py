@@ -1,8 +1,9 @@
 """Compiled (numba) kernels of forward kinematics and the identification Jacobian.
 
 Private: the public, validated entry points are in :mod:`kincal.kinematics` and
-:mod:`kincal.jacobian`. Every kernel loops over the batch with scalar arithmetic, so one code
-path serves one pose and a million. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
+:mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
+and cosines of a block, then the chain, both vectorised across poses; see the block comment
+below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
 

@@ -1,8 +1,14 @@
 """Batched forward kinematics, link frames and inverse kinematics (paper eq. 5-8).
 
 ``forward_kinematics(robot, q)`` maps joint values ``(N, n)`` to tool poses ``(N, 4, 4)``,
-``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through one compiled
-kernel whatever ``N`` is.
+``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through compiled
+kernels (:mod:`kincal._kernels`): a per-pose kernel for a handful of poses, the two-pass block
+kernel above, both giving the same bits for a pose whatever the batch.
+
+Threads: the batch kernels run on one thread unless ``set_threads(n)`` (or the environment
+variable ``KINCAL_THREADS=n`` at import) asks for more; batches of at least
+``2 * kincal._kernels.CHUNK`` poses are then split over numba's thread pool (at most
+``NUMBA_NUM_THREADS`` threads), with the same results as on one thread.
 """
 
 from __future__ import annotations
