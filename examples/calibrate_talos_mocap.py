@@ -284,9 +284,7 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--out-dir", type=Path, help="folder for talos_1354.csv, talos_1418.csv"
-    )
+    parser.add_argument("--out-dir", type=Path, help="folder for talos_1354.csv, talos_1418.csv")
     parser.add_argument("--out", type=Path, dest="out_dir", help=argparse.SUPPRESS)  # old name
     args = parser.parse_args()
     if args.out_dir is not None:

@@ -512,7 +512,7 @@ def test_cli_calibrate_compliance(tmp_path: Path) -> None:
     out = tmp_path / "cal"
     runner = CliRunner()
     res = runner.invoke(app, ["calibrate", str(data), "--robot", str(model_file), "--method",
-                              "ols", "--compliance", "--out", str(out)])  # fmt: skip
+                              "ols", "--compliance", "--verbose", "--out-dir", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     got = loads_robot((out / "model.yaml").read_text(encoding="utf-8"))
     assert [n for n in got.identified_names if n.startswith("c")] == ["c2", "c3", "c4", "c5", "c6"]

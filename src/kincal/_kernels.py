@@ -1,10 +1,14 @@
 """Compiled (numba) kernels of forward kinematics and the identification Jacobian.
 
 Private: the public, validated entry points are in :mod:`kincal.kinematics` and
-:mod:`kincal.jacobian`. Every kernel loops over the batch with scalar arithmetic, so one code
-path serves one pose and a million. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
+:mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
+and cosines of a block, then the chain, both vectorised across poses; see the block comment
+below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
+
+``sincos`` is the scalar sine/cosine; the batch kernels use its branch-free twin
+``_sincos_lanes`` so that LLVM vectorises across poses (see the block comment below).
 """
 
 from __future__ import annotations
@@ -52,49 +56,239 @@ def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
     return -c, s
 
 
+# -- the two-pass block kernels ---------------------------------------------------------------
+# Poses are processed in blocks of BLOCK in structure-of-arrays layout (row ``r`` of a work array
+# holds one scalar of every pose of the block): pass 1 computes every sin/cos(theta_i + q_ki) of
+# the block in a loop LLVM vectorises across poses (_sincos_lanes has no branch), pass 2 runs the
+# chain link by link, again vectorised across poses, with the link's constants hoisted into
+# scalars. Revolute/prismatic enters as a 0/1 weight, ``phi = theta + w q``, ``dz = d + (1 - w) q``
+# (exact: ``w q`` is ``q`` or ``0``), so no loop branches on the joint type. The results are
+# bitwise those of the per-pose scalar kernels this replaced (tests/test_kernels.py keeps them).
+BLOCK = 64
+# padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
+# same L1 cache sets
+PAD = 8
+# poses per block of the Jacobian kernels (their n + 1 frames per pose stay in L1)
+JBLOCK = 32
+# parallel kernels: one task per CHUNK poses (each with its own work arrays)
+CHUNK = 16 * BLOCK
+
+_INLINE = numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+_PARALLEL = numba.njit(cache=True, nogil=True, fastmath={"contract"}, parallel=True)
+
+# layout of the packed constants ``P`` (one float64 vector per robot, kincal.kinematics): offsets
+# in units of n (the joint count), then the fixed-size tail
+# theta, d, a, w (1 revolute / 0 prismatic), cos(beta), sin(beta): n each; Kr = Rx(alpha) Ry(beta)
+# row-major: 9 n; T_base_0 and T_n_tool rows 0-2: 12 each; base rotation axes (rx, ry, rz) and
+# tool rotation axes (rx, ry) in the flange frame: 3 each.
+P_THETA, P_D, P_A, P_W, P_CB, P_SB, P_K = 0, 1, 2, 3, 4, 5, 6
+P_TAIL = 15  # first entry after the per-joint ones: 15 n
+P_TB, P_TT, P_WBX, P_WBY, P_WBZ, P_LTX, P_LTY = 0, 12, 24, 27, 30, 33, 36
+P_SIZE_TAIL = 39
+
+
+@_INLINE
+def _sincos_lanes(x):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``sincos(x)`` without branches (selects), for ``|x| < 1e5``: equal to it bit for bit."""
+    fn = math.floor(x * _INV_PIO2 + 0.5)
+    r = (x - fn * _PIO2_HI) - fn * _PIO2_LO
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * (_S6 + z * _S7))))))
+    c = 1.0 + z * (
+        _C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * (_C6 + z * (_C7 + z * _C8))))))
+    )
+    # quadrant fn mod 4 in floating point (a packed double -> int64 conversion needs AVX-512)
+    fq = fn - 4.0 * math.floor(fn * 0.25)
+    odd = (fq == 1.0) | (fq == 3.0)
+    ss = c if odd else s
+    cc = s if odd else c
+    sn = -ss if fq >= 2.0 else ss
+    cs = -cc if (fq == 1.0) | (fq == 2.0) else cc
+    return sn, cs
+
+
+@_INLINE
+def _trig_block(q, k0, m, P, S, C, Z):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Pass 1 for poses ``k0 .. k0 + m``: ``S[i, j], C[i, j] = sincos(phi)``, ``Z[i, j] = dz``.
+
+    Returns the sum of ``q - q`` over the block: NaN when a joint value is not finite, else 0.
+    """
+    n = q.shape[1]
+    chk = 0.0
+    for j in range(m):
+        for i in range(n):
+            x = q[k0 + j, i]
+            chk += x - x
+            w = P[P_W * n + i]
+            S[i, j] = P[P_THETA * n + i] + w * x
+            Z[i, j] = P[P_D * n + i] + (1.0 - w) * x
+    bad = 0
+    for i in range(n):
+        for j in range(m):
+            phi = S[i, j]
+            s, c = _sincos_lanes(phi)
+            S[i, j] = s
+            C[i, j] = c
+            bad += not (abs(phi) < 1e5)
+    if bad:  # huge or non-finite angles: libm
+        for i in range(n):
+            for j in range(m):
+                phi = P[P_THETA * n + i] + P[P_W * n + i] * q[k0 + j, i]
+                if not (abs(phi) < 1e5):
+                    S[i, j] = math.sin(phi)
+                    C[i, j] = math.cos(phi)
+    return chk
+
+
+@_INLINE
+def _base_block(m, P, X):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``X`` (12, BLOCK) = rows 0-2 of ``T_base_0`` for every pose."""
+    n = (P.shape[0] - P_SIZE_TAIL) // P_TAIL
+    for r in range(12):
+        v = P[P_TAIL * n + P_TB + r]
+        for j in range(m):
+            X[r, j] = v
+
+
+@_INLINE
+def _link_block(m, P, i, S, C, Z, X, Y):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Pass 2, link ``i``: ``Y = X A_i`` for every pose (X, Y: (12, BLOCK), rows 0-2 row-major).
+
+    ``A_i`` has rotation rows ``(c K0 - s K1, s K0 + c K1, K2)`` with ``K = Rx(alpha) Ry(beta)``
+    and translation ``(a c, a s, dz)``.
+    """
+    n = S.shape[0]
+    o = P_K * n + 9 * i
+    k00, k01, k02 = P[o], P[o + 1], P[o + 2]
+    k10, k11, k12 = P[o + 3], P[o + 4], P[o + 5]
+    a20, a21, a22 = P[o + 6], P[o + 7], P[o + 8]
+    ai = P[P_A * n + i]
+    for j in range(m):
+        s = S[i, j]
+        c = C[i, j]
+        tz = Z[i, j]
+        a00 = c * k00 - s * k10
+        a01 = c * k01 - s * k11
+        a02 = c * k02 - s * k12
+        a10 = s * k00 + c * k10
+        a11 = s * k01 + c * k11
+        a12 = s * k02 + c * k12
+        tx = ai * c
+        ty = ai * s
+        r00, r01, r02 = X[0, j], X[1, j], X[2, j]
+        r10, r11, r12 = X[4, j], X[5, j], X[6, j]
+        r20, r21, r22 = X[8, j], X[9, j], X[10, j]
+        Y[3, j] = X[3, j] + r00 * tx + r01 * ty + r02 * tz
+        Y[7, j] = X[7, j] + r10 * tx + r11 * ty + r12 * tz
+        Y[11, j] = X[11, j] + r20 * tx + r21 * ty + r22 * tz
+        Y[0, j] = r00 * a00 + r01 * a10 + r02 * a20
+        Y[1, j] = r00 * a01 + r01 * a11 + r02 * a21
+        Y[2, j] = r00 * a02 + r01 * a12 + r02 * a22
+        Y[4, j] = r10 * a00 + r11 * a10 + r12 * a20
+        Y[5, j] = r10 * a01 + r11 * a11 + r12 * a21
+        Y[6, j] = r10 * a02 + r11 * a12 + r12 * a22
+        Y[8, j] = r20 * a00 + r21 * a10 + r22 * a20
+        Y[9, j] = r20 * a01 + r21 * a11 + r22 * a21
+        Y[10, j] = r20 * a02 + r21 * a12 + r22 * a22
+
+
+@_INLINE
+def _fk_block(q, k0, m, P, S, C, Z, X, Y, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses of ``k0 .. k0 + m`` into ``out``; returns the finiteness check of pass 1."""
+    n = q.shape[1]
+    chk = _trig_block(q, k0, m, P, S, C, Z)
+    _base_block(m, P, X)
+    for i in range(n):  # ping-pong X -> Y -> X: in and out never alias, so LLVM vectorises
+        if i % 2 == 0:
+            _link_block(m, P, i, S, C, Z, X, Y)
+        else:
+            _link_block(m, P, i, S, C, Z, Y, X)
+    R = Y if n % 2 == 1 else X
+    o = P_TAIL * n + P_TT
+    t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+    t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+    t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+    for j in range(m):
+        k = k0 + j
+        r00, r01, r02 = R[0, j], R[1, j], R[2, j]
+        r10, r11, r12 = R[4, j], R[5, j], R[6, j]
+        r20, r21, r22 = R[8, j], R[9, j], R[10, j]
+        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[k, 0, 3] = R[3, j] + r00 * t03 + r01 * t13 + r02 * t23
+        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+        out[k, 1, 3] = R[7, j] + r10 * t03 + r11 * t13 + r12 * t23
+        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+        out[k, 2, 3] = R[11, j] + r20 * t03 + r21 * t13 + r22 * t23
+        out[k, 3, 0] = 0.0
+        out[k, 3, 1] = 0.0
+        out[k, 3, 2] = 0.0
+        out[k, 3, 3] = 1.0
+    return chk
+
+
 @_JIT
-def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def fk_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` for every row of ``q``.
 
-    The link product is written out in scalars here on purpose rather than shared with
-    :func:`_pose_frames`: factoring the joint-angle step into an inlined helper measured 30 %
-    slower (4.7 vs 6.8 M poses/s, ``benchmarks/bench_kinematics.py``).
+    ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
+    value is not finite (the caller raises; ``out`` then holds garbage).
     """
     N, n = q.shape
+    # one allocation (a single pose pays for one): rows S, C, Z (n each), X, Y (12 each)
+    work = np.empty((3 * n + 24, min(BLOCK, N) + PAD))
+    S = work[:n]
+    C = work[n : 2 * n]
+    Z = work[2 * n : 3 * n]
+    X = work[3 * n : 3 * n + 12]
+    Y = work[3 * n + 12 :]
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        chk += _fk_block(q, k0, min(BLOCK, N - k0), P, S, C, Z, X, Y, out)
+    return chk
+
+
+@_JIT
+def fk_pose_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`fk_kernel` for a few poses: per pose, scalar, no work arrays.
+
+    For one pose the block kernel's loop set-up (alias checks, epilogues) costs more than the
+    arithmetic. The expressions are those of the block kernel, so every pose gets the same
+    result bit for bit (tested).
+    """
+    N, n = q.shape
+    ob = P_TAIL * n
+    chk = 0.0
     for k in range(N):
-        r00 = Tb[0, 0]
-        r01 = Tb[0, 1]
-        r02 = Tb[0, 2]
-        r10 = Tb[1, 0]
-        r11 = Tb[1, 1]
-        r12 = Tb[1, 2]
-        r20 = Tb[2, 0]
-        r21 = Tb[2, 1]
-        r22 = Tb[2, 2]
-        px = Tb[0, 3]
-        py = Tb[1, 3]
-        pz = Tb[2, 3]
+        r00, r01, r02, px = P[ob], P[ob + 1], P[ob + 2], P[ob + 3]
+        r10, r11, r12, py = P[ob + 4], P[ob + 5], P[ob + 6], P[ob + 7]
+        r20, r21, r22, pz = P[ob + 8], P[ob + 9], P[ob + 10], P[ob + 11]
         for i in range(n):
-            if rev[i]:
-                phi = theta[i] + q[k, i]
-                dz = d[i]
+            x = q[k, i]
+            chk += x - x
+            w = P[P_W * n + i]
+            phi = P[P_THETA * n + i] + w * x
+            tz = P[P_D * n + i] + (1.0 - w) * x
+            if abs(phi) < 1e5:
+                s, c = _sincos_lanes(phi)
             else:
-                phi = theta[i]
-                dz = d[i] + q[k, i]
-            s, c = sincos(phi)
-            # rotation of A_i: rows (c K0 - s K1, s K0 + c K1, K2) with K = Rx(alpha) Ry(beta)
-            a00 = c * Kr[i, 0, 0] - s * Kr[i, 1, 0]
-            a01 = c * Kr[i, 0, 1] - s * Kr[i, 1, 1]
-            a02 = c * Kr[i, 0, 2] - s * Kr[i, 1, 2]
-            a10 = s * Kr[i, 0, 0] + c * Kr[i, 1, 0]
-            a11 = s * Kr[i, 0, 1] + c * Kr[i, 1, 1]
-            a12 = s * Kr[i, 0, 2] + c * Kr[i, 1, 2]
-            a20 = Kr[i, 2, 0]
-            a21 = Kr[i, 2, 1]
-            a22 = Kr[i, 2, 2]
-            tx = a[i] * c
-            ty = a[i] * s
-            tz = dz
+                s, c = math.sin(phi), math.cos(phi)
+            o = P_K * n + 9 * i
+            a00 = c * P[o] - s * P[o + 3]
+            a01 = c * P[o + 1] - s * P[o + 4]
+            a02 = c * P[o + 2] - s * P[o + 5]
+            a10 = s * P[o] + c * P[o + 3]
+            a11 = s * P[o + 1] + c * P[o + 4]
+            a12 = s * P[o + 2] + c * P[o + 5]
+            a20, a21, a22 = P[o + 6], P[o + 7], P[o + 8]
+            ai = P[P_A * n + i]
+            tx = ai * c
+            ty = ai * s
             px, py, pz = (
                 px + r00 * tx + r01 * ty + r02 * tz,
                 py + r10 * tx + r11 * ty + r12 * tz,
@@ -115,200 +309,255 @@ def fk_kernel(q, theta, d, a, Kr, rev, Tb, Tt, out):  # type: ignore[no-untyped-
                 r20 * a01 + r21 * a11 + r22 * a21,
                 r20 * a02 + r21 * a12 + r22 * a22,
             )
-        # tool
-        tx = Tt[0, 3]
-        ty = Tt[1, 3]
-        tz = Tt[2, 3]
-        out[k, 0, 3] = px + r00 * tx + r01 * ty + r02 * tz
-        out[k, 1, 3] = py + r10 * tx + r11 * ty + r12 * tz
-        out[k, 2, 3] = pz + r20 * tx + r21 * ty + r22 * tz
-        for j in range(3):
-            out[k, 0, j] = r00 * Tt[0, j] + r01 * Tt[1, j] + r02 * Tt[2, j]
-            out[k, 1, j] = r10 * Tt[0, j] + r11 * Tt[1, j] + r12 * Tt[2, j]
-            out[k, 2, j] = r20 * Tt[0, j] + r21 * Tt[1, j] + r22 * Tt[2, j]
+        o = ob + P_TT
+        t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+        t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+        t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[k, 0, 3] = px + r00 * t03 + r01 * t13 + r02 * t23
+        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+        out[k, 1, 3] = py + r10 * t03 + r11 * t13 + r12 * t23
+        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+        out[k, 2, 3] = pz + r20 * t03 + r21 * t13 + r22 * t23
         out[k, 3, 0] = 0.0
         out[k, 3, 1] = 0.0
         out[k, 3, 2] = 0.0
         out[k, 3, 3] = 1.0
+    return chk
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
-def _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Link frames of pose ``k`` into ``F`` (n + 1, 4, 4); ``A`` is a (4, 4) work array."""
+@_PARALLEL
+def fk_kernel_parallel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`fk_kernel` on numba's threads, one task per CHUNK poses."""
+    N, n = q.shape
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    chk = 0.0
+    for t in numba.prange(n_chunks):
+        S = np.empty((n, BLOCK + PAD))
+        C = np.empty((n, BLOCK + PAD))
+        Z = np.empty((n, BLOCK + PAD))
+        X = np.empty((12, BLOCK + PAD))
+        Y = np.empty((12, BLOCK + PAD))
+        end = min(N, (t + 1) * CHUNK)
+        part = 0.0
+        for k0 in range(t * CHUNK, end, BLOCK):
+            part += _fk_block(q, k0, min(BLOCK, end - k0), P, S, C, Z, X, Y, out)
+        chk += part
+    return chk
+
+
+@_INLINE
+def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames of ``k0 .. k0 + m``: ``F[i]`` (12, BLOCK) = frame i, rows 0-2; returns the check."""
     n = q.shape[1]
-    for r in range(4):
-        for c_ in range(4):
-            F[0, r, c_] = Tb[r, c_]
+    chk = _trig_block(q, k0, m, P, S, C, Z)
+    _base_block(m, P, F[0])
     for i in range(n):
-        if rev[i]:
-            phi = theta[i] + q[k, i]
-            dz = d[i]
+        _link_block(m, P, i, S, C, Z, F[i], F[i + 1])
+    return chk
+
+
+@_JIT
+def frames_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform).
+
+    Returns 0.0, or NaN when a joint value is not finite.
+    """
+    N, n = q.shape
+    S = np.empty((n, BLOCK + PAD))
+    C = np.empty((n, BLOCK + PAD))
+    Z = np.empty((n, BLOCK + PAD))
+    F = np.empty((n + 1, 12, BLOCK + PAD))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        m = min(BLOCK, N - k0)
+        chk += _frames_block(q, k0, m, P, S, C, Z, F)
+        for j in range(m):
+            k = k0 + j
+            for i in range(n + 1):
+                Fi = F[i]
+                out[k, i, 0, 0] = Fi[0, j]
+                out[k, i, 0, 1] = Fi[1, j]
+                out[k, i, 0, 2] = Fi[2, j]
+                out[k, i, 0, 3] = Fi[3, j]
+                out[k, i, 1, 0] = Fi[4, j]
+                out[k, i, 1, 1] = Fi[5, j]
+                out[k, i, 1, 2] = Fi[6, j]
+                out[k, i, 1, 3] = Fi[7, j]
+                out[k, i, 2, 0] = Fi[8, j]
+                out[k, i, 2, 1] = Fi[9, j]
+                out[k, i, 2, 2] = Fi[10, j]
+                out[k, i, 2, 3] = Fi[11, j]
+                out[k, i, 3, 0] = 0.0
+                out[k, i, 3, 1] = 0.0
+                out[k, i, 3, 2] = 0.0
+                out[k, i, 3, 3] = 1.0
+    return chk
+
+
+# column kinds of the Jacobian kernels (decoded once per call from the parameter index)
+K_THETA, K_D, K_A, K_ALPHA, K_BETA, K_BASE_T, K_BASE_R, K_TOOL_T, K_TOOL_RXY, K_TOOL_RZ = range(10)
+
+
+@_INLINE
+def _column_kinds(n, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``(kind, index)`` per column: the link (or axis) a parameter index refers to."""
+    nc = cols.shape[0]
+    kinds = np.empty(nc, dtype=np.int64)
+    index = np.empty(nc, dtype=np.int64)
+    for jj in range(nc):
+        col = cols[jj]
+        if col < 5 * n:
+            index[jj] = col // 5
+            kinds[jj] = col - 5 * (col // 5)  # K_THETA .. K_BETA
+        elif col < 5 * n + 3:
+            kinds[jj], index[jj] = K_BASE_T, col - 5 * n
+        elif col < 5 * n + 6:
+            kinds[jj], index[jj] = K_BASE_R, col - 5 * n - 3
+        elif col < 5 * n + 9:
+            kinds[jj], index[jj] = K_TOOL_T, col - 5 * n - 6
+        elif col < 5 * n + 11:
+            kinds[jj], index[jj] = K_TOOL_RXY, col - 5 * n - 9
         else:
-            phi = theta[i]
-            dz = d[i] + q[k, i]
-        s, c = sincos(phi)
-        for j in range(3):
-            A[0, j] = c * Kr[i, 0, j] - s * Kr[i, 1, j]
-            A[1, j] = s * Kr[i, 0, j] + c * Kr[i, 1, j]
-            A[2, j] = Kr[i, 2, j]
-        A[0, 3] = a[i] * c
-        A[1, 3] = a[i] * s
-        A[2, 3] = dz
-        for r in range(3):
-            for c_ in range(4):
-                F[i + 1, r, c_] = (
-                    F[i, r, 0] * A[0, c_]
-                    + F[i, r, 1] * A[1, c_]
-                    + F[i, r, 2] * A[2, c_]
-                    + F[i, r, 3] * A[3, c_]
-                )
-        F[i + 1, 3, 0] = 0.0
-        F[i + 1, 3, 1] = 0.0
-        F[i + 1, 3, 2] = 0.0
-        F[i + 1, 3, 3] = 1.0
+            kinds[jj], index[jj] = K_TOOL_RZ, 0
+    return kinds, index
+
+
+@_INLINE
+def _jacobian_block(q, k0, m, P, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Columns ``(kinds, index)`` of the identification Jacobian of poses ``k0 .. k0 + m``.
+
+    The frames come from the vectorised passes (``F``); the columns are then written pose by
+    pose (contiguous stores), each only where requested. The branch on a column's kind
+    repeats the same pattern every pose, so it is predicted. ``F`` is indexed directly (no
+    per-column array views: each would cost a reference count).
+    """
+    n = q.shape[1]
+    nc = kinds.shape[0]
+    ob = P_TAIL * n
+    t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
+    b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
+    chk = _frames_block(q, k0, m, P, S, C, Z, F)
+    for j in range(m):
+        k = k0 + j
+        pe0 = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
+        pe1 = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
+        pe2 = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
+        for jj in range(nc):
+            kind = kinds[jj]
+            i = index[jj]
+            if kind <= K_D:  # about / along z_{i-1} (frame i)
+                u0, u1, u2 = F[i, 2, j], F[i, 6, j], F[i, 10, j]
+                if kind == K_D:  # d_i: translation along z_{i-1}
+                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                else:  # theta_i: rotation about z_{i-1} through o_{i-1}
+                    r0 = pe0 - F[i, 3, j]
+                    r1 = pe1 - F[i, 7, j]
+                    r2 = pe2 - F[i, 11, j]
+                    v0 = u1 * r2 - u2 * r1
+                    v1 = u2 * r0 - u0 * r2
+                    v2 = u0 * r1 - u1 * r0
+                    w0, w1, w2 = u0, u1, u2
+            elif kind <= K_BETA:  # frame i + 1
+                f = i + 1
+                if kind == K_BETA:  # about y_i
+                    u0, u1, u2 = F[f, 1, j], F[f, 5, j], F[f, 9, j]
+                else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
+                    cb = P[P_CB * n + i]
+                    sb = P[P_SB * n + i]
+                    u0 = cb * F[f, 0, j] + sb * F[f, 2, j]
+                    u1 = cb * F[f, 4, j] + sb * F[f, 6, j]
+                    u2 = cb * F[f, 8, j] + sb * F[f, 10, j]
+                if kind == K_A:  # a_i: translation along x'_i
+                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
+                else:  # alpha_i about x'_i, beta_i about y_i, through o_i
+                    r0 = pe0 - F[f, 3, j]
+                    r1 = pe1 - F[f, 7, j]
+                    r2 = pe2 - F[f, 11, j]
+                    v0 = u1 * r2 - u2 * r1
+                    v1 = u2 * r0 - u0 * r2
+                    v2 = u0 * r1 - u1 * r0
+                    w0, w1, w2 = u0, u1, u2
+            elif kind == K_BASE_T:  # base translations along the base axes
+                v0 = 1.0 if i == 0 else 0.0
+                v1 = 1.0 if i == 1 else 0.0
+                v2 = 1.0 if i == 2 else 0.0
+                w0, w1, w2 = 0.0, 0.0, 0.0
+            elif kind == K_BASE_R:  # base rotations about the rpy axes through the base origin
+                oa = ob + P_WBX + 3 * i
+                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
+                r0 = pe0 - b03
+                r1 = pe1 - b13
+                r2 = pe2 - b23
+                v0 = u1 * r2 - u2 * r1
+                v1 = u2 * r0 - u0 * r2
+                v2 = u0 * r1 - u1 * r0
+                w0, w1, w2 = u0, u1, u2
+            elif kind == K_TOOL_T:  # tool translations along the flange axes
+                v0, v1, v2 = F[n, i, j], F[n, 4 + i, j], F[n, 8 + i, j]
+                w0, w1, w2 = 0.0, 0.0, 0.0
+            elif kind == K_TOOL_RZ:  # tool rz: about the flange z axis
+                v0, v1, v2 = 0.0, 0.0, 0.0
+                w0, w1, w2 = F[n, 2, j], F[n, 6, j], F[n, 10, j]
+            else:  # tool rx, ry: about the flange-frame rpy axes
+                oa = ob + P_LTX + 3 * i
+                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
+                v0, v1, v2 = 0.0, 0.0, 0.0
+                w0 = F[n, 0, j] * l0 + F[n, 1, j] * l1 + F[n, 2, j] * l2
+                w1 = F[n, 4, j] * l0 + F[n, 5, j] * l1 + F[n, 6, j] * l2
+                w2 = F[n, 8, j] * l0 + F[n, 9, j] * l1 + F[n, 10, j] * l2
+            out[k, 0, jj] = v0
+            out[k, 1, jj] = v1
+            out[k, 2, jj] = v2
+            out[k, 3, jj] = w0
+            out[k, 4, jj] = w1
+            out[k, 5, jj] = w2
+    return chk
 
 
 @_JIT
-def frames_kernel(q, theta, d, a, Kr, rev, Tb, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform)."""
-    A = np.zeros((4, 4))
-    A[3, 3] = 1.0
-    for k in range(q.shape[0]):
-        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, out[k], A)
-
-
-@_JIT
-def _cross_into(u0, u1, u2, v0, v1, v2, J, row, col):  # type: ignore[no-untyped-def]  # pragma: no cover
-    J[row, col] = u1 * v2 - u2 * v1
-    J[row + 1, col] = u2 * v0 - u0 * v2
-    J[row + 2, col] = u0 * v1 - u1 * v0
-
-
-@_JIT
-def jacobian_kernel(q, theta, d, a, beta, Kr, rev, Tb, Tt, base_rpy, tool_rpy, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Identification Jacobian (N, 6, len(cols)) of the tool pose w.r.t. the named parameters.
 
     Rows are ``(dp, dphi)``: the change of the tool position and the spatial rotation vector
     of the tool orientation (both in the base frame) per unit change of each parameter.
-    Exact for any ``beta`` (see ``docs/conventions.md``).
+    Exact for any ``beta`` (see ``docs/conventions.md``). ``cols`` index the full parameter
+    vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
+    is not finite.
     """
     N, n = q.shape
-    P = 5 * n + 12
-    F = np.zeros((n + 1, 4, 4))
-    Jbuf = np.zeros((6, P))
-    A = np.zeros((4, 4))
-    A[3, 3] = 1.0
-    cbz = math.cos(base_rpy[2])
-    sbz = math.sin(base_rpy[2])
-    cby = math.cos(base_rpy[1])
-    sby = math.sin(base_rpy[1])
-    # base rotation axes: rz -> e_z, ry -> Rz e_y, rx -> Rz Ry e_x
-    wbz0, wbz1, wbz2 = 0.0, 0.0, 1.0
-    wby0, wby1, wby2 = -sbz, cbz, 0.0
-    wbx0, wbx1, wbx2 = cbz * cby, sbz * cby, -sby
-    ctz = math.cos(tool_rpy[2])
-    stz = math.sin(tool_rpy[2])
-    cty = math.cos(tool_rpy[1])
-    sty = math.sin(tool_rpy[1])
-    # tool rotation axes in the flange frame
-    lty0, lty1, lty2 = -stz, ctz, 0.0
-    ltx0, ltx1, ltx2 = ctz * cty, stz * cty, -sty
-    # all columns in vector order: write each pose's Jacobian in place, no gather
-    identity = cols.shape[0] == P
-    for j in range(cols.shape[0]):
-        if cols[j] != j:
-            identity = False
-    for k in range(N):
-        Jf = out[k] if identity else Jbuf
-        _pose_frames(q, k, theta, d, a, Kr, rev, Tb, F, A)
-        # tool point
-        Fn = F[n]
-        pe0 = Fn[0, 3] + Fn[0, 0] * Tt[0, 3] + Fn[0, 1] * Tt[1, 3] + Fn[0, 2] * Tt[2, 3]
-        pe1 = Fn[1, 3] + Fn[1, 0] * Tt[0, 3] + Fn[1, 1] * Tt[1, 3] + Fn[1, 2] * Tt[2, 3]
-        pe2 = Fn[2, 3] + Fn[2, 0] * Tt[0, 3] + Fn[2, 1] * Tt[1, 3] + Fn[2, 2] * Tt[2, 3]
-        for i in range(n):
-            Fp = F[i]
-            Fi = F[i + 1]
-            col = 5 * i
-            # theta_i: rotation about z_{i-1} through o_{i-1}
-            z0 = Fp[0, 2]
-            z1 = Fp[1, 2]
-            z2 = Fp[2, 2]
-            _cross_into(z0, z1, z2, pe0 - Fp[0, 3], pe1 - Fp[1, 3], pe2 - Fp[2, 3], Jf, 0, col)
-            Jf[3, col] = z0
-            Jf[4, col] = z1
-            Jf[5, col] = z2
-            # d_i: translation along z_{i-1}
-            Jf[0, col + 1] = z0
-            Jf[1, col + 1] = z1
-            Jf[2, col + 1] = z2
-            Jf[3, col + 1] = 0.0
-            Jf[4, col + 1] = 0.0
-            Jf[5, col + 1] = 0.0
-            # a_i: translation along x'_i = cos(beta) x_i + sin(beta) z_i (x before Ry(beta))
-            cb = math.cos(beta[i])
-            sb = math.sin(beta[i])
-            x0 = cb * Fi[0, 0] + sb * Fi[0, 2]
-            x1 = cb * Fi[1, 0] + sb * Fi[1, 2]
-            x2 = cb * Fi[2, 0] + sb * Fi[2, 2]
-            Jf[0, col + 2] = x0
-            Jf[1, col + 2] = x1
-            Jf[2, col + 2] = x2
-            Jf[3, col + 2] = 0.0
-            Jf[4, col + 2] = 0.0
-            Jf[5, col + 2] = 0.0
-            # alpha_i: rotation about x'_i through o_i
-            r0 = pe0 - Fi[0, 3]
-            r1 = pe1 - Fi[1, 3]
-            r2 = pe2 - Fi[2, 3]
-            _cross_into(x0, x1, x2, r0, r1, r2, Jf, 0, col + 3)
-            Jf[3, col + 3] = x0
-            Jf[4, col + 3] = x1
-            Jf[5, col + 3] = x2
-            # beta_i: rotation about y_i through o_i
-            y0 = Fi[0, 1]
-            y1 = Fi[1, 1]
-            y2 = Fi[2, 1]
-            _cross_into(y0, y1, y2, r0, r1, r2, Jf, 0, col + 4)
-            Jf[3, col + 4] = y0
-            Jf[4, col + 4] = y1
-            Jf[5, col + 4] = y2
-        # base: translations along the base-frame axes, rotations about the rpy axes through b
-        cb_ = 5 * n
-        for j in range(3):
-            for r in range(6):
-                Jf[r, cb_ + j] = 0.0
-            Jf[j, cb_ + j] = 1.0
-        rb0 = pe0 - Tb[0, 3]
-        rb1 = pe1 - Tb[1, 3]
-        rb2 = pe2 - Tb[2, 3]
-        _cross_into(wbx0, wbx1, wbx2, rb0, rb1, rb2, Jf, 0, cb_ + 3)
-        Jf[3, cb_ + 3] = wbx0
-        Jf[4, cb_ + 3] = wbx1
-        Jf[5, cb_ + 3] = wbx2
-        _cross_into(wby0, wby1, wby2, rb0, rb1, rb2, Jf, 0, cb_ + 4)
-        Jf[3, cb_ + 4] = wby0
-        Jf[4, cb_ + 4] = wby1
-        Jf[5, cb_ + 4] = wby2
-        _cross_into(wbz0, wbz1, wbz2, rb0, rb1, rb2, Jf, 0, cb_ + 5)
-        Jf[3, cb_ + 5] = wbz0
-        Jf[4, cb_ + 5] = wbz1
-        Jf[5, cb_ + 5] = wbz2
-        # tool: translations along the flange axes, rotations about axes through the tool point
-        ct_ = 5 * n + 6
-        for j in range(3):
-            for r in range(3):
-                Jf[r, ct_ + j] = Fn[r, j]
-                Jf[r + 3, ct_ + j] = 0.0
-        for r in range(3):
-            Jf[r, ct_ + 3] = 0.0
-            Jf[r, ct_ + 4] = 0.0
-            Jf[r, ct_ + 5] = 0.0
-            Jf[r + 3, ct_ + 3] = Fn[r, 0] * ltx0 + Fn[r, 1] * ltx1 + Fn[r, 2] * ltx2
-            Jf[r + 3, ct_ + 4] = Fn[r, 0] * lty0 + Fn[r, 1] * lty1 + Fn[r, 2] * lty2
-            Jf[r + 3, ct_ + 5] = Fn[r, 2]
-        if not identity:
-            for j in range(cols.shape[0]):
-                cj = cols[j]
-                for r in range(6):
-                    out[k, r, j] = Jf[r, cj]
+    kinds, index = _column_kinds(n, cols)
+    S = np.empty((n, JBLOCK + PAD))
+    C = np.empty((n, JBLOCK + PAD))
+    Z = np.empty((n, JBLOCK + PAD))
+    F = np.empty((n + 1, 12, JBLOCK + PAD))
+    chk = 0.0
+    for k0 in range(0, N, JBLOCK):
+        chk += _jacobian_block(q, k0, min(JBLOCK, N - k0), P, kinds, index, S, C, Z, F, out)
+    return chk
+
+
+@_PARALLEL
+def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`jacobian_kernel` on numba's threads, one task per CHUNK poses."""
+    N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    chk = 0.0
+    for t in numba.prange(n_chunks):
+        S = np.empty((n, JBLOCK + PAD))
+        C = np.empty((n, JBLOCK + PAD))
+        Z = np.empty((n, JBLOCK + PAD))
+        F = np.empty((n + 1, 12, JBLOCK + PAD))
+        end = min(N, (t + 1) * CHUNK)
+        part = 0.0
+        for k0 in range(t * CHUNK, end, JBLOCK):
+            part += _jacobian_block(q, k0, min(JBLOCK, end - k0), P, kinds, index, S, C, Z, F, out)
+        chk += part
+    return chk

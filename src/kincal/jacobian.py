@@ -20,14 +20,13 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kincal import _kernels
 from kincal.compliance import (
     deflected_joints,
     gravity_torques,
     parameter_frames,
     torque_derivatives,
 )
-from kincal.kinematics import joint_parameter_columns, kernel_arguments
+from kincal.kinematics import joint_parameter_columns, kernel_arguments, run_jacobian_kernel
 from kincal.model import Robot
 
 __all__ = ["identification_jacobian", "joint_jacobian", "parameter_columns"]
@@ -77,13 +76,7 @@ def identification_jacobian(
 
 def _rigid_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:
     """The kernel's columns ``cols`` (geometric only) at joint values ``qa`` as given."""
-    pr = kernel_arguments(robot)
-    out = np.empty((qa.shape[0], 6, cols.size))
-    _kernels.jacobian_kernel(
-        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, cols, out,
-    )  # fmt: skip
-    return out
+    return run_jacobian_kernel(qa, kernel_arguments(robot), cols)
 
 
 def _compliant_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:
@@ -113,10 +106,4 @@ def joint_jacobian(robot: Robot, q: ArrayLike) -> Array:
     Of the rigid arm at ``q`` as given (no deflection).
     """
     qa = robot.check_joints(q)
-    pr = kernel_arguments(robot)
-    out = np.empty((qa.shape[0], 6, robot.n_joints))
-    _kernels.jacobian_kernel(
-        qa, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, joint_parameter_columns(robot), out,
-    )  # fmt: skip
-    return out
+    return run_jacobian_kernel(qa, kernel_arguments(robot), joint_parameter_columns(robot))

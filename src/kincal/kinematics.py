@@ -1,17 +1,28 @@
 """Batched forward kinematics, link frames and inverse kinematics (paper eq. 5-8).
 
 ``forward_kinematics(robot, q)`` maps joint values ``(N, n)`` to tool poses ``(N, 4, 4)``,
-``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through one compiled
-kernel whatever ``N`` is. A robot with masses and non-zero compliances is posed at its
-deflected joint values ``q + c * tau(q)`` (:mod:`kincal.compliance`): the pose the loaded arm
-really has when ``q`` is commanded; ``deflection=False`` gives the rigid pose.
+``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through compiled
+kernels (:mod:`kincal._kernels`): a per-pose kernel for a handful of poses, the two-pass block
+kernel above, both giving the same bits for a pose whatever the batch. A robot with masses and
+non-zero compliances is posed at its deflected joint values ``q + c * tau(q)``
+(:mod:`kincal.compliance`): the pose the loaded arm really has when ``q`` is commanded;
+``deflection=False`` gives the rigid pose.
+
+Threads: the batch kernels run on one thread unless ``set_threads(n)`` (or the environment
+variable ``KINCAL_THREADS=n`` at import) asks for more; batches of at least
+``2 * kincal._kernels.CHUNK`` poses are then split over numba's thread pool (at most
+``NUMBA_NUM_THREADS`` threads), with the same results as on one thread.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -21,22 +32,78 @@ from kincal.model import Robot
 from kincal.spatial import pose_error, rot_x, rot_y
 
 __all__ = [
+    "THREADS_ENV",
     "IKResult",
     "KernelArguments",
     "forward_kinematics",
+    "get_threads",
     "inverse_kinematics",
     "joint_parameter_columns",
     "kernel_arguments",
     "link_frames",
+    "run_jacobian_kernel",
     "same_branch",
+    "set_threads",
 ]
 
 Array = NDArray[np.float64]
 
+#: environment variable read at import: the number of threads of the batch kernels (default 1)
+THREADS_ENV = "KINCAL_THREADS"
+#: batches smaller than this run on one thread whatever the setting (a task is CHUNK poses)
+_PARALLEL_MIN_POSES = 2 * _kernels.CHUNK
+
+
+def _threads_from_env() -> int:
+    raw = os.environ.get(THREADS_ENV, "").strip()
+    if not raw:
+        return 1
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"{THREADS_ENV}: expected a positive integer, got {raw!r}") from None
+    if value < 1:
+        raise ValueError(f"{THREADS_ENV}: expected a positive integer, got {raw!r}")
+    return value
+
+
+_THREADS = [_threads_from_env()]
+
+
+def set_threads(n: int) -> None:
+    """Threads of the batch kernels (forward kinematics, link frames, Jacobians).
+
+    One thread by default (or ``KINCAL_THREADS``). With ``n > 1``, batches of at least
+    ``2 * _kernels.CHUNK`` poses are split into tasks of ``CHUNK`` poses on numba's thread pool
+    (``min(n, NUMBA_NUM_THREADS)`` threads); every pose gets exactly the same result as on
+    one thread. The parallel kernels compile on first use.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"set_threads: expected a positive integer, got {n!r}")
+    _THREADS[0] = int(n)
+
+
+def get_threads() -> int:
+    """The threads setting of :func:`set_threads`."""
+    return _THREADS[0]
+
+
+def _parallel(n_poses: int) -> bool:
+    """True when this batch goes to the parallel kernels (and numba's pool is sized for it)."""
+    if _THREADS[0] <= 1 or n_poses < _PARALLEL_MIN_POSES:
+        return False
+    numba.set_num_threads(min(_THREADS[0], numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    return True
+
 
 @dataclass(frozen=True)
 class KernelArguments:
-    """A robot's constants laid out for the compiled kernels (link columns, ``Rx Ry`` products)."""
+    """A robot's constants laid out for the compiled kernels.
+
+    ``packed`` is what the kernels take (layout in :mod:`kincal._kernels`: link columns, joint
+    weights, ``cos/sin(beta)``, the ``Rx Ry`` products, base, tool and their rotation axes);
+    the other fields are the same constants as separate arrays.
+    """
 
     theta: Array
     d: Array
@@ -48,22 +115,49 @@ class KernelArguments:
     Tt: Array
     base_rpy: Array
     tool_rpy: Array
+    packed: Array
+    n_joints: int
 
 
 _ARGUMENTS: weakref.WeakKeyDictionary[Robot, KernelArguments] = weakref.WeakKeyDictionary()
+# the last robot asked for and its arguments: one identity test on the one-pose fast path
+_LAST: list[tuple[Robot, KernelArguments] | None] = [None]
 
 
 def kernel_arguments(robot: Robot) -> KernelArguments:
     """Kernel arguments of a robot, computed once per (immutable) Robot object."""
+    last = _LAST[0]
+    if last is not None and last[0] is robot:
+        return last[1]
     pr = _ARGUMENTS.get(robot)
     if pr is None:
         pr = _ARGUMENTS[robot] = _compute_arguments(robot)
+    _LAST[0] = (robot, pr)
     return pr
+
+
+def _rotation_axes(rpy: Array) -> tuple[float, ...]:
+    """Axes of ``Rz(rz) Ry(ry) Rx(rx)``'s three rotations: rx -> Rz Ry e_x, ry -> Rz e_y, rz -> e_z."""
+    cz, sz = math.cos(float(rpy[2])), math.sin(float(rpy[2]))
+    cy, sy = math.cos(float(rpy[1])), math.sin(float(rpy[1]))
+    return (cz * cy, sz * cy, -sy, -sz, cz, 0.0, 0.0, 0.0, 1.0)
 
 
 def _compute_arguments(robot: Robot) -> KernelArguments:
     L = robot.links
     Kr = np.ascontiguousarray(rot_x(L[:, 3]) @ rot_y(L[:, 4]))
+    Tb = np.ascontiguousarray(robot.T_base_0)
+    Tt = np.ascontiguousarray(robot.T_n_tool)
+    base_rpy = np.ascontiguousarray(robot.base[3:])
+    tool_rpy = np.ascontiguousarray(robot.tool[3:])
+    weight = robot.revolute.astype(np.float64)
+    cos_beta = np.array([math.cos(float(b)) for b in L[:, 4]])
+    sin_beta = np.array([math.sin(float(b)) for b in L[:, 4]])
+    packed = np.concatenate([
+        L[:, 0], L[:, 1], L[:, 2], weight, cos_beta, sin_beta, Kr.ravel(),
+        Tb[:3].ravel(), Tt[:3].ravel(), _rotation_axes(base_rpy), _rotation_axes(tool_rpy)[:6],
+    ])  # fmt: skip
+    assert packed.size == _kernels.P_TAIL * robot.n_joints + _kernels.P_SIZE_TAIL
     return KernelArguments(
         theta=np.ascontiguousarray(L[:, 0]),
         d=np.ascontiguousarray(L[:, 1]),
@@ -71,10 +165,12 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
         beta=np.ascontiguousarray(L[:, 4]),
         Kr=Kr,
         rev=robot.revolute,
-        Tb=np.ascontiguousarray(robot.T_base_0),
-        Tt=np.ascontiguousarray(robot.T_n_tool),
-        base_rpy=np.ascontiguousarray(robot.base[3:]),
-        tool_rpy=np.ascontiguousarray(robot.tool[3:]),
+        Tb=Tb,
+        Tt=Tt,
+        base_rpy=base_rpy,
+        tool_rpy=tool_rpy,
+        packed=np.ascontiguousarray(packed),
+        n_joints=robot.n_joints,
     )
 
 
@@ -91,6 +187,70 @@ def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
         got = getattr(out, "shape", type(out).__name__)
         raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
     return out
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _joints(robot: Robot, q: ArrayLike, n_joints: int) -> Array:
+    """``q`` as the kernels take it, shape (N, n).
+
+    A C-contiguous float64 array of shape (N, n) or (n,) is used as is (a view): its
+    finiteness is checked by the kernels, which return NaN for a non-finite value (see
+    :func:`_finite`). Anything else goes through ``robot.check_joints``.
+    """
+    if type(q) is np.ndarray and q.dtype is _F64 and q.flags.c_contiguous:
+        shape = q.shape
+        if len(shape) == 2 and shape[1] == n_joints:
+            return q
+        if len(shape) == 1 and shape[0] == n_joints:
+            return q.reshape(1, n_joints)
+    return robot.check_joints(q)
+
+
+def _finite(check: float, name: str = "q") -> None:
+    """Raise the ``check_joints`` error when a kernel's finiteness check is NaN."""
+    if check != 0.0:
+        raise ValueError(f"{name}: every value must be finite")
+
+
+#: batches up to this many poses go to the per-pose scalar kernel (no block set-up)
+_SMALL_BATCH = 4
+
+
+def _run_fk(q: Array, packed: Array, out: Array) -> float:
+    """``fk_kernel`` (or its per-pose or parallel twin) on validated arrays; its check value."""
+    N = q.shape[0]
+    if N <= _SMALL_BATCH:
+        return _ENTRY["fk_pose_kernel"](q, packed, out)
+    if _THREADS[0] > 1 and _parallel(N):
+        return float(_kernels.fk_kernel_parallel(q, packed, out))
+    return _ENTRY["fk_kernel"](q, packed, out)
+
+
+class _Entries(dict[str, Callable[[Array, Array, Array], float]]):
+    """Compiled entry points of the FK kernels for C-contiguous float64 (2-D, 1-D, 3-D) arrays.
+
+    The first call of a kernel goes through its numba dispatcher (compile or load from the
+    cache); later calls use the compiled overload directly, skipping the dispatcher's type
+    matching of the arguments (the callers have checked dtype, layout and shape).
+    """
+
+    def __missing__(self, name: str) -> Callable[[Array, Array, Array], float]:
+        kernel = getattr(_kernels, name)
+
+        def first_call(q: Array, packed: Array, out: Array) -> float:
+            check = float(kernel(q, packed, out))
+            sig = tuple(numba.typeof(x) for x in (q, packed, out))  # type: ignore[no-untyped-call]
+            overload = kernel.overloads.get(sig)
+            if overload is not None:
+                self[name] = overload.entry_point
+            return check
+
+        return first_call
+
+
+_ENTRY = _Entries()
 
 
 def forward_kinematics(
@@ -116,12 +276,16 @@ def forward_kinematics(
     T : ndarray, shape (N, 4, 4)
         Tool frame in the base frame [m].
     """
-    qa = robot.check_joints(q)
-    if deflection and robot.deflects:
-        qa = deflected_joints(robot, qa)
     pr = kernel_arguments(robot)
-    out = _check_out(out, (qa.shape[0], 4, 4))
-    _kernels.fk_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, out)
+    qa = _joints(robot, q, pr.n_joints)
+    if deflection and robot.deflects:
+        qa = deflected_joints(robot, robot.check_joints(qa))
+    if out is None:
+        out = np.empty((qa.shape[0], 4, 4))
+    else:
+        out = _check_out(out, (qa.shape[0], 4, 4))
+    if _run_fk(qa, pr.packed, out) != 0.0:
+        _finite(np.nan)
     return out
 
 
@@ -132,12 +296,12 @@ def link_frames(robot: Robot, q: ArrayLike, *, deflection: bool = True) -> Array
     ``link_frames(...)[:, -1] @ robot.T_n_tool``. ``deflection`` as in
     :func:`forward_kinematics`.
     """
-    qa = robot.check_joints(q)
-    if deflection and robot.deflects:
-        qa = deflected_joints(robot, qa)
     pr = kernel_arguments(robot)
+    qa = _joints(robot, q, pr.n_joints)
+    if deflection and robot.deflects:
+        qa = deflected_joints(robot, robot.check_joints(qa))
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
-    _kernels.frames_kernel(qa, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, out)
+    _finite(_kernels.frames_kernel(qa, pr.packed, out))
     return out
 
 
@@ -146,6 +310,18 @@ def joint_parameter_columns(robot: Robot) -> NDArray[np.int64]:
     return np.array(
         [5 * i + (0 if rev else 1) for i, rev in enumerate(robot.revolute)], dtype=np.int64
     )
+
+
+def run_jacobian_kernel(q: Array, pr: KernelArguments, cols: NDArray[np.int64]) -> Array:
+    """Columns ``cols`` (indices into the full parameter vector) of the identification
+    Jacobian ``(N, 6, len(cols))`` of validated joint values (one or more threads)."""
+    out = np.empty((q.shape[0], 6, cols.size))
+    if _parallel(q.shape[0]):
+        check = _kernels.jacobian_kernel_parallel(q, pr.packed, cols, out)
+    else:
+        check = _kernels.jacobian_kernel(q, pr.packed, cols, out)
+    _finite(check)
+    return out
 
 
 def _fk_and_joint_jacobian(robot: Robot, pr: KernelArguments, q: Array) -> tuple[Array, Array]:
@@ -166,13 +342,9 @@ def _rigid_fk_and_joint_jacobian(
     robot: Robot, pr: KernelArguments, q: Array
 ) -> tuple[Array, Array]:
     T = np.empty((q.shape[0], 4, 4))
-    _kernels.fk_kernel(q, pr.theta, pr.d, pr.a, pr.Kr, pr.rev, pr.Tb, pr.Tt, T)
-    J = np.empty((q.shape[0], 6, robot.n_joints))
-    _kernels.jacobian_kernel(
-        q, pr.theta, pr.d, pr.a, pr.beta, pr.Kr, pr.rev, pr.Tb, pr.Tt, pr.base_rpy,
-        pr.tool_rpy, joint_parameter_columns(robot), J,
-    )  # fmt: skip
-    return T, J
+    if _run_fk(q, pr.packed, T) != 0.0:
+        _finite(np.nan)
+    return T, run_jacobian_kernel(q, pr, joint_parameter_columns(robot))
 
 
 @dataclass(frozen=True)
