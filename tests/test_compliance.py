@@ -295,7 +295,10 @@ def test_jacobian_columns_match_central_differences(seed: int) -> None:
     assert np.max(np.abs(rigid - Jn[:, :, :42]) / scale[:42]) > 1e-5
     # named subsets are the same columns
     sub = identification_jacobian(robot, q, ["c2", "theta3", "c5"])
-    np.testing.assert_array_equal(sub, J[:, :, [robot.index(n) for n in ("c2", "theta3", "c5")]])
+    # (to rounding: the kernels compute only the requested columns, in another order)
+    np.testing.assert_allclose(
+        sub, J[:, :, [robot.index(n) for n in ("c2", "theta3", "c5")]], rtol=1e-13, atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -60,7 +60,11 @@ def assert_same(dense: CalibrationResult, streamed: CalibrationResult, rtol: flo
     assert streamed.names == dense.names
     assert streamed.dropped == dense.dropped
     assert streamed.outliers == dense.outliers
-    assert streamed.iterations == dense.iterations
+    if dense.method == "ols":
+        assert streamed.iterations == dense.iterations
+    else:  # scipy's stopping tests (xtol 1e-13) are decided at rounding level near the optimum:
+        # a step more or less, at the same optimum (x is compared below)
+        assert abs(streamed.iterations - dense.iterations) <= 3
     assert streamed.dof == dense.dof
     # parameters to 1e-9 relative (1e-12 m / rad absolute for values near zero)
     np.testing.assert_allclose(streamed.x, dense.x, rtol=rtol, atol=1e-12)
