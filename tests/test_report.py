@@ -422,7 +422,8 @@ def test_the_reports_commands_run(default_report, tmp_path, monkeypatch) -> None
     reproduce command builds exactly this study's configuration (the study engine replaced by
     the module's result: a study's study.json is a function of its configuration, tested
     above)."""
-    import kincal.cli.study
+    import kincal.report
+    import kincal.study
 
     result, out, doc = default_report
     folder = tmp_path / "kincal-study"
@@ -436,14 +437,17 @@ def test_the_reports_commands_run(default_report, tmp_path, monkeypatch) -> None
         assert res.exit_code == 0, (cmd, res.output)
     model = load_robot(folder / "calibration/model.yaml")
     table3 = doc["scenarios"]["nongeometric"]["acquisitions"]["arbitrary"]["table3"]
+    # model.yaml holds calibrate's best method (the converged one passing the gate with the
+    # lowest cost): compare with that method's Table 3 column
+    best = json.loads((folder / "calibration/calibration.json").read_text())["best_method"]
     for row in table3:
         scale = MM if row["unit"] == "mm" else DEG
-        assert model.parameter(row["name"]) * scale == pytest.approx(row["ols"], abs=1e-6)
+        assert model.parameter(row["name"]) * scale == pytest.approx(row[best], abs=1e-6)
     assert (folder / "calibration/report.html").is_file()
     seen: list = []
     run, write = _fake_study(result, seen)
-    monkeypatch.setattr(kincal.cli.study, "run_study", run)
-    monkeypatch.setattr(kincal.cli.study, "write_report", write)
+    monkeypatch.setattr(kincal.study, "run_study", run)  # imported by the command when run
+    monkeypatch.setattr(kincal.report, "write_report", write)
     monkeypatch.chdir(tmp_path)
     res = runner.invoke(cli_app, shlex.split(cmds[3])[1:])
     assert res.exit_code == 0, res.output
@@ -467,7 +471,8 @@ def test_study_command_reproduces_the_configuration(cfg, tmp_path, monkeypatch) 
     """The printed `kincal study` command of a configuration the options reach builds exactly
     that configuration when run; one the options cannot reach (fewer optimiser starts) gets no
     command, and the report says so."""
-    import kincal.cli.study
+    import kincal.report
+    import kincal.study
 
     cmd = study_command(cfg, aria())
     assert cmd is not None and cmd.startswith("kincal study")
@@ -480,7 +485,7 @@ def test_study_command_reproduces_the_configuration(cfg, tmp_path, monkeypatch) 
         seen.append(c)
         raise Stop  # the configuration is what is checked: no study
 
-    monkeypatch.setattr(kincal.cli.study, "run_study", run)
+    monkeypatch.setattr(kincal.study, "run_study", run)  # imported by the command when run
     monkeypatch.chdir(tmp_path)
     res = runner.invoke(cli_app, shlex.split(cmd)[1:])
     assert isinstance(res.exception, Stop), res.output
@@ -514,13 +519,14 @@ def test_the_docs_commands_run(default_report, tmp_path, monkeypatch) -> None:
     """Every command docs/study.md prints in a bash block runs, in order, in a fresh folder
     (cd included) and exits 0; `kincal study` with the study engine replaced by the module's
     study (its configuration checked: the bare command is the default study)."""
-    import kincal.cli.study
+    import kincal.report
+    import kincal.study
 
     result, out, _ = default_report
     seen: list = []
     run, write = _fake_study(result, seen, source=out)
-    monkeypatch.setattr(kincal.cli.study, "run_study", run)
-    monkeypatch.setattr(kincal.cli.study, "write_report", write)
+    monkeypatch.setattr(kincal.study, "run_study", run)  # imported by the command when run
+    monkeypatch.setattr(kincal.report, "write_report", write)
     monkeypatch.chdir(tmp_path)
     cmds = _doc_commands(STUDY_DOC.read_text(encoding="utf-8"))
     assert sum(w[:2] == ["kincal", "calibrate"] for w in cmds) == 1
