@@ -49,7 +49,7 @@ def main() -> int:
     try:
         for k in range(max(1, args.repeats)):
             out = root / f"run{k}"
-            cmd = [*_command(), "study", "--out", str(out), *args.extra]
+            cmd = [*_command(), "study", "--out-dir", str(out), *args.extra]
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
             dt = time.perf_counter() - t0
