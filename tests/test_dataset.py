@@ -17,7 +17,15 @@ import numpy as np
 import pytest
 
 from conftest import perturbed_aria
-from kincal.dataset import Dataset, DatasetWarning, dataset_to_csv_text, read_csv, write_csv
+from kincal.dataset import (
+    Dataset,
+    DatasetWarning,
+    csv_comments,
+    dataset_to_csv_text,
+    read_csv,
+    robot_comment,
+    write_csv,
+)
 from kincal.errors import InputError, KincalError
 from kincal.fixture import aria_table2, reach
 from kincal.model import Robot
@@ -970,3 +978,52 @@ def test_limit_warning_is_not_given_when_the_file_fails(tmp_path: Path, good_tex
         err = read_error(write(tmp_path, text))
     assert err.problems == ["line 6, column 'x_m': not a number: 'bad'"]
     assert not caught
+
+
+# -- comment lines before the header ----------------------------------------------------------
+def test_comment_lines_before_the_header_are_skipped(tmp_path: Path) -> None:
+    """A CSV with ``#`` lines (and a blank line) before the header reads the same data as
+    without them, rows keep their own line numbers, the sha256 is the whole file's, and
+    csv_comments returns the lines without their '# '."""
+    rng = np.random.default_rng(11)
+    robot, ds = table2_dataset(1)
+    q = ds.q + rng.normal(0.0, 1e-3, ds.q.shape)
+    ds = Dataset.simulate(robot, q, ids=ds.ids)
+    plain = dataset_to_csv_text(ds, robot)
+    lead = "# robot: ARIA; model sha256 00ff; source: aria\n  #, another, \"comment\n\n"
+    p0, p1 = write(tmp_path, plain, "plain.csv"), write(tmp_path, lead + plain, "comment.csv")
+    a, b = read_csv(p0, robot), read_csv(p1, robot)
+    np.testing.assert_array_equal(b.q, a.q)
+    np.testing.assert_array_equal(b.T, a.T)
+    assert b.ids == a.ids
+    assert b.lines == tuple(k + 3 for k in a.lines)
+    assert b.sha256 == hashlib.sha256(p1.read_bytes()).hexdigest() != a.sha256
+    assert csv_comments(lead + plain) == ("robot: ARIA; model sha256 00ff; source: aria",
+                                          ', another, "comment')  # fmt: skip
+    assert csv_comments(plain) == ()
+
+
+def test_a_comment_after_the_header_is_a_data_line(tmp_path: Path) -> None:
+    """Only lines before the header are comments: a '#' line after it is refused as data."""
+    robot, ds = table2_dataset(1)
+    lines = dataset_to_csv_text(ds, robot).splitlines()
+    text = "\n".join([lines[0], "# not a comment here", *lines[1:]]) + "\n"
+    with pytest.raises(InputError, match="line 2"):
+        read_csv(write(tmp_path, text), robot)
+
+
+def test_write_csv_comment_round_trip(tmp_path: Path) -> None:
+    """write_csv(comment=...) puts '# <line>' lines first, read_csv reads the same data as
+    without them; a comment with a line break is refused naming the key."""
+    robot, ds = table2_dataset(2)
+    p = tmp_path / "c.csv"
+    write_csv(p, ds, robot, comment=robot_comment("ARIA", "ab" * 32, "aria"))
+    text = p.read_text()
+    assert text.splitlines()[0] == f"# robot: ARIA; model sha256 {'ab' * 32}; source: aria"
+    assert text.splitlines()[1:] == dataset_to_csv_text(ds, robot).splitlines()
+    back = read_csv(p, robot)
+    np.testing.assert_array_equal(back.q, ds.q)
+    assert back.lines == tuple(range(3, 3 + len(ds)))
+    with pytest.raises(InputError) as exc:
+        dataset_to_csv_text(ds, robot, comment=["one", "two\nlines"])
+    assert exc.value.key == "comment"

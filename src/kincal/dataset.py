@@ -18,7 +18,11 @@ its unit.
   or ``ref_qw ..``: the measurement used is then ``T_ref^-1 @ T_meas`` (each marker
   ``T_ref^-1 @ m_k``);
 * optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
-  read silently; any other column is ignored with a warning naming it.
+  read silently; any other column is ignored with a warning naming it;
+* before the header, any number of comment lines starting with ``#`` (the writers of
+  ``kincal import`` and ``kincal acquire`` record the robot there, :func:`robot_comment`);
+  they are skipped (:func:`csv_comments` returns them), and the dataset's ``sha256`` stays
+  that of the whole file. A ``#`` line after the header is a data line as any other.
 
 Every bad cell is reported (file, line, column), not only the first. Joint values beyond the
 limits by at most :func:`joint_limit_tolerance` are read as given with a :class:`DatasetWarning`.
@@ -64,10 +68,12 @@ __all__ = [
     "PROVENANCE_COLUMNS",
     "Dataset",
     "DatasetWarning",
+    "csv_comments",
     "dataset_to_csv_text",
     "joint_limit_tolerance",
     "number_cell",
     "read_csv",
+    "robot_comment",
     "write_csv",
 ]
 
@@ -346,6 +352,33 @@ def _cells(line: str) -> list[str]:
             return cells
 
 
+def _is_comment(line: str) -> bool:
+    """A comment line: its first non-blank character is ``#``."""
+    return line.lstrip(" \t").startswith("#")
+
+
+def csv_comments(text: str) -> tuple[str, ...]:
+    """The comment lines before the header of a dataset CSV's text, without their ``#`` and
+    the one space after it (``# robot: ARIA; ...`` gives ``robot: ARIA; ...``)."""
+    out = []
+    for raw in _physical_lines(text.removeprefix("\ufeff")):
+        if _is_comment(raw):
+            body = raw.lstrip(" \t")[1:]
+            out.append(body[1:] if body.startswith(" ") else body)
+        elif raw.strip(" \t,"):
+            break  # the header
+    return tuple(out)
+
+
+def robot_comment(name: str, sha256: str, source: str) -> str:
+    """The robot line of a dataset CSV: ``robot: NAME; model sha256 HEX; source: SPEC``.
+
+    ``sha256`` is that of the model as used (``kincal.io.model_file.model_sha256``), ``source``
+    the ``--robot`` value (a built-in name or the model file as given).
+    """
+    return f"robot: {name}; model sha256 {sha256}; source: {source}"
+
+
 def _rows(text: str, file: str) -> list[tuple[int, list[str]]]:
     """Every line with its 1-based number and its cells; bad lines refused with line and column."""
     problems: list[str] = []
@@ -357,6 +390,8 @@ def _rows(text: str, file: str) -> list[tuple[int, list[str]]]:
         return f"line {line}, column {name!r}" if name else f"line {line}, cell {index + 1}"
 
     for number, raw in enumerate(_physical_lines(text), start=1):
+        if header is None and _is_comment(raw):
+            continue  # a comment line before the header
         line = raw.replace("\r", "").replace("\x00", "")
         try:
             row: list[str] | None = _cells(line)
@@ -844,6 +879,7 @@ def dataset_to_csv_text(
     joint_columns: str = "q",
     reference: ArrayLike | None = None,
     extra: Mapping[str, ArrayLike] | None = None,
+    comment: str | Sequence[str] | None = None,
 ) -> str:
     """CSV text of a dataset (full float precision).
 
@@ -866,8 +902,17 @@ def dataset_to_csv_text(
         returns ``T_ref^-1 @ T`` [m].
     extra : mapping of str to array_like, shape (N,), optional
         More columns, written after the others.
+    comment : str or sequence of str, optional
+        Comment lines written before the header, each as ``# <line>`` (e.g.
+        :func:`robot_comment`); :func:`read_csv` skips them. A line may not contain a line
+        break.
     """
     n = dataset.n_joints
+    comments = [comment] if isinstance(comment, str) else list(comment or ())
+    for c in comments:
+        if not isinstance(c, str) or "\n" in c or "\r" in c:
+            raise InputError(f"a comment line must be one line of text, received {c!r}",
+                             key="comment")  # fmt: skip
     choice(orientation, "orientation", ("rpy", "quat"))
     choice(joint_columns, "joint_columns", ("q", "names"))
     if joint_columns == "names":
@@ -922,6 +967,7 @@ def dataset_to_csv_text(
             header.append(k)
             cols.append(np.asarray(v, dtype=np.float64))
     buf = io.StringIO()
+    buf.writelines(f"# {c}\n" for c in comments)
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     ids = dataset.ids if dataset.ids is not None else tuple(str(i) for i in range(len(dataset)))
@@ -949,10 +995,11 @@ def write_csv(
     joint_columns: str = "q",
     reference: ArrayLike | None = None,
     extra: Mapping[str, ArrayLike] | None = None,
+    comment: str | Sequence[str] | None = None,
 ) -> None:
     """Write a dataset CSV atomically; the options are those of :func:`dataset_to_csv_text`."""
     text = dataset_to_csv_text(
         dataset, robot, degrees=degrees, mm=mm, orientation=orientation,
-        joint_columns=joint_columns, reference=reference, extra=extra,
+        joint_columns=joint_columns, reference=reference, extra=extra, comment=comment,
     )  # fmt: skip
     write_text(path, text)

@@ -249,7 +249,7 @@ def robot_record(spec: str, model: Robot, identify: str | None = None) -> dict[s
     of the model file as read (None for a built-in model). ``calibration.json`` records it as
     ``nominal_model`` (what ``kincal report`` reads); other outputs as ``robot``.
     """
-    from kincal.io.model_file import dumps_robot
+    from kincal.io.model_file import model_sha256
     from kincal.robots import BUILTIN
 
     path = None if spec.lower() in BUILTIN else Path(spec)
@@ -260,7 +260,7 @@ def robot_record(spec: str, model: Robot, identify: str | None = None) -> dict[s
         "file_sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
         "identify": identify,
         "name": model.name,
-        "sha256": hashlib.sha256(dumps_robot(model).encode("utf-8")).hexdigest(),
+        "sha256": model_sha256(model),
     }
 
 
@@ -268,6 +268,14 @@ def robot_line(record: dict[str, Any]) -> str:
     """``robot: NAME (built-in); model sha256 0123456789ab`` or ``robot: NAME (FILE); ...``."""
     where = "built-in" if record["builtin"] else record["spec"]
     return f"robot: {record['name']} ({where}); model sha256 {record['sha256'][:12]}"
+
+
+def robot_csv_comment(record: dict[str, Any]) -> str:
+    """The robot line a dataset CSV starts with (``kincal.dataset.robot_comment``):
+    ``robot: NAME; model sha256 HEX; source: SPEC``, from :func:`robot_record`."""
+    from kincal.dataset import robot_comment
+
+    return robot_comment(record["name"], record["sha256"], record["spec"])
 
 
 def check_output_or_fail(path: Path, option: str = "--out") -> None:

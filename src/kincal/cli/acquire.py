@@ -15,6 +15,7 @@ from kincal.cli._common import (
     fail,
     load_robot_or_fail,
     out_file_option,
+    robot_csv_comment,
     robot_line,
     robot_option,
     robot_record,
@@ -58,13 +59,14 @@ def acquire(
     from kincal.ros.recorder import AcquireSettings
 
     model = load_robot_or_fail(robot)
-    console.print(robot_line(robot_record(robot, model)), highlight=False)
+    rec = robot_record(robot, model)
+    console.print(robot_line(rec), highlight=False)
     try:
         rows = run_acquire(
             out, fixture=fixture, joints_topic=joints, pose_topic=pose, base_pose_topic=base_pose,
             joint_map=joint_map, robot=model, settings=AcquireSettings(window_s=window_s),
             resume=resume, pose_source="target" if target_pose else "measured",
-            ui=False if no_ui else None, argv=[sys.argv[0]],
+            ui=False if no_ui else None, argv=[sys.argv[0]], comment=robot_csv_comment(rec),
         )  # fmt: skip
     except (KincalError, ValueError) as exc:
         fail(str(exc))

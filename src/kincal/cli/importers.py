@@ -18,6 +18,7 @@ from kincal.cli._common import (
     fail,
     load_robot_or_fail,
     out_file_option,
+    robot_csv_comment,
     robot_line,
     robot_option,
     robot_record,
@@ -69,7 +70,8 @@ def motive(
     from kincal.spatial import transform_from_xyz_rpy
 
     model = load_robot_or_fail(robot)
-    console.print(robot_line(robot_record(robot, model)), highlight=False)
+    rec = robot_record(robot, model)
+    console.print(robot_line(rec), highlight=False)
     if up_axis not in ("y", "z"):
         fail(f"--up-axis: expected y or z, got {up_axis!r}")
     check_output_or_fail(out)
@@ -82,7 +84,7 @@ def motive(
             fail(
                 f"{joints}: {res.dataset.n_joints} joint columns, the model {model.name!r} has {model.n_joints}"
             )
-        write_csv(out, res.dataset, model)
+        write_csv(out, res.dataset, model, comment=robot_csv_comment(rec))
     except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named
         fail(str(exc))
     console.print(f"wrote {len(res.dataset)} static poses to {out} (base spread "
@@ -136,7 +138,8 @@ def bag(
 ) -> None:
     """Static poses from a bag of joint states and motion-capture poses, clocks synchronised."""
     model = load_robot_or_fail(robot)
-    console.print(robot_line(robot_record(robot, model)), highlight=False)
+    rec = robot_record(robot, model)
+    console.print(robot_line(rec), highlight=False)
     if stamps not in ("header", "receive"):
         fail(f"--stamps: expected header or receive, got {stamps!r}")
     check_output_or_fail(out)
@@ -153,7 +156,8 @@ def bag(
         from kincal._files import write_text
         from kincal.dataset import dataset_to_csv_text
 
-        write_text(out, dataset_to_csv_text(res.dataset, model, extra=extra))
+        write_text(out, dataset_to_csv_text(res.dataset, model, extra=extra,
+                                            comment=robot_csv_comment(rec)))  # fmt: skip
     except ImportError as exc:
         fail(f"reading bags needs the 'bag' extra (pip install 'kincal[bag]'): {exc}")
     except (InputError, ValueError) as exc:  # OutputError included: exit 2, path named

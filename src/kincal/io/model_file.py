@@ -12,6 +12,7 @@ duplicate keys, nesting deeper than :data:`MAX_DEPTH` and files larger than
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
@@ -30,6 +31,7 @@ __all__ = [
     "MAX_DEPTH",
     "MAX_FILE_BYTES",
     "dumps_robot",
+    "model_sha256",
     "load_robot",
     "loads_robot",
     "robot_from_dict",
@@ -502,6 +504,12 @@ def save_robot(robot: Robot, path: str | os.PathLike[str], **kw: bool) -> None:
 def dumps_robot(robot: Robot, **kw: bool) -> str:
     """The model file text of a robot."""
     return _dump(robot_to_dict(robot, **kw))
+
+
+def model_sha256(robot: Robot) -> str:
+    """The sha256 (hex) of a robot's model file text (:func:`dumps_robot`): the model as used,
+    recorded in the files kincal writes (``robot_record``, the dataset CSV's robot line)."""
+    return hashlib.sha256(dumps_robot(robot).encode("utf-8")).hexdigest()
 
 
 def loads_robot(text: str, *, file: str | None = None) -> Robot:

@@ -38,8 +38,10 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from kincal.dataset import robot_comment
 from kincal.errors import InputError, KincalError
 from kincal.fixture import FixtureDesign, aria_table2, read_design_csv
+from kincal.io.model_file import model_sha256
 from kincal.io.ros_topics import JOINTS_TOPIC, PROBE_POSE_TOPIC, load_joint_map
 from kincal.model import Robot
 from kincal.robots import aria, resolve_robot
@@ -226,6 +228,7 @@ def run_acquire(
     ui: bool | None = None,
     node_name: str = "acquire",
     argv: Sequence[str] | None = None,
+    comment: str | Sequence[str] | None = None,
 ) -> int:
     """Run the acquire node until shut down (``q``, Ctrl-C, ``rosnode kill``).
 
@@ -254,6 +257,10 @@ def run_acquire(
         ROS node name (services live under it: ``/<node_name>/record``).
     argv : sequence of str, optional
         Passed to ``rospy.init_node`` (remappings ``from:=to``); default ``sys.argv``.
+    comment : str or sequence of str, optional
+        Comment lines before the CSV's header: the robot line
+        (:func:`kincal.dataset.robot_comment`; ``kincal acquire`` and ``main`` write it).
+        Resuming a dataset whose robot line names another model sha256 is refused.
 
     Returns
     -------
@@ -285,6 +292,7 @@ def run_acquire(
         base=base_pose_topic is not None,
         resume=resume,
         pose_source=pose_source,
+        comment=comment,
     )
     rospy = import_ros()[0]
     if ui is None:
@@ -349,7 +357,8 @@ def _run_ui(rospy: Any, node: AcquireNode, out: str | os.PathLike[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m kincal.ros.acquire --out DATASET.csv [options]`` (ROS remappings allowed)."""
+    """``python -m kincal.ros.acquire --out DATASET.csv --robot ROBOT [options]`` (ROS remappings
+    allowed); the robot is required, as in ``kincal acquire``, and recorded in the CSV."""
     raw = list(sys.argv if argv is None else [sys.argv[0], *argv])
     args_in = node_args(raw)
     p = argparse.ArgumentParser(prog="python -m kincal.ros.acquire", description=__doc__.split(
@@ -360,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--pose", default=POSE_TOPIC, help="probe PoseStamped topic")
     p.add_argument("--base-pose", default=None, help="base-body PoseStamped topic")
     p.add_argument("--joint-map", default=None, help="joint-map YAML file")
-    p.add_argument("--robot", default="aria", help="built-in name or model YAML")
+    p.add_argument("--robot", required=True, help="built-in name (aria) or model YAML")
     p.add_argument("--window-s", type=float, default=AcquireSettings.window_s)
     p.add_argument("--resume", action="store_true", help="continue an existing dataset")
     p.add_argument("--target-pose", action="store_true",
@@ -369,6 +378,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--name", default="acquire", help="node name")
     a = p.parse_args(args_in)
     try:
+        model = resolve_robot(a.robot)
+        line = robot_comment(model.name, model_sha256(model), a.robot)
+        print(line, flush=True)
         n = run_acquire(
             Path(a.out),
             fixture=a.fixture,
@@ -376,13 +388,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             pose_topic=a.pose,
             base_pose_topic=a.base_pose,
             joint_map=a.joint_map,
-            robot=resolve_robot(a.robot),
+            robot=model,
             settings=AcquireSettings(window_s=a.window_s),
             resume=a.resume,
             pose_source="target" if a.target_pose else "measured",
             ui=False if a.no_ui else None,
             node_name=a.name,
             argv=raw,
+            comment=line,
         )
     except (InputError, KincalError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

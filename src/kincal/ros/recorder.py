@@ -20,8 +20,10 @@ marks repeated visits of one commanded pose.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
+import re
 import threading
 import time
 import warnings
@@ -34,7 +36,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kincal.dataset import Dataset, DatasetWarning, read_csv, write_csv
+from kincal.dataset import Dataset, DatasetWarning, csv_comments, read_csv, write_csv
 from kincal.errors import InputError, KincalError
 from kincal.fixture import FixtureDesign
 from kincal.io.plateaus import JOINT_SPEED_MAX, PROBE_LEVER_M, PROBE_SPEED_MAX, mean_pose
@@ -128,6 +130,10 @@ class NotReady(KincalError):
     def __init__(self, reason: str) -> None:
         self.reason = reason
         super().__init__(reason)
+
+
+#: the model sha256 of a dataset CSV's robot line (:func:`kincal.dataset.robot_comment`)
+_MODEL_SHA = re.compile(r"model sha256 ([0-9a-f]{64})")
 
 
 @dataclass(frozen=True, eq=False)
@@ -282,8 +288,10 @@ class Recorder:
         resume: bool = False,
         pose_source: Literal["measured", "target"] = "measured",
         clock: Callable[[], float] | None = None,
+        comment: str | Sequence[str] | None = None,
     ) -> None:
         self.design = design
+        self.comment = comment
         self.out_path = Path(out_path)
         self.settings = AcquireSettings() if settings is None else settings
         n = int(design.seed.size)
@@ -570,7 +578,21 @@ class Recorder:
     def _write(self) -> None:
         ds = self.dataset()
         extra = {c: np.array([float(getattr(r, c)) for r in self.rows]) for c in PROVENANCE_COLUMNS}
-        write_csv(self.out_path, ds, self.robot, extra=extra)
+        write_csv(self.out_path, ds, self.robot, extra=extra, comment=self.comment)
+
+    def _check_same_robot(self, comments: Sequence[str]) -> None:
+        """Resuming a dataset recorded with another model (by its recorded sha256): refused."""
+        new = [] if self.comment is None else [self.comment] if isinstance(self.comment, str) \
+            else list(self.comment)  # fmt: skip
+        old_sha = {m.group(1) for c in comments if (m := _MODEL_SHA.search(c))}
+        new_sha = {m.group(1) for c in new if (m := _MODEL_SHA.search(c))}
+        if old_sha and new_sha and old_sha != new_sha:
+            raise InputError(
+                f"the dataset was recorded with another robot model ({'; '.join(comments)}); "
+                f"resuming it with {'; '.join(new)} would mix two models: choose another file",
+                file=str(self.out_path),
+                key="robot",
+            )
 
     def _read_rows(self) -> list[RecordedRow]:
         robot = self.robot
@@ -583,7 +605,14 @@ class Recorder:
             warnings.simplefilter("ignore", DatasetWarning)  # the provenance columns
             ds = read_csv(self.out_path, robot)
         with open(self.out_path, encoding="utf-8-sig", newline="") as f:
-            records = list(csv.DictReader(f))
+            text = f.read()
+        comments = csv_comments(text)
+        self._check_same_robot(comments)
+        lines = text.splitlines(keepends=True)
+        skipped = 0  # the comment lines before the header (the robot line)
+        while skipped < len(lines) and lines[skipped].lstrip(" \t").startswith("#"):
+            skipped += 1
+        records = list(csv.DictReader(io.StringIO("".join(lines[skipped:]))))
         missing = [c for c in PROVENANCE_COLUMNS if records and c not in records[0]]
         if missing:
             raise InputError(
@@ -595,14 +624,14 @@ class Recorder:
                 vals = {c: float(rec[c]) for c in PROVENANCE_COLUMNS}
             except (TypeError, ValueError):
                 raise InputError(
-                    "bad provenance value", file=str(self.out_path), line=k + 2
+                    "bad provenance value", file=str(self.out_path), line=k + 2 + skipped
                 ) from None
             slot = int(vals["slot"])
             if not 1 <= slot <= self.design.m:
                 raise InputError(
                     f"slot {slot} outside the design's 1 .. {self.design.m}",
                     file=str(self.out_path),
-                    line=k + 2,
+                    line=k + 2 + skipped,
                     column="slot",
                 )
             rows.append(

@@ -145,6 +145,7 @@ def import_motive(
     degrees: bool = False,
     mm: bool = False,
     markers: bool | Sequence[str] = False,
+    comment: str | Sequence[str] | None = None,
 ) -> MotiveImport:
     """Build a calibration dataset from a Motive take and the robot's joint values.
 
@@ -191,6 +192,9 @@ def import_motive(
         Largest tolerated base motion when ``static_base`` [m].
     degrees, mm : bool, default False
         Units of the written dataset CSV.
+    comment : str or sequence of str, optional
+        Comment lines before the CSV's header (``kincal import motive`` writes the robot line,
+        :func:`kincal.dataset.robot_comment`).
     markers : bool or sequence of str, default False
         Write the probe's measured markers (its labelled ``Marker`` columns, not the
         ``Rigid Body Marker`` ones, which Motive computes from the solved pose) instead of its
@@ -331,7 +335,7 @@ def import_motive(
     else:
         dataset = Dataset(q=q, T=T_rows, ids=row_ids, source=take.source)
     if out_path is not None:
-        write_csv(out_path, dataset, degrees=degrees, mm=mm)
+        write_csv(out_path, dataset, degrees=degrees, mm=mm, comment=comment)
     return MotiveImport(
         dataset=dataset,
         marker_names=marker_names,

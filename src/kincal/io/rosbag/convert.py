@@ -156,6 +156,7 @@ def import_bag(
     degrees: bool = False,
     mm: bool = False,
     marker_topics: Sequence[str] = (),
+    comment: str | Sequence[str] | None = None,
 ) -> BagImport:
     """Build a calibration dataset from a ROS bag of joint states and motion-capture poses.
 
@@ -197,6 +198,9 @@ def import_bag(
         the CSV.
     degrees, mm : bool
         Units of the written CSV.
+    comment : str or sequence of str, optional
+        Comment lines before the CSV's header (``kincal import bag`` writes the robot line,
+        :func:`kincal.dataset.robot_comment`).
     marker_topics : sequence of str, optional
         ``PoseStamped`` topics of several measured points of the end effector (markers, or
         several bodies, on the pose topic's clock); with them the dataset has marker columns
@@ -311,5 +315,5 @@ def import_bag(
     )
     if out_path is not None:
         extra = result.csv_columns() if provenance_columns else None
-        write_csv(out_path, dataset, robot, degrees=degrees, mm=mm, extra=extra)
+        write_csv(out_path, dataset, robot, degrees=degrees, mm=mm, extra=extra, comment=comment)
     return result
