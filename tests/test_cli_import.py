@@ -93,10 +93,28 @@ def _assert_nothing_written(out: Path) -> None:
 
 
 def test_good_input_is_imported(files: dict[str, Path]) -> None:
-    """The reference files of the other tests import: exit 0, three rows written."""
+    """The reference files of the other tests import: exit 0, three rows written (after the
+    robot line and the header)."""
     code, err = _run(files["take"], files["joints"], files["out"])
     assert code == 0, err
-    assert len(files["out"].read_text(encoding="utf-8").splitlines()) == 1 + N_HOLDS
+    assert len(files["out"].read_text(encoding="utf-8").splitlines()) == 2 + N_HOLDS
+
+
+def test_the_csv_starts_with_the_robot_line(files: dict[str, Path]) -> None:
+    """The dataset CSV's first line names the robot, its model sha256 (robot_record's, of the
+    model as used) and the --robot value; it reads back with the same rows."""
+    from kincal.cli._common import robot_record
+    from kincal.dataset import read_csv
+    from kincal.robots import aria
+
+    code, err = _run(files["take"], files["joints"], files["out"])
+    assert code == 0, err
+    rec = robot_record("aria", aria())
+    first = files["out"].read_text(encoding="utf-8").splitlines()[0]
+    assert first == f"# robot: ARIA; model sha256 {rec['sha256']}; source: aria"
+    assert len(rec["sha256"]) == 64
+    ds = read_csv(files["out"], aria())
+    assert len(ds) == N_HOLDS and ds.lines == (3, 4, 5)
 
 
 @pytest.mark.parametrize("which", ["base", "probe"])

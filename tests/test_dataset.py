@@ -990,7 +990,7 @@ def test_comment_lines_before_the_header_are_skipped(tmp_path: Path) -> None:
     q = ds.q + rng.normal(0.0, 1e-3, ds.q.shape)
     ds = Dataset.simulate(robot, q, ids=ds.ids)
     plain = dataset_to_csv_text(ds, robot)
-    lead = "# robot: ARIA; model sha256 00ff; source: aria\n  #, another, \"comment\n\n"
+    lead = '# robot: ARIA; model sha256 00ff; source: aria\n  #, another, "comment\n\n'
     p0, p1 = write(tmp_path, plain, "plain.csv"), write(tmp_path, lead + plain, "comment.csv")
     a, b = read_csv(p0, robot), read_csv(p1, robot)
     np.testing.assert_array_equal(b.q, a.q)

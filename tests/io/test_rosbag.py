@@ -584,6 +584,31 @@ def test_bag_to_calibration_through_the_cli_recovers_the_robot(tmp_path: Path, k
         assert err < 5 * p["standard_error"] + 1e-12, (p["name"], err, p["standard_error"])
 
 
+def test_import_bag_csv_starts_with_the_robot_line(tmp_path: Path):
+    """``kincal import bag --robot FILE`` writes a dataset CSV whose first line names the
+    robot, the model sha256 of robot_record (the model as used) and the --robot value; the
+    CSV reads back with every synchronised row."""
+    from kincal.cli._common import robot_record
+    from kincal.io.model_file import save_robot
+
+    rng = np.random.default_rng(34)
+    rec = simulate(rng, robot=aria())
+    bag = write_bag(tmp_path / "run.bag", rec, kind="ros1")
+    model = tmp_path / "my_aria.yaml"
+    save_robot(aria(), model)
+    data = tmp_path / "data.csv"
+    res = CliRunner().invoke(app, ["import", "bag", str(bag), "--robot", str(model), "--pose",
+                                   PROBE, "--base-pose", BASE, "--out", str(data)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    record = robot_record(str(model), aria())
+    first = data.read_text().splitlines()[0]
+    assert first == f"# robot: ARIA; model sha256 {record['sha256']}; source: {model}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DatasetWarning)  # the provenance columns
+        ds = read_csv(data, aria())
+    assert len(ds) == len(data.read_text().splitlines()) - 2 > 0
+
+
 @pytest.mark.parametrize("where", [0.3, 0.6, 0.9])
 def test_corrupted_bag_body_is_a_clear_error(tmp_path: Path, where: float):
     """A ROS 1 bag whose body is overwritten with garbage part way in: ``kincal import bag``

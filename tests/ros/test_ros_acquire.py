@@ -187,17 +187,20 @@ class Client:
 def _rows(path: Path) -> int:
     if not path.exists():
         return 0
-    return max(0, len([x for x in path.read_text().splitlines() if x.strip()]) - 1)
+    lines = [x for x in path.read_text().splitlines() if x.strip() and not x.startswith("#")]
+    return max(0, len(lines) - 1)  # the header; "#" lines: the robot line
 
 
 def test_acquire_records_the_ten_slots_and_calibrates(graph: Graph, tmp_path: Path):
     """Ten Table 2 slots recorded through the service: the node refuses while the arm moves,
     the CSV grows by one complete row per recording (atomic rewrite), the rows hold the
     virtual robot's joint values and its measured tool poses in the base frame (through the
-    base body), and calibrating them recovers the virtual robot's geometry."""
+    base body), and calibrating them recovers the virtual robot's geometry; the CSV's first
+    line records the robot (--robot aria) and its model sha256."""
     from kincal.dataset import DatasetWarning, read_csv
     from kincal.fixture import aria_table2
     from kincal.identification import identify
+    from kincal.io.model_file import model_sha256
     from kincal.kinematics import forward_kinematics
     from kincal.robots import aria
     from kincal.ros.recorder import PROVENANCE_COLUMNS
@@ -211,6 +214,7 @@ def test_acquire_records_the_ten_slots_and_calibrates(graph: Graph, tmp_path: Pa
                           "--base-xyz", *map(str, BASE_XYZ),
                           "--base-rpy-deg", *map(str, BASE_RPY_DEG)])  # fmt: skip
     graph.start("acquire", [py, "-m", "kincal.ros.acquire", "--out", str(out), "--no-ui",
+                            "--robot", "aria",
                             "--base-pose", "/mocap_node/aria_base/pose"])  # fmt: skip
     client = Client(graph)
     t_start = time.monotonic()
@@ -251,7 +255,10 @@ def test_acquire_records_the_ten_slots_and_calibrates(graph: Graph, tmp_path: Pa
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DatasetWarning)  # the provenance columns
         ds = read_csv(out, robot)
-    header = out.read_text().splitlines()[0].split(",")
+    first, header_line = out.read_text().splitlines()[:2]
+    sha = model_sha256(robot)
+    assert first == f"# robot: ARIA; model sha256 {sha}; source: aria"  # the robot line
+    header = header_line.split(",")
     assert all(c in header for c in PROVENANCE_COLUMNS)
     assert ds.ids == tuple(f"s{k:02d}" for k in range(1, 11))
     # joints: the driver's slot configurations (encoder noise 1e-5 rad, averaged)

@@ -237,3 +237,70 @@ def test_target_pose_source_stores_the_slot(tmp_path: Path):
     row = rec.record(now=1.0)
     np.testing.assert_array_equal(row.T, aria_table2().poses[0])
     assert row.target_position_error_m < 1e-4
+
+
+def test_robot_line_is_written_kept_on_resume_and_another_model_refused(tmp_path: Path):
+    """A Recorder given the robot line writes it first on every rewrite; resuming with the
+    same model keeps the rows (line numbers after the robot line); resuming with a model
+    whose sha256 differs is refused naming the key, and the file is left as it was."""
+    from kincal.dataset import robot_comment
+    from kincal.io.model_file import model_sha256
+
+    rng = np.random.default_rng(5)
+    qs = _slot_q()
+    out = tmp_path / "acq.csv"
+    line = robot_comment("ARIA", model_sha256(aria()), "aria")
+    rec = Recorder(aria_table2(), out, robot=aria(), comment=line)
+    t = 0.0
+    for k in range(2):
+        feed(rec, rng, hold(qs[k]), t, t + 1.0)
+        t += 1.0
+        rec.record(now=t)
+        lines = out.read_text().splitlines()
+        assert lines[0] == "# " + line and len(lines) == k + 3
+    again = Recorder(aria_table2(), out, robot=aria(), resume=True, comment=line)
+    assert len(again.rows) == 2 and again.slot == 3
+    np.testing.assert_allclose(again.rows[1].q, rec.rows[1].q, atol=1e-15)
+    before = out.read_bytes()
+    other = aria().with_parameters(aria().parameters + 1e-3)
+    with pytest.raises(InputError, match="another robot model") as exc:
+        Recorder(aria_table2(), out, robot=other, resume=True,
+                 comment=robot_comment("ARIA", model_sha256(other), "other.yaml"))  # fmt: skip
+    assert exc.value.key == "robot"
+    assert out.read_bytes() == before
+
+
+def test_ros_acquire_main_requires_the_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """``python -m kincal.ros.acquire`` without --robot exits 2 (argparse) naming --robot,
+    before any ROS call and without writing the dataset."""
+    from kincal.ros.acquire import main
+
+    out = tmp_path / "acq.csv"
+    with pytest.raises(SystemExit) as exc:
+        main(["--out", str(out), "--no-ui"])
+    assert exc.value.code == 2
+    assert "--robot" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_kincal_acquire_passes_the_robot_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """``kincal acquire --robot aria`` hands run_acquire the robot line of robot_record (the
+    node then writes it first, test above); no ROS is started (run_acquire is replaced)."""
+    from typer.testing import CliRunner
+
+    import kincal.ros.acquire
+    from kincal.cli import app
+    from kincal.cli._common import robot_record
+
+    seen: dict[str, object] = {}
+
+    def fake_run_acquire(out: object, **kw: object) -> int:
+        seen.update(kw)
+        return 0
+
+    monkeypatch.setattr(kincal.ros.acquire, "run_acquire", fake_run_acquire)
+    res = CliRunner().invoke(app, ["acquire", "--out", str(tmp_path / "a.csv"), "--robot",
+                                   "aria", "--no-ui"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    sha = robot_record("aria", aria())["sha256"]
+    assert seen["comment"] == f"robot: ARIA; model sha256 {sha}; source: aria"
