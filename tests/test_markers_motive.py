@@ -143,7 +143,9 @@ def test_cli_import_motive_markers_then_calibrate(tmp_path: Path) -> None:
                               "probe", "--joints", str(joints), "--out", str(data), "--robot",
                               str(model), "--markers", "all"])  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "m3_z_m" in data.read_text().splitlines()[0]
+    first, header = data.read_text().splitlines()[:2]
+    assert first.startswith("# robot: ")  # the robot line, then the header
+    assert "m3_z_m" in header
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = runner.invoke(app, ["calibrate", str(data), "--robot", str(model), "--method",
