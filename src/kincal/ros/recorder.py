@@ -274,6 +274,10 @@ class Recorder:
         measured).
     clock : callable, optional
         Monotonic clock [s] for the silence test; default ``time.monotonic``.
+    comment : str or sequence of str, optional
+        Comment lines written before the CSV's header on every rewrite: the robot line
+        (:func:`kincal.dataset.robot_comment`). Resuming a file whose robot line names another
+        model sha256 is an ``InputError`` (key ``robot``).
     """
 
     def __init__(
