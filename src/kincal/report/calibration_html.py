@@ -171,9 +171,15 @@ def _parameters(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
           _n(m.fit_max_mm), _n(m.variance_factor, ".3g"), _n(m.max_difference_mm, ".2g"),
           _n(m.max_difference_deg, ".2g"), "chosen" if m.chosen else ""] for m in rep.methods],
     )  # fmt: skip
+    why = (
+        "converged, passes the fit-quality gate, lowest cost of eq. 19"
+        if rep.quality_status == "ok"
+        else f"converged, lowest cost of eq. 19; it FAILS the fit-quality gate "
+        f"({_e(rep.quality_status)}) and was written only because it was accepted"
+    )
     return (
-        f"<p>{_e(rep.method.upper())}, the chosen method (converged, passes the fit-quality "
-        "gate, lowest cost of eq. 19). The scaled standard error follows the residuals actually "
+        f"<p>{_e(rep.method.upper())}, the chosen method ({why}). The scaled standard error "
+        "follows the residuals actually "
         "seen (it is the one written to model.yaml); the formal one assumes the declared "
         "measurement noise.</p>"
         + _table(header, rows, left=2)
