@@ -6,7 +6,6 @@ Plain command functions; :mod:`kincal.cli` registers them on the application.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -69,29 +68,15 @@ def study(
     The study is the paper's, on its robot: ARIA, built in (no --robot).
     """
     from kincal.report import write_report
+    from kincal.report.commands import cli_config
     from kincal.report.writer import REPORT_COMMAND
-    from kincal.study import ExperimentConfig, StudyConfig, run_study
+    from kincal.study import run_study
 
     out = out_dir_or_legacy(ctx, out_dir, legacy_out)
     mlist = parse_methods(methods)
     try:
-        cfg = StudyConfig(
-            seed=seed,
-            robots=robots,
-            nongeometric=nongeometric,
-            jobs=jobs,
-            n_region=validation,
-            n_workspace=validation,
-            mc_region=min(validation, 100),
-            mc_workspace=min(validation, 100),
-            methods=mlist,
-            experiment=ExperimentConfig(enabled=experiment),
-        )
-        if stiffness_factor != 1.0:
-            comp = cfg.simulation.compliance
-            if comp is not None:
-                sim = dataclasses.replace(cfg.simulation, compliance=comp.scaled(stiffness_factor))
-                cfg = dataclasses.replace(cfg, simulation=sim)
+        cfg = cli_config(seed, robots, nongeometric, jobs, validation, experiment, mlist,
+                         stiffness_factor)  # fmt: skip
     except ValueError as exc:
         fail(str(exc))
     check_folder_or_fail(out, REPORT_COMMAND)  # before the work: a folder kincal may replace

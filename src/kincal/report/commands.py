@@ -21,13 +21,13 @@ from kincal.model import Robot
 from kincal.robots import aria
 from kincal.study import ExperimentConfig, StudyConfig
 
-__all__ = ["CALIBRATION_DIR", "followup_commands", "robot_option", "study_command"]
+__all__ = ["CALIBRATION_DIR", "cli_config", "followup_commands", "robot_option", "study_command"]
 
 #: the folder ``kincal calibrate`` writes when no output folder is given
 CALIBRATION_DIR = "calibration"
 
 
-def _cli_config(
+def cli_config(
     seed: int,
     robots: int,
     nongeometric: bool,
@@ -88,7 +88,7 @@ def study_command(config: StudyConfig, nominal: Robot) -> str | None:
     if comp is not None and comp0 is not None and comp0.stiffness[0] != 0.0:
         factor = comp.stiffness[0] / comp0.stiffness[0]
     try:
-        rebuilt = _cli_config(
+        rebuilt = cli_config(
             config.seed,
             config.robots,
             config.nongeometric,
