@@ -513,9 +513,11 @@ class CalibrationResult:
 def _default_bounds(
     robot: Robot, x0: Array, span_length: float, span_angle: float
 ) -> tuple[Array, Array]:
-    is_len = robot.is_length[robot.identify_mask]
-    span = np.where(is_len, span_length, span_angle)
-    return x0 - span, x0 + span
+    mask = robot.identify_mask
+    span = robot.parameter_spans(span_length, span_angle)[mask]
+    # a compliance is never negative: its interval stops at 0
+    lo = np.where(robot.is_compliance[mask], np.maximum(x0 - span, 0.0), x0 - span)
+    return lo, x0 + span
 
 
 def _gn_step(r: Array, J: Array, scale: Array, n_residuals: int) -> Array:
@@ -828,7 +830,8 @@ def _opt1_bounds(
     lo, hi = _default_bounds(start, nominal_x, span_length, span_angle)
     # frames estimated in closed form: their interval is centred on that estimate and wider
     # (the estimate comes from the nominal model, off by the very errors being identified)
-    frame = np.nonzero(start.identify_mask)[0] >= 5 * start.n_joints
+    idx = np.nonzero(start.identify_mask)[0]
+    frame = (idx >= 5 * start.n_joints) & ~start.is_compliance[idx]
     moved = frame & (x_start != nominal_x)
     is_len = start.is_length[start.identify_mask]
     wide = np.where(is_len, FRAME_SPAN_M, np.deg2rad(FRAME_SPAN_DEG))

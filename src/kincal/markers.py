@@ -598,10 +598,12 @@ def _bounds(
     idx = np.nonzero(start.identify_mask)[0]
     P = idx.size
     is_len = start.is_length[idx]
-    span = np.where(is_len, span_length, span_angle)
-    moved = (idx >= 5 * start.n_joints) & (x_start[:P] != nominal_x[:P])
+    span = start.parameter_spans(span_length, span_angle)[idx]
+    frame = (idx >= 5 * start.n_joints) & ~start.is_compliance[idx]
+    moved = frame & (x_start[:P] != nominal_x[:P])
     span = np.where(moved, np.where(is_len, 0.1, np.deg2rad(20.0)), span)
     centre = np.where(moved, x_start[:P], nominal_x[:P])
-    lo = np.concatenate([centre - span, x_start[P:] - MARKER_SPAN_M])
+    low = np.where(start.is_compliance[idx], np.maximum(centre - span, 0.0), centre - span)
+    lo = np.concatenate([low, x_start[P:] - MARKER_SPAN_M])
     hi = np.concatenate([centre + span, x_start[P:] + MARKER_SPAN_M])
     return lo, hi

@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kincal.errors import InputError
 from kincal.spatial import transform_from_xyz_rpy
+from kincal.units import COMPLIANCE_SPAN_PRISMATIC, COMPLIANCE_SPAN_REVOLUTE
 
 __all__ = [
     "FRAME_PARAMETERS",
@@ -261,6 +262,29 @@ class Robot:
         """Boolean (P,): True where a parameter is a length [m], False for angles (and ``c_i``)."""
         extra = (False,) * (self.n_parameters - 5 * self.n_joints - 12)
         return np.array(_LINK_IS_LENGTH * self.n_joints + _FRAME_IS_LENGTH * 2 + extra, dtype=bool)
+
+    @property
+    def is_angle(self) -> NDArray[np.bool_]:
+        """Boolean (P,): True where a parameter is an angle [rad] (not a length, not a ``c_i``)."""
+        return ~(self.is_length | self.is_compliance)
+
+    def parameter_unit(self, name: str) -> str:
+        """SI unit of a named parameter: ``"m"``, ``"rad"``, ``"rad/(N m)"`` or ``"m/N"``."""
+        k = self.index(name)
+        if self.is_compliance[k]:
+            return "rad/(N m)" if self.revolute[k - 5 * self.n_joints - 12] else "m/N"
+        return "m" if self.is_length[k] else "rad"
+
+    def parameter_spans(self, length: float, angle: float) -> Array:
+        """Per-parameter scale (P,): ``length`` [m] for lengths, ``angle`` [rad] for angles, and
+        for the compliances ``units.COMPLIANCE_SPAN_REVOLUTE`` [rad/(N m)] or
+        ``COMPLIANCE_SPAN_PRISMATIC`` [m/N] by joint type (a compliance is neither)."""
+        span = np.where(self.is_length, float(length), float(angle))
+        if self.has_masses:
+            span[5 * self.n_joints + 12 :] = np.where(
+                self.revolute, COMPLIANCE_SPAN_REVOLUTE, COMPLIANCE_SPAN_PRISMATIC
+            )
+        return span
 
     @property
     def is_compliance(self) -> NDArray[np.bool_]:

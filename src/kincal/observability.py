@@ -149,7 +149,7 @@ def column_scales(
             f"length_range, angle_range: expected > 0, got {length_range}, {angle_range}"
         )
     cols = parameter_columns(robot, parameters)
-    return np.where(robot.is_length[cols], float(length_range), float(angle_range))
+    return robot.parameter_spans(length_range, angle_range)[cols]
 
 
 def resolve_scaling(

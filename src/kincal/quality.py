@@ -295,7 +295,8 @@ class FitQuality:
 
 
 def _tolerances(robot: Robot, names: tuple[str, ...], length: float, angle: float) -> Array:
-    return np.array([length if robot.is_length[robot.index(n)] else angle for n in names])
+    span = robot.parameter_spans(length, angle)
+    return np.array([span[robot.index(n)] for n in names])
 
 
 def assess_fit(

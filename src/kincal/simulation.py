@@ -96,7 +96,7 @@ class ManufacturingErrors:
 def perturb_parameters(
     robot: Robot, errors: ManufacturingErrors | None = None, rng: RNGLike = None
 ) -> Robot:
-    """A copy of ``robot`` with every identified parameter perturbed uniformly.
+    """A copy of ``robot`` with every identified geometric parameter perturbed uniformly.
 
     Parameters
     ----------
@@ -108,7 +108,8 @@ def perturb_parameters(
     """
     errors = ManufacturingErrors() if errors is None else errors
     gen = np.random.default_rng(rng)
-    mask = robot.identify_mask
+    # the compliances c_i are not manufacturing errors: they stay at their nominal values
+    mask = robot.identify_mask & ~robot.is_compliance
     span = np.where(robot.is_length, errors.length, errors.angle)
     p = robot.parameters.copy()
     p[mask] += gen.uniform(-1.0, 1.0, size=int(mask.sum())) * span[mask]

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 
 __all__ = [
+    "COMPLIANCE_SPAN_PRISMATIC",
+    "COMPLIANCE_SPAN_REVOLUTE",
     "DEG",
     "MANUFACTURING_ANGLE",
     "MANUFACTURING_LENGTH",
@@ -32,6 +34,13 @@ DEG = math.pi / 180.0
 MANUFACTURING_LENGTH = 5e-3
 #: [rad]
 MANUFACTURING_ANGLE = math.radians(5.0)
+
+#: expected size of a joint compliance ``c_i`` of a revolute joint [rad/(N m)]: a joint of
+#: 1,000 N m/rad (ARIA's stiffest is 1.5e4, its wrist 2e3). Compliances are not manufacturing
+#: errors; this is their scale in column scaling and the width of OPT1's interval.
+COMPLIANCE_SPAN_REVOLUTE = 1e-3
+#: ... of a prismatic joint [m/N]: an axis of 1e6 N/m
+COMPLIANCE_SPAN_PRISMATIC = 1e-6
 
 #: declared measurement noise, one standard deviation per coordinate [m]
 SIGMA_POS = 1e-4

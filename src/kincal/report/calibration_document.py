@@ -415,7 +415,7 @@ def _methods(record: Mapping[str, Any], robot: Robot, best: str) -> tuple[Method
         if common and r.get("success"):
             d = {n: abs(float(other[n]) - float(chosen[n])) for n in common}
             lengths = [v for n, v in d.items() if robot.is_length[robot.index(n)]]
-            angles = [v for n, v in d.items() if not robot.is_length[robot.index(n)]]
+            angles = [v for n, v in d.items() if robot.is_angle[robot.index(n)]]
             dmm = max(lengths) * 1e3 if lengths else None
             ddeg = math.degrees(max(angles)) if angles else None
         rms, mx = after.get("rms"), after.get("max")

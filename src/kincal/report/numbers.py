@@ -49,14 +49,19 @@ def to_display(x: Array, kind: str) -> Array:
 
 
 def parameter_unit(robot: Robot, name: str) -> str:
-    """``"mm"`` for a length parameter, ``"deg"`` for an angle."""
-    return "mm" if robot.is_length[robot.index(name)] else "deg"
+    """``"mm"`` for a length parameter, ``"deg"`` for an angle; a compliance keeps its SI unit
+    (``"rad/(N m)"`` or ``"m/N"``)."""
+    unit = robot.parameter_unit(name)
+    return {"m": "mm", "rad": "deg"}.get(unit, unit)
 
 
 def display(robot: Robot, name: str, value: float) -> float | None:
-    """A parameter's value [m or rad] in mm or deg (None when not finite)."""
-    is_length = robot.is_length[robot.index(name)]
-    return finite(value * PER_METRE_MM if is_length else math.degrees(value))
+    """A parameter's value [m or rad] in mm or deg, a compliance as it is (None when not
+    finite)."""
+    unit = robot.parameter_unit(name)
+    if unit == "m":
+        return finite(value * PER_METRE_MM)
+    return finite(math.degrees(value) if unit == "rad" else value)
 
 
 def plain(obj: Any) -> Any:
