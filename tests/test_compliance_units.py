@@ -66,7 +66,7 @@ def test_a_robot_without_masses_keeps_lengths_and_angles() -> None:
 def test_perturbation_leaves_compliances_at_nominal() -> None:
     """Manufacturing errors perturb the identified geometry (up to 5 mm / 5 deg) and never the
     compliances, even when they are identified."""
-    true, model, _ = compliance_case(0, 10)
+    _, model, _ = compliance_case(0, 10)
     assert model.is_compliance[model.identify_mask].any()
     virtual = perturb_parameters(model, rng=1)
     moved = virtual.parameters != model.parameters
@@ -77,7 +77,7 @@ def test_perturbation_leaves_compliances_at_nominal() -> None:
 
 def test_reports_show_compliances_in_their_own_unit() -> None:
     """The reports' unit and display value: mm and deg for geometry, a compliance as it is."""
-    true, model, _ = compliance_case(0, 10)
+    _, model, _ = compliance_case(0, 10)
     assert parameter_unit(model, "d1") == "mm" and display(model, "d1", 0.002) == 2.0
     assert parameter_unit(model, "theta2") == "deg"
     assert parameter_unit(model, "c2") == "rad/(N m)"

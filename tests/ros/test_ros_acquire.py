@@ -12,6 +12,7 @@ calls, which ``filterwarnings = error`` would turn into failures).
 
 from __future__ import annotations
 
+import csv
 import importlib.util
 import json
 import os
@@ -267,8 +268,19 @@ def test_acquire_records_the_ten_slots_and_calibrates(graph: Graph, tmp_path: Pa
     # poses: the virtual robot's tool at the targets, measured in the base frame
     vr = virtual_aria(SEED)
     err = pose_error(ds.T, forward_kinematics(vr.true, q_true))
-    assert np.max(np.abs(err[:, :3])) < 5e-5
-    assert np.max(np.abs(err[:, 3:])) < np.deg2rad(0.01)
+    # each row averages n_pose_samples poses of the probe and of the base body, each with white
+    # noise of 5e-5 m and 0.02 deg per coordinate (the mocap node's defaults); the base body's
+    # rotation noise moves the tool by its distance from the base: 5 sigma of that average per
+    # row (a fixed 5e-5 m, and 0.01 deg, failed under load, when fewer samples fill the 0.5 s
+    # window)
+    with open(out, encoding="utf-8") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    n = np.array([float(r["n_pose_samples"]) for r in rows])
+    lever = np.linalg.norm(ds.T[:, :3, 3], axis=1)
+    sigma = np.sqrt(2 * 5e-5**2 + (np.deg2rad(0.02) * lever) ** 2) / np.sqrt(n)
+    assert np.all(np.abs(err[:, :3]) < 5 * sigma[:, None]), (np.abs(err[:, :3]).max(), sigma)
+    sigma_rot = np.sqrt(2) * np.deg2rad(0.02) / np.sqrt(n)
+    assert np.all(np.abs(err[:, 3:]) < 5 * sigma_rot[:, None]), (np.abs(err[:, 3:]).max(), n)
     err_target = pose_error(ds.T, aria_table2().poses)
     assert np.max(np.linalg.norm(err_target[:, :3], axis=1)) < 1e-4
     # calibration recovers the virtual robot where it was measured

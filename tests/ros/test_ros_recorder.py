@@ -124,7 +124,7 @@ def test_refuses_while_moving_and_while_silent(tmp_path: Path):
     rng = np.random.default_rng(2)
     qs = _slot_q()
     out = tmp_path / "acq.csv"
-    rec = Recorder(aria_table2(), out, base=True)
+    rec = Recorder(aria_table2(), out, robot=aria(), base=True)
     with pytest.raises(NotReady, match="no joint states yet"):
         rec.record(now=0.0)
     T = move_duration(qs[0], qs[1], joint_speed=0.5)
@@ -149,7 +149,7 @@ def test_refuses_while_moving_and_while_silent(tmp_path: Path):
 
 def test_probe_rotation_counts_as_motion(tmp_path: Path):
     """A probe that only turns (position still) is moving: the lever points see it."""
-    rec = Recorder(aria_table2(), tmp_path / "a.csv")
+    rec = Recorder(aria_table2(), tmp_path / "a.csv", robot=aria())
     t = np.arange(0.0, 1.0, 0.01)
     for ti in t:
         rec.on_joints(ti, NAMES, np.r_[_slot_q()[0], 0.0], received_s=ti)
@@ -168,7 +168,7 @@ def test_rows_accumulate_atomically_and_resume(tmp_path: Path, monkeypatch: pyte
     rng = np.random.default_rng(3)
     qs = _slot_q()
     out = tmp_path / "acq.csv"
-    rec = Recorder(aria_table2(), out)
+    rec = Recorder(aria_table2(), out, robot=aria())
     replaced: list[str] = []
     real_replace = os.replace
 
@@ -199,7 +199,7 @@ def test_rows_accumulate_atomically_and_resume(tmp_path: Path, monkeypatch: pyte
     assert not [p for p in tmp_path.iterdir() if p.name != "acq.csv"]  # no temp files left
 
     with pytest.raises(InputError, match="the dataset exists"):
-        Recorder(aria_table2(), out)
+        Recorder(aria_table2(), out, robot=aria())
     again = Recorder(aria_table2(), out, robot=aria(), resume=True)
     assert len(again.rows) == 3 and again.slot == 4
     np.testing.assert_allclose(again.rows[2].q, rec.rows[2].q, atol=1e-15)
@@ -212,7 +212,7 @@ def test_rows_accumulate_atomically_and_resume(tmp_path: Path, monkeypatch: pyte
 
 def test_joint_names_and_settings_are_checked(tmp_path: Path):
     """Unknown driver names are dropped and reported; bad settings and maps are InputErrors."""
-    rec = Recorder(aria_table2(), tmp_path / "a.csv")
+    rec = Recorder(aria_table2(), tmp_path / "a.csv", robot=aria())
     rec.on_joints(0.0, ["a", "b"], [0.0, 0.0], received_s=0.0)
     st = rec.status(now=0.0)
     assert "unknown joint name(s) ['a', 'b']" in st.reason
@@ -223,16 +223,16 @@ def test_joint_names_and_settings_are_checked(tmp_path: Path):
     with pytest.raises(InputError, match="buffer_s"):
         AcquireSettings(window_s=2.0, buffer_s=1.0)
     with pytest.raises(InputError, match="joint_map"):
-        Recorder(aria_table2(), tmp_path / "b.csv", joint_map={"x": 1})
+        Recorder(aria_table2(), tmp_path / "b.csv", robot=aria(), joint_map={"x": 1})
     with pytest.raises(InputError, match="pose_source"):
-        Recorder(aria_table2(), tmp_path / "b.csv", pose_source="guess")  # type: ignore[arg-type]
+        Recorder(aria_table2(), tmp_path / "b.csv", robot=aria(), pose_source="guess")  # type: ignore[arg-type]
 
 
 def test_target_pose_source_stores_the_slot(tmp_path: Path):
     """With pose_source='target' a row holds the slot's target pose (the fixture procedure)."""
     rng = np.random.default_rng(4)
     qs = _slot_q()
-    rec = Recorder(aria_table2(), tmp_path / "a.csv", pose_source="target")
+    rec = Recorder(aria_table2(), tmp_path / "a.csv", robot=aria(), pose_source="target")
     feed(rec, rng, hold(qs[0]), 0.0, 1.0)
     row = rec.record(now=1.0)
     np.testing.assert_array_equal(row.T, aria_table2().poses[0])

@@ -44,7 +44,7 @@ from kincal.fixture import FixtureDesign, aria_table2, read_design_csv
 from kincal.io.model_file import model_sha256
 from kincal.io.ros_topics import JOINTS_TOPIC, PROBE_POSE_TOPIC, load_joint_map
 from kincal.model import Robot
-from kincal.robots import aria, resolve_robot
+from kincal.robots import resolve_robot
 from kincal.ros.recorder import AcquireSettings, NotReady, Recorder, Status
 from kincal.ros.runtime import ROS_INSTALL_HINT, import_ros, node_args
 from kincal.spatial import matrix_from_quat_wxyz, xyz_rpy_from_transform
@@ -221,7 +221,7 @@ def run_acquire(
     pose_topic: str = POSE_TOPIC,
     base_pose_topic: str | None = None,
     joint_map: Mapping[str, int | None] | str | os.PathLike[str] | None = None,
-    robot: Robot | None = None,
+    robot: Robot,
     settings: AcquireSettings | None = None,
     resume: bool = False,
     pose_source: Literal["measured", "target"] = "measured",
@@ -242,8 +242,9 @@ def run_acquire(
         Topics (``/out/joint_states``, ``/mocap_node/probe/pose``, none).
     joint_map : mapping or path, optional
         Driver names to joint numbers, or its YAML file; default ``arm_joint_i -> i``.
-    robot : Robot, optional
-        Model (units of the CSV, joint count); default the built-in ARIA for 6 joints.
+    robot : Robot
+        Model (units of the CSV, joint count); required, as ``--robot`` is in ``kincal
+        acquire`` (a 6-joint fixture is not evidence of ARIA).
     settings : AcquireSettings, optional
         Window and thresholds.
     resume : bool
@@ -274,12 +275,7 @@ def run_acquire(
     KincalError
         ROS 1 is not installed.
     """
-    if robot is None:
-        design0 = load_fixture(fixture)
-        robot = aria() if design0.seed.size == 6 else None
-        design = design0
-    else:
-        design = load_fixture(fixture, robot)
+    design = load_fixture(fixture, robot)
     jmap = joint_map
     if jmap is not None and not isinstance(jmap, Mapping):
         jmap = load_joint_map(jmap)

@@ -42,7 +42,6 @@ from kincal.fixture import FixtureDesign
 from kincal.io.plateaus import JOINT_SPEED_MAX, PROBE_LEVER_M, PROBE_SPEED_MAX, mean_pose
 from kincal.io.ros_topics import check_joint_map, default_joint_map
 from kincal.model import Robot
-from kincal.robots import aria
 from kincal.spatial import invert_transform, pose_error
 
 __all__ = [
@@ -255,9 +254,9 @@ class Recorder:
         Target slots (paper Table 2: :func:`kincal.fixture.aria_table2`).
     out_path : str or path-like
         Dataset CSV, rewritten atomically after every row.
-    robot : Robot, optional
-        Model for the CSV units (revolute ``_rad`` / prismatic ``_m``) and joint count;
-        default all revolute.
+    robot : Robot
+        Model for the CSV units (revolute ``_rad`` / prismatic ``_m``), the joint count and
+        resuming (no default: a guessed model would write a prismatic joint as ``_rad``).
     joint_map : mapping, optional
         Driver joint name to model joint number (1-based) or None (ignored); default
         :func:`kincal.io.ros_topics.default_joint_map` with the design's joint count.
@@ -285,7 +284,7 @@ class Recorder:
         design: FixtureDesign,
         out_path: str | os.PathLike[str],
         *,
-        robot: Robot | None = None,
+        robot: Robot,
         joint_map: Mapping[str, int | None] | None = None,
         settings: AcquireSettings | None = None,
         base: bool = False,
@@ -299,7 +298,7 @@ class Recorder:
         self.out_path = Path(out_path)
         self.settings = AcquireSettings() if settings is None else settings
         n = int(design.seed.size)
-        if robot is not None and robot.n_joints != n:
+        if robot.n_joints != n:
             raise InputError(
                 f"the fixture design {design.name!r} is for {n} joints, the model "
                 f"{robot.name!r} has {robot.n_joints}",
@@ -600,11 +599,6 @@ class Recorder:
 
     def _read_rows(self) -> list[RecordedRow]:
         robot = self.robot
-        if robot is None:
-            robot = aria() if self.n_joints == 6 else None
-        if robot is None:
-            raise InputError("resuming needs the robot model", key="robot")
-        assert isinstance(robot, Robot)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DatasetWarning)  # the provenance columns
             ds = read_csv(self.out_path, robot)
