@@ -64,6 +64,7 @@ __all__ = [
     "LIMIT_TOLERANCE_FRACTION",
     "LIMIT_TOLERANCE_M",
     "LIMIT_TOLERANCE_RAD",
+    "MAX_BODIES",
     "MAX_MARKERS",
     "PROVENANCE_COLUMNS",
     "Dataset",
@@ -124,6 +125,14 @@ class Dataset:
         position-only (``has_orientation`` False). Identified by
         :func:`kincal.markers.identify_markers`; :func:`kincal.identification.identify` refuses
         such a dataset.
+    bodies : ndarray, shape (N, K, 4, 4), optional
+        Several measured full poses per row (the pose columns and ``b2_x_m ..``): body ``k``
+        (0-based here, ``b{k+1}`` in the CSV) in the measurement frame [m], NaN where it is
+        missing in a row. Body 1 is the tool frame, so ``T`` is body 1 (NaN where it is
+        missing); bodies 2..K sit at unknown 6-D offsets from the tool frame
+        (docs/conventions.md, "Several bodies per row"). Identified by
+        :func:`kincal.markers.identify_markers`; :func:`kincal.identification.identify` refuses
+        such a dataset. Not together with ``markers``.
     """
 
     q: Array
@@ -134,6 +143,7 @@ class Dataset:
     source: str | None = None
     sha256: str | None = None
     markers: Array | None = None
+    bodies: Array | None = None
 
     def __post_init__(self) -> None:
         q = np.array(self.q, dtype=np.float64)
@@ -144,7 +154,26 @@ class Dataset:
             raise ValueError(f"T: expected shape ({q.shape[0]}, 4, 4), got {T.shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError("q, T: every value must be finite")
-        if self.markers is None:
+        if self.markers is not None and self.bodies is not None:
+            raise ValueError("markers, bodies: give several points or several poses per row, "
+                             "not both")  # fmt: skip
+        if self.bodies is not None:
+            B = np.array(self.bodies, dtype=np.float64)
+            if B.ndim != 4 or B.shape[0] != q.shape[0] or B.shape[2:] != (4, 4) or B.shape[1] < 1:
+                raise ValueError(f"bodies: expected shape ({q.shape[0]}, K, 4, 4), got {B.shape}")
+            here: NDArray[np.bool_] = np.all(np.isfinite(B), axis=(2, 3))
+            if np.any(np.any(np.isfinite(B), axis=(2, 3)) & ~here):
+                raise ValueError("bodies: a body pose is given (finite) or missing (NaN) as a whole")
+            if not np.all(here.any(axis=1)):
+                raise ValueError("bodies: every row needs at least one measured body")
+            if not self.has_orientation:
+                raise ValueError("bodies: body data are full poses (has_orientation True)")
+            if not np.array_equal(np.isfinite(T).all(axis=(1, 2)), here[:, 0]) or not np.allclose(
+                    T[here[:, 0]], B[here[:, 0], 0], rtol=0.0, atol=1e-12):  # fmt: skip
+                raise ValueError("T: with bodies, T is body 1 where it is measured, NaN elsewhere")
+            B.setflags(write=False)
+            object.__setattr__(self, "bodies", B)
+        elif self.markers is None:
             if not np.all(np.isfinite(T)):
                 raise ValueError("q, T: every value must be finite")
         else:
@@ -189,6 +218,29 @@ class Dataset:
         """Number of markers ``m1 .. mK`` per row (0 without markers)."""
         return 0 if self.markers is None else int(self.markers.shape[1])
 
+    @property
+    def n_bodies(self) -> int:
+        """Number of measured bodies ``1 .. K`` per row with ``bodies`` (0 without)."""
+        return 0 if self.bodies is None else int(self.bodies.shape[1])
+
+    @classmethod
+    def from_bodies(
+        cls, q: ArrayLike, bodies: ArrayLike, *, ids: Sequence[str] | None = None,
+        lines: Sequence[int] | None = None, source: str | None = None, sha256: str | None = None,
+    ) -> Dataset:  # fmt: skip
+        """A dataset of several bodies: joints (N, n) and body poses (N, K, 4, 4) [m], NaN = missing.
+
+        Body 1 (index 0) is the tool frame; ``T`` is set to it (NaN where it is missing).
+        """
+        B = np.array(bodies, dtype=np.float64)
+        if B.ndim != 4 or B.shape[2:] != (4, 4):
+            raise ValueError(f"bodies: expected shape (N, K, 4, 4), got {B.shape}")
+        qa = np.array(q, dtype=np.float64)
+        return cls(q=qa, T=B[:, 0].copy(), has_orientation=True,
+                   ids=None if ids is None else tuple(ids),
+                   lines=None if lines is None else tuple(lines), source=source, sha256=sha256,
+                   bodies=B)  # fmt: skip
+
     @classmethod
     def from_markers(
         cls, q: ArrayLike, markers: ArrayLike, *, ids: Sequence[str] | None = None,
@@ -225,6 +277,7 @@ class Dataset:
             lines=None if self.lines is None else tuple(self.lines[i] for i in idx),
             source=self.source, sha256=self.sha256,
             markers=None if self.markers is None else self.markers[idx],
+            bodies=None if self.bodies is None else self.bodies[idx],
         )  # fmt: skip
 
     @classmethod
@@ -245,11 +298,18 @@ _RPY = ("roll", "pitch", "yaw")
 _STEMS = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw)(?:_(.*))?$")
 _POSE_STEMS = re.compile(r"^(x|y|z|roll|pitch|yaw)(?:_(.*))?$")
 #: joint names that are column stems of their own; such a joint is read by position only
-_RESERVED = re.compile(r"^(q\d+|x|y|z|roll|pitch|yaw|id|qw|qx|qy|qz|ref_.*|m\d+_[xyz])$")
+_RESERVED = re.compile(
+    r"^(q\d+|x|y|z|roll|pitch|yaw|id|qw|qx|qy|qz|ref_.*|m\d+_[xyz]|b\d+_(x|y|z|roll|pitch|yaw|q[wxyz]))$"
+)
 #: a marker column ``m<k>_<x|y|z>_<unit>`` (docs/conventions.md, "Several markers per row")
 _MARKER = re.compile(r"^m(\d+)_(x|y|z)(?:_(.*))?$")
 #: at most this many markers per row
 MAX_MARKERS = 64
+#: a body column ``b<k>_<x|y|z|roll|pitch|yaw>_<unit>`` or ``b<k>_<qw|qx|qy|qz>``
+#: (docs/conventions.md, "Several bodies per row"); body 1 is the ordinary pose columns
+_BODY = re.compile(r"^b(\d+)_((?:x|y|z|roll|pitch|yaw)(?:_.*)?|qw|qx|qy|qz)$")
+#: at most this many bodies per row
+MAX_BODIES = 16
 
 #: Tolerance of the joint-limit check (README, "Dataset CSV"): a value beyond a limit by at most
 #: ``max(LIMIT_TOLERANCE_FRACTION * (upper - lower), LIMIT_TOLERANCE_RAD)`` (revolute) or
@@ -467,10 +527,16 @@ class _Header:
     quat: dict[str, list[str]]  # prefix -> the quaternion columns present
     ignored: list[str]
     markers: dict[int, dict[str, tuple[str, float]]]  # 1-based marker -> x/y/z -> (column, scale)
+    bodies: list[int]  # the body numbers 2..K of b<k>_ columns (empty without)
 
     @property
     def has_reference(self) -> bool:
         return bool(self.pos[_REF] or self.rpy[_REF] or self.quat[_REF])
+
+    @property
+    def body_prefixes(self) -> list[str]:
+        """``""`` (body 1, the pose columns) and ``b2_ .. bK_``; empty without body columns."""
+        return ["", *(f"b{k}_" for k in self.bodies)] if self.bodies else []
 
 
 def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _Header:
@@ -486,6 +552,7 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
     rpy: dict[str, dict[str, tuple[str, float]]] = {"": {}, _REF: {}}
     ignored: list[str] = []
     markers: dict[int, dict[str, tuple[str, float]]] = {}
+    body_numbers: set[int] = set()
 
     def joint_column(h: str, j: int, unit: str | None, label: str, form: str) -> None:
         jt = robot.joint_types[j - 1]
@@ -514,6 +581,17 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
     for h in names:
         if h in _QUAT or h in _REF_QUAT or h in ("id", "") or h in PROVENANCE_COLUMNS:
             continue
+        bm = _BODY.match(h)
+        if bm:
+            k = int(bm.group(1))
+            if bm.group(1) != str(k) or k == 1 or not 2 <= k <= MAX_BODIES:
+                why = ("body 1 is the ordinary pose columns (x_m .., roll_rad .. or qw ..)"
+                       if k == 1 else f"extra bodies are numbered b2 .. b{MAX_BODIES}")  # fmt: skip
+                problems.append(f"{L}: body column {h!r}: {why}")
+                continue
+            body_numbers.add(k)
+            if bm.group(2) in _QUAT:
+                continue  # read with the quaternion columns below
         named = _joint_name_match(h, by_name)
         if named is not None:
             joint_column(h, named[0], named[1], joint_names[named[0] - 1], "name")
@@ -534,6 +612,8 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
                 markers[k][s] = (h, _UNIT_SCALE[unit])
             continue
         prefix = _REF if h.startswith(_REF) and _POSE_STEMS.match(h[len(_REF) :]) else ""
+        if bm:
+            prefix = f"b{bm.group(1)}_"
         m = (_POSE_STEMS if prefix else _STEMS).match(h[len(prefix) :])
         if not m:
             if h.startswith("q") and h[1:2].isdigit():
@@ -565,7 +645,7 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
         if unit not in units:
             problems.append(f"{L}: column {h!r}: expected unit {units[0]} or {units[1]}")
             continue
-        target = pos[prefix] if stem in ("x", "y", "z") else rpy[prefix]
+        target = (pos if stem in ("x", "y", "z") else rpy).setdefault(prefix, {})
         if stem in target:
             what = "position" if stem in ("x", "y", "z") else "angle"
             problems.append(f"{L}: {what} {name} is given twice")
@@ -596,7 +676,27 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
             f"{_listing(by_joint_name)}; _deg for degrees, _mm for millimetres)"
         )
     # the measured pose and the reference body's pose
-    quat = {p: [c for c in (p + q for q in _QUAT) if c in names] for p in ("", _REF)}
+    bodies = sorted(body_numbers)
+    prefixes = ["", _REF, *(f"b{k}_" for k in bodies)]
+    for p in prefixes:
+        pos.setdefault(p, {})
+        rpy.setdefault(p, {})
+    quat = {p: [c for c in (p + q for q in _QUAT) if c in names] for p in prefixes}
+    if bodies:
+        gaps = [k for k in range(2, bodies[-1] + 1) if k not in body_numbers]
+        if gaps:
+            problems.append(f"{L}: bodies are numbered 2..K without gaps; missing body "
+                            + ", ".join(f"b{k}_x_m .." for k in gaps))  # fmt: skip
+        if markers:
+            problems.append(
+                f"{L}: marker columns (m1_x_m ..) and body columns (b2_x_m ..) cannot be mixed: "
+                "give several points (markers) or several full poses (bodies) per row"
+            )
+        elif not (rpy[""] or quat[""]):
+            problems.append(
+                f"{L}: with body columns (b2_x_m ..) body 1 is a full pose: add its orientation "
+                "roll_rad, pitch_rad, yaw_rad (or _deg) or qw, qx, qy, qz"
+            )
     if markers:
         numbers = sorted(markers)
         gaps = [k for k in range(1, numbers[-1] + 1) if k not in markers]
@@ -613,14 +713,15 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
                 f"{L}: marker columns (m1_x_m ..) replace the measured pose; remove "
                 f"{_listing(given)} (marker 1 is the tool point, marker data are position-only)"
             )
-    for p in ("", _REF):
+    for p in prefixes:
         if p == "" and markers:
             continue
         if p == _REF and not (pos[p] or rpy[p] or quat[p]):
             continue
         for s in ("x", "y", "z"):
             if s not in pos[p]:
-                kind = "position" if p == "" else "reference body position"
+                kind = ("position" if p == "" else "reference body position" if p == _REF
+                        else f"body {p[1:-1]} position")  # fmt: skip
                 problems.append(f"{L}: missing {kind} column {p}{s}_m (or {p}{s}_mm)")
         if rpy[p] and quat[p]:
             problems.append(f"{L}: give either {p}roll/pitch/yaw or {p}qw/qx/qy/qz, not both")
@@ -637,8 +738,13 @@ def _header(names: list[str], robot: Robot, line: int, problems: list[str]) -> _
                 f"{L}: the reference body needs its orientation: ref_roll_rad, ref_pitch_rad, "
                 "ref_yaw_rad (or _deg) or ref_qw, ref_qx, ref_qy, ref_qz"
             )
+        if p not in ("", _REF) and not (rpy[p] or quat[p]):
+            problems.append(
+                f"{L}: body {p[1:-1]} needs its orientation: {p}roll_rad, {p}pitch_rad, "
+                f"{p}yaw_rad (or _deg) or {p}qw, {p}qx, {p}qy, {p}qz (a point is a marker column)"
+            )
     return _Header(joints=joints, form=form, pos=pos, rpy=rpy, quat=quat, ignored=ignored,
-                   markers=markers)  # fmt: skip
+                   markers=markers, bodies=bodies)  # fmt: skip
 
 
 def _joint_hint(robot: Robot, j: int, form: str) -> str:
@@ -703,7 +809,10 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         numeric.extend(columns)
 
     add("q", [hd.joints[j][0] for j in range(1, n + 1)])
+    body_cols = [_pose_columns(hd, p) for p in hd.body_prefixes]  # read with their gaps
     for p in ("", _REF):
+        if p == "" and hd.bodies:
+            continue
         add(p + "xyz", [hd.pos[p][s][0] for s in "xyz" if s in hd.pos[p]])
         add(p + "rpy", [hd.rpy[p][s][0] for s in _RPY if s in hd.rpy[p]])
         add(p + "quat", [] if hd.rpy[p] else hd.quat[p])
@@ -714,6 +823,7 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
     vals = np.full((len(data_rows), len(numeric)), np.nan)
     K = len(hd.markers)
     mvals = np.full((len(data_rows), K, 3), np.nan)
+    bvals = np.full((len(data_rows), len(body_cols), 7), np.nan)
     ids: list[str] = []
     lines: list[int] = []
     for r, (line, row) in enumerate(data_rows):
@@ -737,11 +847,25 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
             and not any(p.startswith(f"line {line},") for p in problems)
         ):
             problems.append(f"line {line}: every marker is occluded (all marker cells empty)")
+        for k, bc in enumerate(body_cols):
+            texts = [row[col_index[h]] for h in bc]
+            if all(t.strip() == "" for t in texts):
+                continue  # missing in this row: all its cells empty
+            for i, (h, t) in enumerate(zip(bc, texts, strict=True)):
+                bvals[r, k, i] = number_cell(t, line, h, problems)
+        if (
+            body_cols
+            and np.isnan(bvals[r, :, 0]).all()
+            and not any(p.startswith(f"line {line},") for p in problems)
+        ):
+            problems.append(f"line {line}: every body is missing (all pose cells empty)")
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
     if K:
         return _marker_dataset(robot, hd, vals, block, mvals, ids, lines, file, sha256)
+    if body_cols:
+        return _body_dataset(robot, hd, vals, block, bvals, ids, lines, file, sha256)
     q = vals[:, block["q"]] * np.array([hd.joints[j][1] for j in range(1, n + 1)])
     xyz = vals[:, block["xyz"]] * np.array([hd.pos[""][s][1] for s in "xyz"])
     R = _rotations(vals[:, block["rpy"]] if hd.rpy[""] else vals[:, block["quat"]],
@@ -818,6 +942,70 @@ def _marker_dataset(
     for note in notes:
         warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=4)
     return Dataset.from_markers(q, M, ids=ids, lines=lines, source=file, sha256=sha256)
+
+
+def _pose_columns(hd: _Header, p: str) -> list[str]:
+    """The pose columns of body prefix ``p``: x, y, z, then roll, pitch, yaw or qw .. qz."""
+    xyz = [hd.pos[p][s][0] for s in "xyz"]
+    return xyz + ([hd.rpy[p][s][0] for s in _RPY] if hd.rpy[p] else hd.quat[p])
+
+
+def _reference(
+    hd: _Header, vals: Array, block: Mapping[str, slice], lines: Sequence[int],
+    problems: list[str],
+) -> Array | None:  # fmt: skip
+    """The reference body's poses ``T_world_ref`` (N, 4, 4), or None without ``ref_*``."""
+    if not hd.has_reference:
+        return None
+    xyz_ref = vals[:, block[_REF + "xyz"]] * np.array([hd.pos[_REF][s][1] for s in "xyz"])
+    R_ref = _rotations(
+        vals[:, block[_REF + "rpy"]] if hd.rpy[_REF] else vals[:, block[_REF + "quat"]],
+        hd.rpy[_REF], hd.quat[_REF], _REF, lines, problems,
+    )  # fmt: skip
+    return None if R_ref is None else transform_from_rotation_translation(R_ref, xyz_ref)
+
+
+def _body_dataset(
+    robot: Robot, hd: _Header, vals: Array, block: Mapping[str, slice], bvals: Array,
+    ids: list[str], lines: list[int], file: str, sha256: str | None,
+) -> Dataset:  # fmt: skip
+    """The dataset of a file with body columns (b2_x_m ..): every body's pose (in the reference
+    body's frame), NaN where a body is missing."""
+    problems: list[str] = []
+    n = robot.n_joints
+    q = vals[:, block["q"]] * np.array([hd.joints[j][1] for j in range(1, n + 1)])
+    N, K = bvals.shape[:2]
+    B = np.full((N, K, 4, 4), np.nan)
+    for k, p in enumerate(hd.body_prefixes):
+        here = np.nonzero(np.isfinite(bvals[:, k, 0]))[0]
+        if not here.size:
+            continue
+        xyz = bvals[here, k, :3] * np.array([hd.pos[p][s][1] for s in "xyz"])
+        rot = bvals[here, k, 3:6] if hd.rpy[p] else bvals[here, k, 3:7]
+        R = _rotations(rot, hd.rpy[p], hd.quat[p], p, [lines[i] for i in here], problems)
+        assert R is not None  # the header check requires every body's orientation
+        B[here, k] = transform_from_rotation_translation(R, xyz)
+    T_ref = _reference(hd, vals, block, lines, problems)
+    if T_ref is not None:
+        B = invert_transform(T_ref)[:, None] @ B  # NaN stays NaN
+    notes = _check_limits(robot, q, hd, lines, problems)
+    if not robot.identify_mask[5 * n : 5 * n + 3].any():
+        reach = _reach(robot)
+        dist = np.linalg.norm(B[:, :, :3, 3] - robot.base[:3], axis=2)  # NaN where missing
+        far = np.nan_to_num(dist, nan=0.0) > 1.5 * reach + 0.1
+        for r, k in zip(*np.nonzero(far), strict=True):
+            if len(problems) > 2 * _MAX_LISTED:
+                break
+            cols = "x/y/z" if k == 0 else f"b{k + 1}_x/y/z"
+            problems.append(
+                f"line {lines[r]}, columns {cols}: position {dist[r, k]:.6g} m from the "
+                f"base is beyond the arm's reach (~{reach:.3g} m)"
+            )
+    if problems:
+        raise _fail(file, problems)
+    for note in notes:
+        warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=4)
+    return Dataset.from_bodies(q, B, ids=ids, lines=lines, source=file, sha256=sha256)
 
 
 def _check_limits(
@@ -899,7 +1087,9 @@ def dataset_to_csv_text(
     reference : array_like, shape (N, 4, 4), optional
         Poses ``T_world_ref`` of a reference body, written as the ``ref_*`` columns; the rows
         of ``dataset.T`` are then measured poses in the same world frame, and :func:`read_csv`
-        returns ``T_ref^-1 @ T`` [m].
+        returns ``T_ref^-1 @ T`` [m]. A dataset with ``markers`` or ``bodies`` is in the
+        reference body's frame (as :func:`read_csv` returns it) and written as ``T_ref @ m``,
+        ``T_ref @ B``.
     extra : mapping of str to array_like, shape (N,), optional
         More columns, written after the others.
     comment : str or sequence of str, optional
@@ -946,11 +1136,28 @@ def dataset_to_csv_text(
             cols.extend(qu[:, j] for j in range(4))
 
     marker_cells: list[list[str]] = []  # marker cells, empty where occluded
-    if dataset.markers is None:
-        pose("", dataset.T, dataset.has_orientation)
+    blanks: list[tuple[int, int, NDArray[np.bool_]]] = []  # body columns a..b empty in rows
+    B = dataset.bodies
     if reference is not None:
         T_ref = float_array(reference, "reference", (len(dataset), 4, 4))
+        if B is not None:
+            B = T_ref[:, None] @ B  # the bodies are in the reference body's frame (NaN stays)
+
+    def body(prefix: str, k: int) -> None:
+        assert B is not None
+        missing = ~np.all(np.isfinite(B[:, k]), axis=(1, 2))
+        a = len(cols)
+        pose(prefix, np.where(missing[:, None, None], np.eye(4), B[:, k]), True)
+        blanks.append((a, len(cols), missing))
+
+    if B is not None:
+        body("", 0)
+    elif dataset.markers is None:
+        pose("", dataset.T, dataset.has_orientation)
+    if reference is not None:
         pose(_REF, T_ref, True)
+    for kb in range(1, dataset.n_bodies):
+        body(f"b{kb + 1}_", kb)
     if dataset.markers is not None:
         M = dataset.markers
         if reference is not None:
@@ -973,6 +1180,9 @@ def dataset_to_csv_text(
     ids = dataset.ids if dataset.ids is not None else tuple(str(i) for i in range(len(dataset)))
     for row in range(len(dataset)):
         values = [repr(float(c[row])) for c in cols]
+        for a, b, missing in blanks:
+            if missing[row]:
+                values[a:b] = [""] * (b - a)
         w.writerow(
             [
                 ids[row],

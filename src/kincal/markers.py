@@ -1,4 +1,4 @@
-"""Several markers per row: points of one end-effector body at unknown offsets, identified together.
+"""Several markers or bodies per row: points or poses at unknown tool offsets, identified together.
 
 A dataset with marker columns (``m1_x_m .. mK_z_m``, :attr:`kincal.dataset.Dataset.markers`)
 measures ``K`` points per row, some occluded. Marker 1 is the tool point (the robot's
@@ -15,6 +15,14 @@ moved to the marker, ``dx/dc = J_p[:, c] - [R_tool p_k]_x J_phi[:, c]`` (``J`` o
 :func:`kincal.jacobian.identification_jacobian`, rows ``(dp, dphi)``), and that of ``p_k`` is
 ``R_tool``.
 
+Several full-pose bodies per row (``bodies``, the pose columns and ``b2_x_m ..``,
+docs/conventions.md, "Several bodies per row") go through the same problem with a pose in
+place of a point: body 1 is the tool frame; body ``k >= 2`` sits at an unknown 6-D offset
+``T_tool_k = Trans(t_k) exp([phi_k]^)`` (six nuisance parameters ``body<k>_x .. body<k>_rz``,
+the rotation a rotation vector), its model pose ``T_tool(q_i) T_tool_k`` and its residual the
+weighted log-map pose error ``(dp / sigma_pos, log(R_meas R_model^T) / sigma_rot)`` of
+eq. 15-16; a missing body gives no residual.
+
 :func:`identify_markers` is a pipeline like :func:`kincal.identification.identify`: check;
 start (closed-form base frame and marker offsets, :func:`initial_offsets`); identifiability at
 the start; solve (``ols`` Gauss-Newton, ``opt1`` bounded, ``opt2`` Levenberg-Marquardt); rank,
@@ -26,6 +34,7 @@ marker offsets with their standard errors. No outlier elimination is run on mark
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Literal, cast
@@ -43,10 +52,18 @@ from kincal.kinematics import forward_kinematics, link_frames
 from kincal.model import Robot
 from kincal.observability import RANK_RTOL, analyze_columns, keep_order
 from kincal.registration import register_points
-from kincal.spatial import rpy_zyx_from_matrix
+from kincal.spatial import (
+    exp_so3,
+    log_so3,
+    pose_error,
+    right_jacobian_inv_so3,
+    rpy_zyx_from_matrix,
+    transform_from_rotation_translation,
+)
 from kincal.units import SIGMA_POS, SIGMA_ROT
 
 __all__ = [
+    "BODY_SPAN_RAD",
     "MARKER_METHODS",
     "MARKER_SPAN_M",
     "MIN_MARKER_ROWS",
@@ -54,7 +71,9 @@ __all__ = [
     "MarkerProblem",
     "identify_markers",
     "initial_offsets",
+    "body_parameter_names",
     "marker_parameter_names",
+    "offset_transforms",
 ]
 
 Array = NDArray[np.float64]
@@ -63,6 +82,8 @@ Status = Literal["converged", "max_iterations", "not_converged", "rank_deficient
 MARKER_METHODS: tuple[str, ...] = ("ols", "opt1", "opt2")
 #: OPT1's interval of a marker offset: its closed-form start +- this [m]
 MARKER_SPAN_M = 0.05
+#: OPT1's interval of a body's offset rotation (each rotation-vector component): start +- this [rad]
+BODY_SPAN_RAD = math.radians(20.0)
 #: a marker seen in fewer rows than this is named in a warning
 MIN_MARKER_ROWS = 3
 #: OLS tries this many growing dampings of a step that raises the cost
@@ -83,11 +104,46 @@ def _skew(v: Array) -> Array:
     return S
 
 
-class MarkerProblem:
-    """The stacked, weighted marker problem (pure functions of the parameter vector).
+def body_parameter_names(n_bodies: int) -> tuple[str, ...]:
+    """``body2_x, body2_y, body2_z, body2_rx, body2_ry, body2_rz, ..``: offsets of bodies 2..K."""
+    return tuple(f"body{k}_{s}" for k in range(2, n_bodies + 1)
+                 for s in ("x", "y", "z", "rx", "ry", "rz"))  # fmt: skip
 
-    The vector is ``x = [robot's identified parameters, p_2, ..., p_K]`` [m, rad]; the robot's
-    are in its identify-mask order (``robot.identified_names``), the offsets in the tool frame.
+
+def offset_transforms(offsets: Array) -> Array:
+    """Body offsets (K, 6) ``[x, y, z, rx, ry, rz]`` as transforms ``T_tool_body`` (K, 4, 4).
+
+    ``T = Trans(x, y, z) exp([rx, ry, rz]^)``: the rotation part is a rotation vector (axis times
+    angle [rad]), not RPY, so that a body may sit at any orientation on the tool without a
+    gimbal lock (docs/conventions.md, "Several bodies per row").
+    """
+    o = np.asarray(offsets, dtype=np.float64)
+    out: Array = transform_from_rotation_translation(exp_so3(o[:, 3:]), o[:, :3])
+    return out
+
+
+def _left_jacobian(phi: Array) -> Array:
+    """Left Jacobian of SO(3) (M, 3, 3): ``exp(phi + d) = exp(Jl(phi) d) exp(phi)`` to first order."""
+    t = np.linalg.norm(phi, axis=-1)
+    S = _skew(phi)
+    small = t < 1e-5
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 0.5 - t**2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+    b = np.where(small, 1.0 / 6.0 - t**2 / 120.0, (ts - np.sin(ts)) / ts**3)
+    out: Array = np.eye(3) + a[:, None, None] * S + b[:, None, None] * (S @ S)
+    return out
+
+
+class MarkerProblem:
+    """The stacked, weighted problem of several points or several poses per row (pure functions
+    of the parameter vector).
+
+    With ``markers`` (points): the vector is ``x = [robot's identified parameters, p_2, ..,
+    p_K]`` [m, rad], each ``p_k`` a marker offset in the tool frame; three residual rows per
+    visible marker. With ``bodies`` (poses): ``x = [robot's, o_2, .., o_K]``, each ``o_k =
+    [x, y, z, rx, ry, rz]`` a body offset from the tool frame (:func:`offset_transforms`); six
+    residual rows per measured body, the log-map pose error of eq. 15-16. The robot's
+    parameters are in its identify-mask order (``robot.identified_names``).
 
     Parameters
     ----------
@@ -95,29 +151,47 @@ class MarkerProblem:
         Its identify mask says which robot parameters are unknown; its values are the point of
         the non-identified ones.
     dataset : Dataset
-        With ``markers`` (N, K, 3).
+        With ``markers`` (N, K, 3) or ``bodies`` (N, K, 4, 4).
     sigma_pos : float
-        Position noise std of one marker coordinate [m].
+        Position noise std of one coordinate [m].
+    sigma_rot : float
+        Orientation noise std of one rotation-vector component [rad] (bodies only).
     """
 
-    def __init__(self, robot: Robot, dataset: Dataset, sigma_pos: float) -> None:
-        if dataset.markers is None:
-            raise InputError("the dataset has no marker columns (m1_x_m ..)", key="dataset")
+    def __init__(
+        self, robot: Robot, dataset: Dataset, sigma_pos: float, sigma_rot: float = SIGMA_ROT
+    ) -> None:
+        if dataset.markers is None and dataset.bodies is None:
+            raise InputError("the dataset has neither marker columns (m1_x_m ..) nor body "
+                             "columns (b2_x_m ..)", key="dataset")  # fmt: skip
         if dataset.n_joints != robot.n_joints:
             raise InputError(f"dataset has {dataset.n_joints} joints, the model {robot.name!r} "
                              f"{robot.n_joints}", key="dataset")  # fmt: skip
         self.robot = robot
         self.data = dataset
-        self.K = dataset.n_markers
+        self.kind: Literal["points", "poses"] = "points" if dataset.bodies is None else "poses"
+        self.K = dataset.n_markers if dataset.bodies is None else dataset.n_bodies
+        self.n_offset = 3 if self.kind == "points" else 6
         self.full0 = robot.parameters
         self.mask = robot.identify_mask.copy()
         self.P = int(self.mask.sum())
-        self.names = robot.identified_names + marker_parameter_names(self.K)
-        seen = np.isfinite(dataset.markers).all(axis=2)
-        self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
-        self.measured: Array = dataset.markers[self.row, self.marker]
-        self.w = 1.0 / sigma_pos
+        self.names = robot.identified_names + (
+            marker_parameter_names(self.K) if self.kind == "points"
+            else body_parameter_names(self.K)
+        )  # fmt: skip
+        if dataset.bodies is None:
+            assert dataset.markers is not None
+            seen = np.isfinite(dataset.markers).all(axis=2)
+            self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
+            self.measured: Array = dataset.markers[self.row, self.marker]
+            self.w = np.full(3, 1.0 / sigma_pos)
+        else:
+            seen = np.isfinite(dataset.bodies).all(axis=(2, 3))
+            self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
+            self.measured = dataset.bodies[self.row, self.marker]  # (M, 4, 4)
+            self.w = np.array([1.0 / sigma_pos] * 3 + [1.0 / sigma_rot] * 3)
         self.n_obs = int(self.row.size)
+        self.rows_per_observation = self.n_offset
 
     def model(self, x: Array) -> Robot:
         """The robot at parameter vector ``x`` (offsets left out)."""
@@ -126,45 +200,83 @@ class MarkerProblem:
         return self.robot.with_parameters(p)
 
     def offsets(self, x: Array) -> Array:
-        """Marker offsets (K, 3) in the tool frame [m]; row 0 (marker 1, the tool point) is 0."""
-        return np.vstack([np.zeros((1, 3)), x[self.P :].reshape(self.K - 1, 3)])
+        """Offsets (K, 3) of the markers or (K, 6) of the bodies in the tool frame [m, rad]; row 0
+        (marker 1 / body 1, the tool itself) is 0."""
+        c = self.n_offset
+        return np.vstack([np.zeros((1, c)), x[self.P :].reshape(self.K - 1, c)])
 
     def points(self, x: Array) -> Array:
-        """Model points of the observations (M, 3) [m]."""
+        """Model points of the observations (M, 3) [m] (with bodies: the body origins)."""
         T = forward_kinematics(self.model(x), self.data.q)[self.row]
-        v = np.einsum("mij,mj->mi", T[:, :3, :3], self.offsets(x)[self.marker])
+        v = np.einsum("mij,mj->mi", T[:, :3, :3], self.offsets(x)[self.marker, :3])
         out: Array = T[:, :3, 3] + v
         return out
 
+    def poses(self, x: Array) -> Array:
+        """Model poses of the observed bodies (M, 4, 4) [m] (bodies only)."""
+        T = forward_kinematics(self.model(x), self.data.q)[self.row]
+        out: Array = T @ offset_transforms(self.offsets(x))[self.marker]
+        return out
+
     def errors(self, x: Array) -> Array:
-        """Measured minus model point per observation (M, 3) [m]."""
+        """Measured minus model per observation: points (M, 3) [m], poses (M, 6) ``(dp, dphi)``
+        [m, rad] (eq. 15-16, log map)."""
+        if self.kind == "poses":
+            return pose_error(self.measured, self.poses(x))
         out: Array = self.measured - self.points(x)
         return out
 
     def residuals(self, x: Array) -> Array:
-        """Weighted residuals (3 M,), observation-major."""
+        """Weighted residuals (3 M,) or (6 M,), observation-major."""
         r: Array = (self.errors(x) * self.w).ravel()
         return r
 
     def point_jacobian(self, x: Array) -> Array:
-        """Jacobian of the model points (M, 3, P + 3 (K - 1)) [m per unit]."""
+        """Jacobian of the model points (M, 3, P + 3 (K - 1)) [m per unit] (markers)."""
+        return self.model_jacobian(x)
+
+    def model_jacobian(self, x: Array) -> Array:
+        """Jacobian of the model points (M, 3, P + 3 (K - 1)) or of the model body poses
+        (M, 6, P + 6 (K - 1)), rows ``(dp, dphi)`` in the base frame as
+        :func:`~kincal.jacobian.identification_jacobian`'s.
+
+        A robot column is the tool's moved to the point or body origin ``v = R_tool t_k``,
+        ``dp = J_p - [v]x J_phi``, ``dphi = J_phi``; an offset translation's is ``dp = R_tool``;
+        a body's rotation vector ``phi_k``'s is ``dphi = R_tool Jl(phi_k)`` (``Jl`` the left
+        Jacobian of SO(3)), ``dp = 0``.
+        """
         robot = self.model(x)
         q = self.data.q
         T = forward_kinematics(robot, q)[self.row]
         J = identification_jacobian(robot, q)[self.row]  # (M, 6, P): (dp, dphi) of the tool
-        v = np.einsum("mij,mj->mi", T[:, :3, :3], self.offsets(x)[self.marker])
-        out = np.zeros((self.n_obs, 3, self.P + 3 * (self.K - 1)))
-        out[:, :, : self.P] = J[:, :3, :] - _skew(v) @ J[:, 3:, :]
+        off = self.offsets(x)
+        R = T[:, :3, :3]
+        v = np.einsum("mij,mj->mi", R, off[self.marker, :3])
+        c = self.n_offset
+        out = np.zeros((self.n_obs, c, self.P + c * (self.K - 1)))
+        out[:, :3, : self.P] = J[:, :3, :] - _skew(v) @ J[:, 3:, :]
+        if c == 6:
+            out[:, 3:, : self.P] = J[:, 3:, :]
         for k in range(1, self.K):
             at = self.marker == k
-            c = self.P + 3 * (k - 1)
-            out[at, :, c : c + 3] = T[at, :3, :3]
+            col = self.P + c * (k - 1)
+            out[at, :3, col : col + 3] = R[at]
+            if c == 6:
+                out[at, 3:, col + 3 : col + 6] = R[at] @ _left_jacobian(off[k : k + 1, 3:])
         return out
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
-        """Weighted residuals (3 M,) and their Jacobian (3 M, P + 3 (K - 1))."""
-        r = self.residuals(x)
-        Jr = (-self.w * self.point_jacobian(x)).reshape(r.size, -1)
+        """Weighted residuals (M c,) and their Jacobian (M c, P + c (K - 1)), ``c`` = 3 / 6.
+
+        For poses the orientation rows are those of the log-map error,
+        ``d log(R_meas R_model^T) = -Jr^-1(e_phi) dphi_model``.
+        """
+        J = self.model_jacobian(x)
+        e = self.errors(x)
+        if self.kind == "poses":
+            J[:, 3:, :] = right_jacobian_inv_so3(e[:, 3:]) @ J[:, 3:, :]
+        r: Array = (e * self.w).ravel()
+        Jr = (-self.w[None, :, None] * J).reshape(r.size, -1)
         return r, Jr
 
 
@@ -175,27 +287,35 @@ def _params_from_T(T: Array) -> Array:
 
 
 def initial_offsets(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> tuple[Robot, Array]:
-    """Closed-form start: the base frame (when all of ``base_*`` is identified), the tool point
-    (when ``tool_x, tool_y, tool_z`` are) and the marker offsets.
+    """Closed-form start: the base frame (when all of ``base_*`` is identified), the tool
+    (``tool_x, tool_y, tool_z`` when they are identified; with bodies also ``tool_rx .. tool_rz``)
+    and the offsets of markers or bodies 2..K.
 
-    Each marker's point in the flange frame is the linear least-squares solution of
-    ``R_F,i w_k = m_ik - p_F,i`` over its visible rows (flange pose ``F`` of the current model);
-    marker 1 gives the tool translation, marker ``k >= 2`` its offset
-    ``p_k = R_tool^T (w_k - t_tool)``. With the base identified, a Kabsch registration of the
+    Each point's position in the flange frame (a marker, or a body's origin) is the linear
+    least-squares solution of ``R_F,i w_k = m_ik - p_F,i`` over its visible rows (flange pose
+    ``F`` of the current model); marker/body 1 gives the tool translation, point ``k >= 2`` its
+    offset ``R_tool^T (w_k - t_tool)``. With the base identified, a Kabsch registration of the
     model points onto the measured ones and the least squares alternate ``iterations`` times.
+    A body's orientation in the flange frame is the rotation nearest (SVD) to the mean of
+    ``R_F,i^T R_ik`` over its rows; body 1's is the tool rotation (when identified), body
+    ``k``'s offset rotation ``R_tool^T R_F,k`` (as a rotation vector).
 
     Returns
     -------
-    (Robot, ndarray (K, 3))
-        The robot with the started frames, and the offsets [m] (row 0 is 0).
+    (Robot, ndarray (K, 3) or (K, 6))
+        The robot with the started frames, and the offsets [m, rad] (row 0 is 0).
     """
-    if dataset.markers is None:
-        raise InputError("the dataset has no marker columns (m1_x_m ..)", key="dataset")
+    if dataset.markers is None and dataset.bodies is None:
+        raise InputError("the dataset has neither marker columns (m1_x_m ..) nor body columns "
+                         "(b2_x_m ..)", key="dataset")  # fmt: skip
     n = robot.n_joints
     mask = robot.identify_mask
     base_all = bool(mask[5 * n : 5 * n + 6].all())
     tool_t = bool(mask[5 * n + 6 : 5 * n + 9].all())
-    M = dataset.markers
+    tool_r = bool(mask[5 * n + 9 : 5 * n + 12].all())
+    B = dataset.bodies
+    M = dataset.markers if B is None else B[:, :, :3, 3]
+    assert M is not None
     K = M.shape[1]
     seen: NDArray[np.bool_] = np.all(np.isfinite(M), axis=2)
     offsets = np.zeros((K, 3))
@@ -226,7 +346,26 @@ def initial_offsets(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> t
         for k in range(1, K):
             if seen[:, k].any():
                 offsets[k] = R_tool.T @ (w[k] - r.tool[:3])
-    return r, offsets
+    if B is None:
+        return r, offsets
+    # the bodies' orientations in the flange frame: chordal means of R_F^T R_meas
+    F = link_frames(r, dataset.q)[:, -1]
+    R_flange = np.tile(np.eye(3), (K, 1, 1))
+    for k in range(K):
+        rows = seen[:, k]
+        if rows.any():
+            A = np.einsum("nji,njk->ik", F[rows, :3, :3], B[rows, k, :3, :3])
+            U, _, Vt = np.linalg.svd(A)
+            R_flange[k] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    if tool_r and seen[:, 0].any():
+        r = r.with_tool(np.r_[r.tool[:3], rpy_zyx_from_matrix(R_flange[0])])
+    R_tool = r.T_n_tool[:3, :3]
+    out = np.zeros((K, 6))
+    for k in range(1, K):
+        if seen[:, k].any():
+            out[k, :3] = R_tool.T @ (w[k] - r.tool[:3])
+            out[k, 3:] = log_so3(R_tool.T @ R_flange[k])
+    return r, out
 
 
 # ----------------------------------------------------------------------------------------
@@ -323,6 +462,12 @@ class MarkerCalibration:
     observation_row, observation_marker : ndarray of int, shape (M,)
         Dataset row and marker (0-based) of each observation.
     n_markers : int
+    kind : {"points", "poses"}
+        ``"poses"`` for several bodies per row: then ``offsets`` and their standard errors are
+        (K, 6) ``[x, y, z, rx, ry, rz]`` [m, rad] (:func:`offset_transforms`; row 0 is body 1,
+        the tool frame), ``n_markers`` is the number of bodies K, ``observation_marker`` the
+        body, ``result.errors`` (M, 6) the pose errors per measured body and ``names`` end in
+        ``body2_x .. body<K>_rz``.
     """
 
     result: CalibrationResult
@@ -339,6 +484,19 @@ class MarkerCalibration:
     observation_row: NDArray[np.intp]
     observation_marker: NDArray[np.intp]
     n_markers: int
+    kind: str = "points"
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of bodies per row (0 for markers)."""
+        return self.n_markers if self.kind == "poses" else 0
+
+    def offset_transforms(self) -> Array:
+        """Body offsets as ``T_tool_body`` (K, 4, 4) [m] (bodies only; row 0 the identity)."""
+        if self.kind != "poses":
+            raise InputError("offset transforms are of body calibrations; markers are points",
+                             key="kind")  # fmt: skip
+        return offset_transforms(self.offsets)
 
     @property
     def robot(self) -> Robot:
@@ -350,8 +508,28 @@ class MarkerCalibration:
         """As the robot part's ``success``."""
         return self.result.success
 
+    def body_table(self) -> list[dict[str, Any]]:
+        """One entry per body: offset from the tool frame (translation [m], rotation vector and
+        RPY [rad]) and the standard errors of ``[x, y, z, rx, ry, rz]``."""
+        T = offset_transforms(self.offsets)
+        return [
+            {"body": k + 1, "offset_m": [float(v) for v in self.offsets[k, :3]],
+             "offset_rotation_vector_rad": [float(v) for v in self.offsets[k, 3:]],
+             "offset_rpy_zyx_rad": [float(v) for v in rpy_zyx_from_matrix(T[k, :3, :3])],
+             "offset_start": [float(v) for v in self.offsets_start[k]],
+             "standard_error": [float(v) for v in self.offset_standard_errors[k]],
+             "standard_error_formal": [float(v) for v in self.offset_standard_errors_formal[k]],
+             "observations": int(np.count_nonzero(self.observation_marker == k)),
+             "note": "the tool frame (tool_x .. tool_rz of the model)" if k == 0 else
+             "a measurement fixture on the tool, not part of the controller model"}
+            for k in range(self.n_markers)
+        ]  # fmt: skip
+
     def marker_table(self) -> list[dict[str, Any]]:
-        """One entry per marker: offset in the tool frame and its standard errors [m]."""
+        """One entry per marker: offset in the tool frame and its standard errors [m] (for
+        bodies: :meth:`body_table`)."""
+        if self.kind == "poses":
+            return self.body_table()
         return [
             {"marker": k + 1, "offset_m": [float(v) for v in self.offsets[k]],
              "offset_start_m": [float(v) for v in self.offsets_start[k]],
@@ -364,9 +542,36 @@ class MarkerCalibration:
         ]  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record (SI): the robot part's record with a ``markers`` block."""
+        """JSON-ready record (SI): the robot part's record with a ``markers`` block (for
+        bodies a ``bodies`` block)."""
         rec = self.result.to_dict()
         e = np.linalg.norm(self.result.errors[:, :3], axis=1)
+        if self.kind == "poses":
+            a = np.linalg.norm(self.result.errors[:, 3:], axis=1)
+
+            def rms(v: Array, k: int) -> float | None:
+                at = self.observation_marker == k
+                return float(np.sqrt(np.mean(v[at] ** 2))) if np.any(at) else None
+
+            rec["bodies"] = {
+                "n_bodies": self.n_markers,
+                "observations": int(self.observation_row.size),
+                "offsets": self.body_table(),
+                "parameters": [
+                    {"name": n, "identified": float(v), "standard_error": float(s),
+                     "standard_error_formal": float(f)}
+                    for n, v, s, f in zip(self.names, self.x, self.standard_errors,
+                                          self.standard_errors_formal, strict=True)
+                    if n.startswith("body")
+                ],
+                "residual_rms_per_body_m": [rms(e, k) for k in range(self.n_markers)],
+                "residual_rms_per_body_rad": [rms(a, k) for k in range(self.n_markers)],
+                "note": "errors and residuals are per observation (one per measured body pose); "
+                "bodies 2..K are measurement fixtures, not part of the controller model; an "
+                "offset's rotation is a rotation vector, T_tool_body = Trans(x, y, z) "
+                "exp([rx, ry, rz]^)",
+            }  # fmt: skip
+            return rec
         rec["markers"] = {
             "n_markers": self.n_markers,
             "observations": int(self.observation_row.size),
@@ -401,24 +606,29 @@ class MarkerCalibration:
 
 # ----------------------------------------------------------------------------------------
 # the pipeline
-def _check(method: str, sigma_pos: float, max_iter: int, xtol: float, dataset: Dataset) -> None:
+def _check(
+    method: str, sigma_pos: float, max_iter: int, xtol: float, dataset: Dataset,
+    sigma_rot: float = SIGMA_ROT,
+) -> None:  # fmt: skip
     choice(method, "method", MARKER_METHODS)
     number(sigma_pos, "sigma_pos", low=0.0, strict=True, unit="m")
+    number(sigma_rot, "sigma_rot", low=0.0, strict=True, unit="rad")
     integer(max_iter, "max_iter", low=1)
     number(xtol, "xtol", low=0.0, strict=True)
-    if dataset.markers is None:
-        raise InputError("the dataset has no marker columns (m1_x_m ..); use "
-                         "kincal.identification.identify", key="dataset")  # fmt: skip
+    if dataset.markers is None and dataset.bodies is None:
+        raise InputError("the dataset has no marker columns (m1_x_m ..) and no body columns "
+                         "(b2_x_m ..); use kincal.identification.identify", key="dataset")  # fmt: skip
 
 
-def _order(robot: Robot, K: int) -> NDArray[np.intp]:
-    """Robot parameters in their keep order, then the marker offsets, then the tool rotation
+def _order(robot: Robot, K: int, n_offset: int = 3) -> NDArray[np.intp]:
+    """Robot parameters in their keep order, then the offsets, then (points) the tool rotation
     (for points it is redundant with the offsets: that is what gives way)."""
     P = int(robot.identify_mask.sum())
     names = robot.identified_names
-    rot = [i for i in keep_order(robot) if names[i] in ("tool_rx", "tool_ry", "tool_rz")]
+    rot = [i for i in keep_order(robot) if n_offset == 3 and names[i] in ("tool_rx", "tool_ry",
+                                                                           "tool_rz")]  # fmt: skip
     first = [i for i in keep_order(robot) if i not in rot]
-    return np.array([*first, *range(P, P + 3 * (K - 1)), *rot], dtype=np.intp)
+    return np.array([*first, *range(P, P + n_offset * (K - 1)), *rot], dtype=np.intp)
 
 
 def identify_markers(
@@ -427,6 +637,7 @@ def identify_markers(
     method: str = "ols",
     *,
     sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
     offsets: NDArray[np.float64] | None = None,
     span_length: float = 0.010,
     span_angle: float = float(np.deg2rad(10.0)),
@@ -435,7 +646,8 @@ def identify_markers(
     xtol: float = 1e-13,
     rtol: float = RANK_RTOL,
 ) -> MarkerCalibration:
-    """Identify the robot's identified parameters and the offsets of markers 2..K together.
+    """Identify the robot's identified parameters and the offsets of markers or bodies 2..K
+    together.
 
     Parameters
     ----------
@@ -444,17 +656,21 @@ def identify_markers(
         ``tool_x .. tool_z`` when it is unknown). Tool rotation parameters are redundant with
         the offsets for points and are refused by the rank check.
     dataset : Dataset
-        With ``markers`` (``m1_x_m ..`` columns).
+        With ``markers`` (``m1_x_m ..`` columns) or ``bodies`` (``b2_x_m ..``).
     method : {"ols", "opt1", "opt2"}
     sigma_pos : float
-        Noise std of one marker coordinate [m].
-    offsets : ndarray, shape (K, 3), optional
-        Starting marker offsets in the tool frame [m] (default: closed form,
+        Noise std of one marker / body position coordinate [m].
+    sigma_rot : float
+        Noise std of one body orientation component [rad] (bodies only).
+    offsets : ndarray, shape (K, 3) or (K, 6), optional
+        Starting marker offsets in the tool frame [m], or body offsets ``[x, y, z, rx, ry,
+        rz]`` [m, rad] (:func:`offset_transforms`) (default: closed form,
         :func:`initial_offsets`); row 0 is ignored.
     span_length, span_angle : float
         OPT1's intervals around the nominal values of the robot's parameters [m], [rad]; base
         and tool frames started in closed form get +- 0.1 m / 20 deg, the offsets
-        +- :data:`MARKER_SPAN_M` around their start.
+        +- :data:`MARKER_SPAN_M` (and a body's rotation +- :data:`BODY_SPAN_RAD`) around their
+        start.
     drop_unidentifiable : bool
         Fix structurally unidentifiable robot parameters at nominal instead of raising.
     max_iter, xtol, rtol
@@ -464,47 +680,50 @@ def identify_markers(
     ------
     IdentifiabilityError
         A parameter or combination is unidentifiable from these observations (named); an
-        unidentifiable marker offset always raises (a marker seen in too few rows).
+        unidentifiable marker or body offset always raises (one seen in too few rows).
     InputError
         A bad argument, named.
     """
-    _check(method, sigma_pos, max_iter, xtol, dataset)
+    _check(method, sigma_pos, max_iter, xtol, dataset, sigma_rot)
     t0 = time.perf_counter()
-    K = dataset.n_markers
+    poses = dataset.bodies is not None
+    K = dataset.n_bodies if poses else dataset.n_markers
+    c = 6 if poses else 3
     start, offsets0 = initial_offsets(robot, dataset)
     if offsets is not None:
         given = np.array(offsets, dtype=np.float64)
-        if given.shape != (K, 3) or not np.all(np.isfinite(given)):
-            raise InputError(f"expected a finite array of shape ({K}, 3)", key="offsets")
+        if given.shape != (K, c) or not np.all(np.isfinite(given)):
+            raise InputError(f"expected a finite array of shape ({K}, {c})", key="offsets")
         offsets0 = given.copy()
         offsets0[0] = 0.0
-    prob = MarkerProblem(start, dataset, sigma_pos)
+    prob = MarkerProblem(start, dataset, sigma_pos, sigma_rot)
     x_start = np.concatenate([start.parameters[start.identify_mask], offsets0[1:].ravel()])
     _, J0 = prob.residuals_and_jacobian(x_start)
-    ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K))
+    ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K, c))
     dropped: tuple[str, ...] = ()
     if ident0.deficient:
         bad = ident0.unidentifiable
-        if not drop_unidentifiable or any(b.startswith("marker") for b in bad):
+        if not drop_unidentifiable or any(b.startswith(("marker", "body")) for b in bad):
             raise IdentifiabilityError(ident0.message(), identifiability=ident0)
         dropped = bad
         start = start.with_identify([n for n in start.identified_names if n not in dropped])
         start = start.with_parameters(
             {n: robot.parameter(n) for n in dropped if robot.index(n) < 5 * robot.n_joints}
         )
-        prob = MarkerProblem(start, dataset, sigma_pos)
+        prob = MarkerProblem(start, dataset, sigma_pos, sigma_rot)
         x_start = np.concatenate([start.parameters[start.identify_mask], offsets0[1:].ravel()])
         _, J0 = prob.residuals_and_jacobian(x_start)
-        ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K))
-    m = 3 * prob.n_obs
+        ident0 = analyze_columns(J0, prob.names, rtol, _order(start, K, c))
+    m = c * prob.n_obs
     if m <= x_start.size:
+        what = "measured body poses" if poses else "visible marker cells"
         raise IdentifiabilityError(
-            f"{prob.n_obs} visible marker cells give {m} residuals for {x_start.size} "
+            f"{prob.n_obs} {what} give {m} residuals for {x_start.size} "
             "parameters: no degrees of freedom left to check the fit", identifiability=ident0,
         )  # fmt: skip
     scale = np.maximum(np.linalg.norm(J0, axis=0), 1e-300)
     nominal_x = np.concatenate([robot.parameters[start.identify_mask], offsets0[1:].ravel()])
-    bounds = _bounds(start, x_start, nominal_x, span_length, span_angle)
+    bounds = _bounds(start, x_start, nominal_x, span_length, span_angle, c)
     if method == "ols":
         x, status, iterations = _solve_ols(prob, x_start, scale, max_iter, xtol)
     else:
@@ -523,7 +742,7 @@ def identify_markers(
         dx = _gn_step(r, J[:, free], scale[free])
         if float(np.sum((J[:, free] @ dx) ** 2)) > 1e-6 * max(cost, 1.0):
             status = "not_converged"
-    ident = analyze_columns(J, prob.names, rtol, _order(start, K))
+    ident = analyze_columns(J, prob.names, rtol, _order(start, K, c))
     if status == "converged" and ident.deficient:
         status = "rank_deficient"
     dof = max(m - x.size, 0)
@@ -551,46 +770,49 @@ def identify_markers(
     if ident.poorly_conditioned:
         warns.append(f"poorly conditioned: condition number {ident.condition_number:.3g}; "
                      f"weakest direction {ident.weakest_direction}")  # fmt: skip
+    item = "body" if poses else "marker"
     for k in range(1, K):
         count = int(np.count_nonzero(prob.marker == k))
         if count < MIN_MARKER_ROWS:
-            warns.append(f"marker {k + 1} is seen in {count} row(s): its offset takes up its "
+            warns.append(f"{item} {k + 1} is seen in {count} row(s): its offset takes up its "
                          "residuals (it adds little or nothing to the robot's parameters)")  # fmt: skip
     occluded = K * len(dataset) - prob.n_obs
     if occluded:
-        warns.append(f"{occluded} occluded marker cell(s) of {K * len(dataset)} left out")
+        what = "missing body pose(s)" if poses else "occluded marker cell(s)"
+        warns.append(f"{occluded} {what} of {K * len(dataset)} left out")
     e_before = np.zeros((prob.n_obs, 6))
-    e_before[:, :3] = MarkerProblem(robot, dataset, sigma_pos).errors(
+    e_before[:, :c] = MarkerProblem(robot, dataset, sigma_pos, sigma_rot).errors(
         np.concatenate([robot.parameters[robot.identify_mask], offsets0[1:].ravel()])
     )
     e_after = np.zeros((prob.n_obs, 6))
-    e_after[:, :3] = prob.errors(x)
+    e_after[:, :c] = prob.errors(x)
     res = CalibrationResult(
         method=method, success=status == "converged", status=cast(Status, status),
         message=message, robot=prob.model(x), nominal=robot, names=names[:P], x=x[:P],
         x0=nominal_x[:P], standard_errors=se[:P], standard_errors_formal=se_f[:P],
         covariance=cov[:P, :P], correlation=corr[:P, :P], high_correlations=high,
         errors_before=e_before, errors=e_after,
-        cost_before=float(np.sum((e_before[:, :3] * prob.w) ** 2)), cost=cost,
+        cost_before=float(np.sum((e_before[:, :c] * prob.w) ** 2)), cost=cost,
         variance_factor=vf, dof=dof, iterations=iterations, identifiability=ident,
         dropped=dropped, outliers=(), outlier_labels=(), row_weights=np.ones(prob.n_obs),
-        warnings=tuple(warns), sigma_pos=sigma_pos, sigma_rot=SIGMA_ROT,
-        elapsed_s=time.perf_counter() - t0, has_orientation=False, residuals=r,
+        warnings=tuple(warns), sigma_pos=sigma_pos, sigma_rot=sigma_rot,
+        elapsed_s=time.perf_counter() - t0, has_orientation=poses, residuals=r,
         identifiability_start=ident0,
     )  # fmt: skip
-    off_se = np.vstack([np.zeros((1, 3)), se[P:].reshape(K - 1, 3)])
-    off_se_f = np.vstack([np.zeros((1, 3)), se_f[P:].reshape(K - 1, 3)])
+    off_se = np.vstack([np.zeros((1, c)), se[P:].reshape(K - 1, c)])
+    off_se_f = np.vstack([np.zeros((1, c)), se_f[P:].reshape(K - 1, c)])
     return MarkerCalibration(
         result=res, names=names, x=x, standard_errors=se, standard_errors_formal=se_f,
         covariance=cov, correlation=corr, offsets=prob.offsets(x), offsets_start=offsets0,
         offset_standard_errors=off_se, offset_standard_errors_formal=off_se_f,
         observation_row=prob.row, observation_marker=prob.marker, n_markers=K,
+        kind=prob.kind,
     )  # fmt: skip
 
 
 def _bounds(
     start: Robot, x_start: Array, nominal_x: Array, span_length: float,
-    span_angle: float,
+    span_angle: float, n_offset: int = 3,
 ) -> tuple[Array, Array]:  # fmt: skip
     """OPT1's intervals: nominal +- span; frames started in closed form and offsets: wider."""
     number(span_length, "span_length", low=0.0, strict=True, unit="m")
@@ -602,6 +824,8 @@ def _bounds(
     moved = (idx >= 5 * start.n_joints) & (x_start[:P] != nominal_x[:P])
     span = np.where(moved, np.where(is_len, 0.1, np.deg2rad(20.0)), span)
     centre = np.where(moved, x_start[:P], nominal_x[:P])
-    lo = np.concatenate([centre - span, x_start[P:] - MARKER_SPAN_M])
-    hi = np.concatenate([centre + span, x_start[P:] + MARKER_SPAN_M])
+    unit = [MARKER_SPAN_M] * 3 + [BODY_SPAN_RAD] * (n_offset - 3)
+    off_span = np.tile(unit, (x_start.size - P) // n_offset)
+    lo = np.concatenate([centre - span, x_start[P:] - off_span])
+    hi = np.concatenate([centre + span, x_start[P:] + off_span])
     return lo, hi
