@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     from kincal.dataset import Dataset
     from kincal.identification import CalibrationResult
     from kincal.model import Robot
+    from kincal.markers import MarkerCalibration
     from kincal.quality import FitQuality
 
 _DEG = 180.0 / math.pi
@@ -163,7 +164,9 @@ def calibrate(
     parameters and per-pose errors.
 
     A CSV with marker columns (m1_x_m ..) is identified with kincal.markers: the robot and the
-    offsets of markers 2..K together (docs/conventions.md, "Several markers per row").
+    offsets of markers 2..K together (docs/conventions.md, "Several markers per row"); likewise
+    a CSV with body columns (b2_x_m ..), the 6-D offsets of bodies 2..K ("Several bodies per
+    row").
     """
     from kincal.identification import bootstrap, identify
     from kincal.io.model_file import dumps_robot
@@ -202,12 +205,14 @@ def calibrate(
     )
     console.print(escape(robot_line(nominal)), highlight=False)
     ds = _read(data, model)
-    if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
+    if ds.markers is not None or ds.bodies is not None:  # several points / poses: kincal.markers
         if robust or n_bootstrap:
-            fail("--robust and --bootstrap are not available for marker data (m1_x_m ..)")
+            fail("--robust and --bootstrap are not available for marker data (m1_x_m ..)"
+                 if ds.bodies is None else "--robust and --bootstrap are not available for "
+                 "several bodies per row (b2_x_m ..)")  # fmt: skip
         _calibrate_markers(data, robot, model, ds, methods, sigma_pos_mm * 1e-3, out,
                            drop_unidentifiable, opt1_span_mm * 1e-3, opt1_span_deg / _DEG,
-                           identify_names, accept)  # fmt: skip
+                           identify_names, accept, sigma_rot=sigma_rot_deg / _DEG)  # fmt: skip
         return
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
@@ -334,9 +339,10 @@ def calibrate(
 def _calibrate_markers(
     data: Path, spec: str, model: Robot, ds: Dataset, methods: list[str], sigma_pos: float,
     out: Path, drop_unidentifiable: bool, span_length: float, span_angle: float,
-    identify_names: str | None, accept: str | None,
+    identify_names: str | None, accept: str | None, *, sigma_rot: float = math.radians(0.05),
 ) -> None:  # fmt: skip
-    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together."""
+    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together
+    (with bodies, ``b2_x_m ..``: the robot and the body offsets)."""
     from rich.table import Table
 
     from kincal.io.model_file import dumps_robot
@@ -348,7 +354,8 @@ def _calibrate_markers(
     for m in methods:
         try:
             fit = identify_markers(model, ds, m, sigma_pos=sigma_pos, span_length=span_length,
-                                   span_angle=span_angle, drop_unidentifiable=drop_unidentifiable)  # fmt: skip
+                                   span_angle=span_angle, drop_unidentifiable=drop_unidentifiable,
+                                   sigma_rot=sigma_rot)  # fmt: skip
         except IdentifiabilityError as exc:
             fail(f"{exc}\nhint: pass --drop-unidentifiable to fix the robot's parameters at "
                  "their nominal values, or remove them from the model's identify list",
@@ -356,6 +363,12 @@ def _calibrate_markers(
         except ValueError as exc:
             fail(str(exc))
         _print_result(model, fit.result)
+        if fit.kind == "poses":
+            console.print(_body_table(fit))
+            fits.append(fit)
+            if fit.success:
+                quality[m] = assess_fit(fit.result)
+            continue
         t = Table(title=f"{m.upper()}: marker offsets in the tool frame (marker 1 is the tool)")
         for col in ("marker", "x [mm]", "y [mm]", "z [mm]", "std. error [mm]", "cells"):
             t.add_column(escape(col), justify="right")
@@ -384,8 +397,13 @@ def _calibrate_markers(
     note = ("marker 1 is the tool (tool_x, tool_y, tool_z of this model); markers 2.."
             f"{best.n_markers} are measurement fixtures identified with the robot, not part of "
             "the controller model")  # fmt: skip
+    if best.kind == "poses":
+        note = ("body 1 is the tool frame (tool_x .. tool_rz of this model); bodies 2.."
+                f"{best.n_markers} are measurement fixtures identified with the robot, not part "
+                "of the controller model")  # fmt: skip
     command = ["kincal", "calibrate", str(data), "--robot", spec, "--method", ",".join(methods),
                "--sigma-pos-mm", f"{sigma_pos * 1e3:g}", "--out-dir", str(out)]  # fmt: skip
+    command += ["--sigma-rot-deg", f"{sigma_rot * _DEG:g}"] * (best.kind == "poses")
     command += ["--drop-unidentifiable"] * drop_unidentifiable
     command += ["--identify", identify_names] if identify_names else []
     command += ["--accept", accept] if accept is not None else []
@@ -393,7 +411,8 @@ def _calibrate_markers(
         "kincal_version": __version__, "command": shlex.join(command),
         "nominal_model": robot_record(spec, model, identify_names),
         "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
-                  "has_orientation": False, "n_markers": ds.n_markers,
+                  "has_orientation": ds.has_orientation, "n_markers": ds.n_markers,
+                  **({"n_bodies": ds.n_bodies} if ds.bodies is not None else {}),
                   "path_absolute": str(data.absolute())},
         "robot": model.name, "units": "SI: metres, radians",
         "best_method": best.result.method,
@@ -411,7 +430,7 @@ def _calibrate_markers(
             "quality": bq.status, "accepted_reason": accepted and accept,
             "standard_errors": {n: float(v) for n, v in
                                 zip(best.names, best.standard_errors, strict=True)},
-            "markers": {"note": note, "offsets_m": [[float(v) for v in o] for o in best.offsets]},
+            **_offsets_metadata(best, note),
         }},
     )  # fmt: skip
     try:
@@ -425,6 +444,36 @@ def _calibrate_markers(
     console.print(escape(f"note: {note}"), highlight=False)
     console.print(f"best: {best.result.method.upper()} (converged, quality {bq.status}, lowest "
                   f"cost); wrote {out / 'calibration.json'} and {out / 'model.yaml'}")  # fmt: skip
+
+
+def _offsets_metadata(fit: MarkerCalibration, note: str) -> dict[str, Any]:
+    """``metadata.calibration.markers`` (offsets_m, K x 3) or ``.bodies`` (offsets, K x 6)."""
+    rows = [[float(v) for v in o] for o in fit.offsets]
+    if fit.kind == "poses":
+        return {"bodies": {"note": note, "offsets": rows, "offset_form": "x_m, y_m, z_m, "
+                           "rx_rad, ry_rad, rz_rad: T_tool_body = Trans(x, y, z) exp([rx, ry, "
+                           "rz]^), the rotation a rotation vector"}}  # fmt: skip
+    return {"markers": {"note": note, "offsets_m": rows}}
+
+
+def _body_table(fit: MarkerCalibration) -> Any:
+    """The body offsets of a fit as a table (translation [mm], rotation vector [deg])."""
+    from rich.table import Table
+
+    t = Table(title=f"{fit.result.method.upper()}: body offsets from the tool frame (body 1 is "
+              "the tool; rotation as a rotation vector)")  # fmt: skip
+    cols = ("body", "x [mm]", "y [mm]", "z [mm]", "rx [deg]", "ry [deg]", "rz [deg]",
+            "std. error [mm, deg]", "poses")  # fmt: skip
+    for col in cols:
+        t.add_column(escape(col), justify="right")
+    for row in fit.body_table():
+        se = row["standard_error"]
+        t.add_row(str(row["body"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
+                  *(f"{v * _DEG:.4f}" for v in row["offset_rotation_vector_rad"]),
+                  ", ".join([*(f"{v * 1e3:.3g}" for v in se[:3]),
+                             *(f"{v * _DEG:.3g}" for v in se[3:])]),
+                  str(row["observations"]))  # fmt: skip
+    return t
 
 
 def _matrix(a: np.ndarray) -> list[list[float | None]]:
@@ -515,8 +564,12 @@ def validate(
         if v is not None and not (math.isfinite(v) and v > 0):
             fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
-    err = _marker_errors(model, ds) if ds.markers is not None else pose_error(
-        ds.T, forward_kinematics(model, ds.q))  # fmt: skip
+    if ds.markers is not None:
+        err = _marker_errors(model, ds)
+    elif ds.bodies is not None:
+        err = _body_errors(model, ds)
+    else:
+        err = pose_error(ds.T, forward_kinematics(model, ds.q))
     stats = error_summary(err, ds.has_orientation)
     rec = robot_record(robot, model)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
@@ -607,6 +660,34 @@ def _marker_errors(model: Robot, ds: Dataset) -> np.ndarray:
     seen = np.all(np.isfinite(ds.markers), axis=2)
     err = np.zeros((len(ds), 6))
     err[:, 0] = np.sqrt(np.sum(np.where(seen, d2, 0.0), axis=1) / seen.sum(axis=1))
+    return err
+
+
+def _body_errors(model: Robot, ds: Dataset) -> np.ndarray:
+    """Per-pose errors of a dataset of several bodies: per row the RMS over its measured bodies
+    of the position errors (column 0) and of the orientation errors (column 3), with the body
+    offsets the calibration recorded (``metadata.calibration.bodies``)."""
+    import numpy as np
+
+    from kincal.kinematics import forward_kinematics
+    from kincal.markers import offset_transforms
+    from kincal.spatial import pose_error
+
+    cal = model.metadata.get("calibration")
+    rec = cal.get("bodies") if isinstance(cal, Mapping) else None
+    offsets = None if not isinstance(rec, Mapping) else rec.get("offsets")
+    if offsets is None or np.shape(offsets) != (ds.n_bodies, 6):
+        fail(f"the data have {ds.n_bodies} bodies per row; the model needs the body offsets "
+             "of the calibration that made it (metadata.calibration.bodies.offsets of a "
+             "model.yaml written by kincal calibrate on data with b2_x_m .. columns)")  # fmt: skip
+    assert ds.bodies is not None
+    T = forward_kinematics(model, ds.q)[:, None] @ offset_transforms(np.asarray(offsets, float))
+    seen = np.all(np.isfinite(ds.bodies), axis=(2, 3))
+    e = pose_error(np.where(seen[:, :, None, None], ds.bodies, T), T)  # 0 where missing
+    err = np.zeros((len(ds), 6))
+    n = seen.sum(axis=1)
+    err[:, 0] = np.sqrt(np.sum(np.sum(e[:, :, :3] ** 2, axis=2), axis=1) / n)
+    err[:, 3] = np.sqrt(np.sum(np.sum(e[:, :, 3:] ** 2, axis=2), axis=1) / n)
     return err
 
 

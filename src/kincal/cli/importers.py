@@ -61,6 +61,12 @@ def motive(
         help="Write the probe's measured markers (m1_x_m ..) instead of its "
         "pose: 'all' (name order) or comma-separated marker names, the first being the tool.",
     ),
+    bodies: str | None = typer.Option(
+        None,
+        "--bodies",
+        help="Comma-separated rigid bodies 2..K on the end effector beside the probe (body 1, "
+        "the tool): write their poses too (b2_x_m .. columns); their offsets are identified.",
+    ),
 ) -> None:
     """Static poses of the probe in the robot base frame, matched to joint values."""
     import numpy as np
@@ -79,7 +85,8 @@ def motive(
     try:
         res = import_motive(take, base=base, probe=probe, joints_path=joints, up_axis=up_axis,  # type: ignore[arg-type]
                             time_offset_s=time_offset_s, T_probe_ee=T_probe_ee,
-                            markers=_marker_option(markers))  # fmt: skip
+                            markers=_marker_option(markers),
+                            bodies=_body_option(bodies))  # fmt: skip
         if res.dataset.n_joints != model.n_joints:
             fail(
                 f"{joints}: {res.dataset.n_joints} joint columns, the model {model.name!r} has {model.n_joints}"
@@ -90,7 +97,19 @@ def motive(
     console.print(f"wrote {len(res.dataset)} static poses to {out} (base spread "
                   f"{res.base_spread_m * 1e3:.3f} mm)"
                   + (f"; markers m1..m{len(res.marker_names)}: {', '.join(res.marker_names)}"
-                     if res.marker_names else ""))  # fmt: skip
+                     if res.marker_names else "")
+                  + (f"; bodies b1..b{len(res.body_names) + 1}: {probe}, "
+                     f"{', '.join(res.body_names)}" if res.body_names else ""))  # fmt: skip
+
+
+def _body_option(value: str | None) -> tuple[str, ...]:
+    """``--bodies``: comma-separated rigid-body names (bodies 2..K), or none."""
+    if value is None:
+        return ()
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        fail("--bodies: expected comma-separated rigid-body names")
+    return names
 
 
 def _marker_option(value: str | None) -> bool | tuple[str, ...]:

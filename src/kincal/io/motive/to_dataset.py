@@ -69,6 +69,10 @@ class MotiveImport:
     base_spread_m : float
         Largest distance of a base-body position sample from its mean [m]; NaN with
         ``static_base=False``.
+    marker_names : tuple of str
+        The probe's markers written as ``m1 ..`` (empty without ``markers``).
+    body_names : tuple of str
+        The rigid bodies written as bodies 2..K (``b2_x_m ..``; empty without ``bodies``).
     """
 
     dataset: Dataset
@@ -80,6 +84,7 @@ class MotiveImport:
     T_mocap_base: Array
     base_spread_m: float
     marker_names: tuple[str, ...] = ()
+    body_names: tuple[str, ...] = ()
 
 
 def _marker_names(take: MotiveTake, probe: str, markers: bool | Sequence[str]) -> tuple[str, ...]:
@@ -146,6 +151,7 @@ def import_motive(
     mm: bool = False,
     markers: bool | Sequence[str] = False,
     comment: str | Sequence[str] | None = None,
+    bodies: Sequence[str] = (),
 ) -> MotiveImport:
     """Build a calibration dataset from a Motive take and the robot's joint values.
 
@@ -204,6 +210,13 @@ def import_motive(
         "Several markers per row"); a marker with no visible sample in a plateau is occluded
         there (empty cells). The plateaus are still found on the probe's pose; a ``T_probe_ee``
         other than the identity is refused (the offsets are identified).
+    bodies : sequence of str, default ()
+        More rigid bodies on the end effector (or on another tool of it), written as bodies
+        2..K in this order (``b2_x_m .. b2_qz``, docs/conventions.md, "Several bodies per
+        row") beside the probe's pose, which is body 1 (the tool frame, ``T_probe_ee``
+        applied). Each is averaged over the probe plateau's frames in the base frame; a body
+        without a visible sample in a plateau is missing there (empty cells). Not together
+        with ``markers``.
 
     Returns
     -------
@@ -220,6 +233,16 @@ def import_motive(
     T_base_body = take.rigid_body(base).transforms()
     T_probe = take.rigid_body(probe).transforms()
     marker_names = _marker_names(take, probe, markers)
+    body_names = tuple(str(b) for b in bodies)
+    if body_names:
+        if marker_names:
+            raise InputError("markers and bodies cannot be mixed: write several points "
+                             "(markers) or several full poses (bodies) per row", key="bodies")  # fmt: skip
+        if len(set(body_names)) != len(body_names) or probe in body_names or base in body_names:
+            raise InputError(f"bodies: expected distinct rigid bodies other than the base "
+                             f"{base!r} and the probe {probe!r}; got {', '.join(body_names)}",
+                             file=take.source, key="bodies")  # fmt: skip
+        T_bodies = [take.rigid_body(b).transforms() for b in body_names]
     if marker_names and T_probe_ee is not None and not np.array_equal(T_probe_ee, np.eye(4)):
         raise InputError("T_probe_ee (--tool-xyz-mm, --tool-rpy-deg) does not apply to markers: "
                          "their offsets are identified", key="T_probe_ee")  # fmt: skip
@@ -332,6 +355,14 @@ def import_motive(
                 f"{', '.join(marker_names)} is visible", file=take.source, key="markers",
             )  # fmt: skip
         dataset = Dataset.from_markers(q, M, ids=row_ids, source=take.source)
+    elif body_names:
+        B = [T_rows]
+        for Tb in T_bodies:
+            rel = C.T @ probe_pose_in_base(base_arg, Tb, None) @ C
+            mean = average_poses(rel, found).T_mean[matched]
+            mean[~np.all(np.isfinite(mean), axis=(1, 2))] = np.nan  # missing as a whole
+            B.append(mean)
+        dataset = Dataset.from_bodies(q, np.stack(B, axis=1), ids=row_ids, source=take.source)
     else:
         dataset = Dataset(q=q, T=T_rows, ids=row_ids, source=take.source)
     if out_path is not None:
@@ -339,6 +370,7 @@ def import_motive(
     return MotiveImport(
         dataset=dataset,
         marker_names=marker_names,
+        body_names=body_names,
         take=take,
         plateaus=found,
         poses=poses,
