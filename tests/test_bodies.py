@@ -74,9 +74,9 @@ def noisy(rng: np.random.Generator, B: np.ndarray) -> np.ndarray:
     """Body poses with Gaussian noise: SIGMA_POS per coordinate, SIGMA_ROT per rotation-vector
     component (a left perturbation, as the pose error)."""
     out = B.copy()
-    out[..., :3, 3] += rng.normal(0, SIGMA_POS, B.shape[:-2] + (3,))
+    out[..., :3, 3] += rng.normal(0, SIGMA_POS, (*B.shape[:-2], 3))
     dR = Rotation.from_rotvec(rng.normal(0, SIGMA_ROT, (B.shape[0] * B.shape[1], 3))).as_matrix()
-    out[..., :3, :3] = dR.reshape(B.shape[:2] + (3, 3)) @ B[..., :3, :3]
+    out[..., :3, :3] = dR.reshape((*B.shape[:2], 3, 3)) @ B[..., :3, :3]
     return out
 
 

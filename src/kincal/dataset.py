@@ -163,7 +163,9 @@ class Dataset:
                 raise ValueError(f"bodies: expected shape ({q.shape[0]}, K, 4, 4), got {B.shape}")
             here: NDArray[np.bool_] = np.all(np.isfinite(B), axis=(2, 3))
             if np.any(np.any(np.isfinite(B), axis=(2, 3)) & ~here):
-                raise ValueError("bodies: a body pose is given (finite) or missing (NaN) as a whole")
+                raise ValueError(
+                    "bodies: a body pose is given (finite) or missing (NaN) as a whole"
+                )
             if not np.all(here.any(axis=1)):
                 raise ValueError("bodies: every row needs at least one measured body")
             if not self.has_orientation:

@@ -1030,7 +1030,9 @@ def identify(
     """
     _check_arguments(method, sigma_pos, sigma_rot, max_iter, xtol)
     if dataset.markers is not None or dataset.bodies is not None:
-        cols = "marker columns (m1_x_m ..)" if dataset.bodies is None else "body columns (b2_x_m ..)"
+        cols = (
+            "marker columns (m1_x_m ..)" if dataset.bodies is None else "body columns (b2_x_m ..)"
+        )
         raise InputError(f"the dataset has {cols}: identify it with "
                          "kincal.markers.identify_markers", key="dataset")  # fmt: skip
     t0 = time.perf_counter()

@@ -69,9 +69,9 @@ __all__ = [
     "MIN_MARKER_ROWS",
     "MarkerCalibration",
     "MarkerProblem",
+    "body_parameter_names",
     "identify_markers",
     "initial_offsets",
-    "body_parameter_names",
     "marker_parameter_names",
     "offset_transforms",
 ]

@@ -42,8 +42,8 @@ if TYPE_CHECKING:
 
     from kincal.dataset import Dataset
     from kincal.identification import CalibrationResult
-    from kincal.model import Robot
     from kincal.markers import MarkerCalibration
+    from kincal.model import Robot
     from kincal.quality import FitQuality
 
 _DEG = 180.0 / math.pi
@@ -346,7 +346,7 @@ def _calibrate_markers(
     from rich.table import Table
 
     from kincal.io.model_file import dumps_robot
-    from kincal.markers import MarkerCalibration, identify_markers
+    from kincal.markers import identify_markers
     from kincal.quality import assess_fit
 
     fits: list[MarkerCalibration] = []
