@@ -154,6 +154,12 @@ def bag(
         help="Comma-separated PoseStamped topics of measured points (m1 "
         "first, the tool point): write m1_x_m .. columns instead of the --pose pose.",
     ),
+    bodies: str | None = typer.Option(
+        None,
+        "--bodies",
+        help="Comma-separated PoseStamped topics of more rigid bodies on the end effector "
+        "(bodies 2..K beside the --pose body, the tool): write b2_x_m .. columns too.",
+    ),
 ) -> None:
     """Static poses from a bag of joint states and motion-capture poses, clocks synchronised."""
     model = load_robot_or_fail(robot)
@@ -170,6 +176,7 @@ def bag(
             joint_map=joint_map, robot=model, stamps=stamps,  # type: ignore[arg-type]
             clock_offset_s=clock_offset_s, tolerance_s=tolerance_ms * 1e-3,
             marker_topics=tuple(t.strip() for t in (markers or "").split(",") if t.strip()),
+            body_topics=_body_option(bodies),
         )  # fmt: skip
         extra = res.csv_columns()
         from kincal._files import write_text

@@ -131,6 +131,24 @@ def _marker_means(
     return out
 
 
+def _body_means(
+    path: PathLike, joints_topic: str, topic: str, jmap: JointMap | None, stamps: Stamps,
+    T_mocap_base: Array, sync: Synchronised,
+) -> Array:  # fmt: skip
+    """Mean pose (N, 4, 4) of one body topic over each row's pose interval, base frame [m];
+    NaN where it has no tracked sample."""
+    stream = read_bag(path, joints_topic=joints_topic, pose_topic=topic, base_pose_topic=None,
+                      joint_map=jmap, stamps=stamps).pose  # fmt: skip
+    local = invert_transform(T_mocap_base) @ stream.T  # NaN stays NaN
+    tracked = np.all(np.isfinite(local), axis=(1, 2))
+    out = np.full((len(sync), 4, 4), np.nan)
+    for k in range(len(sync)):
+        use = tracked & (stream.t >= sync.t_start[k]) & (stream.t <= sync.t_end[k])
+        if use.any():
+            out[k] = mean_pose(local[use]).T_mean[0]
+    return out
+
+
 def import_bag(
     path: PathLike,
     *,
@@ -157,6 +175,7 @@ def import_bag(
     mm: bool = False,
     marker_topics: Sequence[str] = (),
     comment: str | Sequence[str] | None = None,
+    body_topics: Sequence[str] = (),
 ) -> BagImport:
     """Build a calibration dataset from a ROS bag of joint states and motion-capture poses.
 
@@ -209,6 +228,13 @@ def import_bag(
         over each row's interval of the pose stream (``t_start .. t_end``), in the base frame;
         a topic without a tracked sample there is occluded in that row. The plateaus are
         still found on ``pose_topic``; ``T_probe_ee`` is refused with them.
+    body_topics : sequence of str, optional
+        ``PoseStamped`` topics of more rigid bodies on the end effector (on the pose topic's
+        clock), written as bodies 2..K (``b2_x_m ..``, docs/conventions.md, "Several bodies
+        per row") beside the ``pose_topic`` pose, body 1 (the tool frame, ``T_probe_ee``
+        applied): each averaged over each row's interval of the pose stream in the base frame;
+        a topic without a tracked sample there is missing in that row. Not together with
+        ``marker_topics``.
 
     Returns
     -------
@@ -266,6 +292,12 @@ def import_bag(
                 key="max_base_spread_m",
             )
         T_pose = invert_transform(T_mocap_base) @ T_pose
+    if body_topics and marker_topics:
+        raise InputError("marker and body topics cannot be mixed: write several points "
+                         "(markers) or several full poses (bodies) per row", key="body_topics")  # fmt: skip
+    if len(set(body_topics)) != len(body_topics) or pose_topic in body_topics:
+        raise InputError(f"expected distinct topics other than the pose topic {pose_topic!r}; "
+                         f"got {', '.join(body_topics)}", key="body_topics")  # fmt: skip
     if marker_topics and T_probe_ee is not None:
         raise InputError("T_probe_ee does not apply to marker topics: their offsets are "
                          "identified", key="T_probe_ee")  # fmt: skip
@@ -301,6 +333,10 @@ def import_bag(
                 key="marker_topics",
             )  # fmt: skip
         dataset = Dataset.from_markers(sync.q, M, ids=ids, source=streams.source)
+    elif body_topics:
+        B = np.stack([sync.T, *(_body_means(path, joints_topic, topic, jmap, stamps, T_mocap_base,
+                                            sync) for topic in body_topics)], axis=1)  # fmt: skip
+        dataset = Dataset.from_bodies(sync.q, B, ids=ids, source=streams.source)
     else:
         dataset = Dataset(q=sync.q, T=sync.T, ids=ids, source=streams.source)
     result = BagImport(
