@@ -14,9 +14,14 @@ its unit.
   the others points fixed on the same end-effector body at unknown offsets (identified by
   :func:`kincal.markers.identify_markers`); a marker whose three cells are empty is occluded
   in that row (docs/conventions.md, "Several markers per row");
+* or, beside the pose (body 1, the tool frame), more full-pose bodies per row: ``b2_x_m,
+  b2_y_m, b2_z_m`` with ``b2_roll_rad ..`` or ``b2_qw ..``, then ``b3_`` .., bodies at unknown
+  6-D offsets from the tool frame (identified by :func:`kincal.markers.identify_markers`); a
+  body whose cells are all empty (body 1 too) is missing in that row (docs/conventions.md,
+  "Several bodies per row"); not together with markers;
 * optionally a reference body's pose in the same frame, ``ref_x_m ..`` with ``ref_roll_rad ..``
   or ``ref_qw ..``: the measurement used is then ``T_ref^-1 @ T_meas`` (each marker
-  ``T_ref^-1 @ m_k``);
+  ``T_ref^-1 @ m_k``, each body ``T_ref^-1 @ T_k``);
 * optional ``id``; the acquisition provenance columns of :data:`PROVENANCE_COLUMNS` are
   read silently; any other column is ignored with a warning naming it;
 * before the header, any number of comment lines starting with ``#`` (the writers of
