@@ -463,15 +463,14 @@ def _body_table(fit: MarkerCalibration) -> Any:
     t = Table(title=f"{fit.result.method.upper()}: body offsets from the tool frame (body 1 is "
               "the tool; rotation as a rotation vector)")  # fmt: skip
     cols = ("body", "x [mm]", "y [mm]", "z [mm]", "rx [deg]", "ry [deg]", "rz [deg]",
-            "std. error [mm, deg]", "poses")  # fmt: skip
+            "s.e. max [mm]", "s.e. max [deg]", "poses")  # fmt: skip
     for col in cols:
         t.add_column(escape(col), justify="right")
     for row in fit.body_table():
         se = row["standard_error"]
-        t.add_row(str(row["body"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
-                  *(f"{v * _DEG:.4f}" for v in row["offset_rotation_vector_rad"]),
-                  ", ".join([*(f"{v * 1e3:.3g}" for v in se[:3]),
-                             *(f"{v * _DEG:.3g}" for v in se[3:])]),
+        t.add_row(str(row["body"]), *(f"{v * 1e3:.3f}" for v in row["offset_m"]),
+                  *(f"{v * _DEG:.3f}" for v in row["offset_rotation_vector_rad"]),
+                  f"{max(se[:3]) * 1e3:.3g}", f"{max(se[3:]) * _DEG:.3g}",
                   str(row["observations"]))  # fmt: skip
     return t
 
