@@ -184,12 +184,14 @@ class MarkerProblem:
             seen = np.isfinite(dataset.markers).all(axis=2)
             self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
             self.measured: Array = dataset.markers[self.row, self.marker]
-            self.w = np.full(3, 1.0 / sigma_pos)
+            self.weights: Array = np.full(3, 1.0 / sigma_pos)
         else:
             seen = np.isfinite(dataset.bodies).all(axis=(2, 3))
             self.row, self.marker = (a.astype(np.intp) for a in np.nonzero(seen))
             self.measured = dataset.bodies[self.row, self.marker]  # (M, 4, 4)
-            self.w = np.array([1.0 / sigma_pos] * 3 + [1.0 / sigma_rot] * 3)
+            self.weights = np.array([1.0 / sigma_pos] * 3 + [1.0 / sigma_rot] * 3)
+        #: the position weight ``1 / sigma_pos`` (the weight of every row for points)
+        self.w = 1.0 / sigma_pos
         self.n_obs = int(self.row.size)
         self.rows_per_observation = self.n_offset
 
@@ -228,7 +230,7 @@ class MarkerProblem:
 
     def residuals(self, x: Array) -> Array:
         """Weighted residuals (3 M,) or (6 M,), observation-major."""
-        r: Array = (self.errors(x) * self.w).ravel()
+        r: Array = (self.errors(x) * self.weights).ravel()
         return r
 
     def point_jacobian(self, x: Array) -> Array:
@@ -275,8 +277,8 @@ class MarkerProblem:
         e = self.errors(x)
         if self.kind == "poses":
             J[:, 3:, :] = right_jacobian_inv_so3(e[:, 3:]) @ J[:, 3:, :]
-        r: Array = (e * self.w).ravel()
-        Jr = (-self.w[None, :, None] * J).reshape(r.size, -1)
+        r: Array = (e * self.weights).ravel()
+        Jr = (-self.weights[None, :, None] * J).reshape(r.size, -1)
         return r, Jr
 
 
@@ -792,7 +794,7 @@ def identify_markers(
         x0=nominal_x[:P], standard_errors=se[:P], standard_errors_formal=se_f[:P],
         covariance=cov[:P, :P], correlation=corr[:P, :P], high_correlations=high,
         errors_before=e_before, errors=e_after,
-        cost_before=float(np.sum((e_before[:, :c] * prob.w) ** 2)), cost=cost,
+        cost_before=float(np.sum((e_before[:, :c] * prob.weights) ** 2)), cost=cost,
         variance_factor=vf, dof=dof, iterations=iterations, identifiability=ident,
         dropped=dropped, outliers=(), outlier_labels=(), row_weights=np.ones(prob.n_obs),
         warnings=tuple(warns), sigma_pos=sigma_pos, sigma_rot=sigma_rot,
