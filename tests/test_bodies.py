@@ -484,3 +484,27 @@ def test_cli_import_motive_two_bodies_then_calibrate_and_validate(tmp_path: Path
                               "probe", "--joints", str(joints), "--out", str(tmp_path / "x.csv"),
                               "--robot", str(model), "--bodies", "probe"])  # fmt: skip
     assert res.exit_code == 2 and "distinct rigid bodies" in res.output
+
+
+def test_reference_body_columns_with_bodies_calibrate(tmp_path: Path) -> None:
+    """Bodies measured in a world frame beside a reference body that moves from row to row
+    (``ref_*`` columns): the CSV gives every body in the reference body's frame, and the fit
+    recovers the robot and body 2's offset to 1e-9 (noise-free)."""
+    rng = np.random.default_rng(91)
+    nom = nominal(base=False)
+    true = virtual(rng, nom)
+    q = random_joints(nom, rng, 30)
+    B = body_poses(true, q, OFFSETS[:2])
+    B[7, 1] = np.nan
+    T_ref = np.stack([transform_from_xyz_rpy(rng.normal(0, 1, 3), rng.normal(0, 1, 3))
+                      for _ in range(30)])  # fmt: skip
+    path = tmp_path / "ref.csv"
+    path.write_text(dataset_to_csv_text(Dataset.from_bodies(q, B), nom, reference=T_ref,
+                                        orientation="quat"))  # fmt: skip
+    world = read_csv(path, nom)
+    assert world.bodies is not None
+    np.testing.assert_allclose(world.bodies, B, atol=1e-12)
+    fit = identify_markers(nom, world, sigma_pos=SIGMA_POS, sigma_rot=SIGMA_ROT)
+    assert fit.success
+    np.testing.assert_allclose(fit.offsets, OFFSETS[:2], atol=1e-9)
+    np.testing.assert_allclose(fit.result.x, true.parameters[nom.identify_mask], atol=1e-9)
