@@ -40,7 +40,9 @@ from numpy.typing import NDArray
 from kincal._parallel import parallel_map
 from kincal.dataset import Dataset
 from kincal.errors import KincalError
+from kincal.compliance import coms_on_segments, loaded_joints
 from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
+from kincal.fixture.tolerance import ToleranceStudy, required_tolerance
 from kincal.identification import identify
 from kincal.kinematics import forward_kinematics, inverse_kinematics
 from kincal.model import Robot
@@ -48,6 +50,7 @@ from kincal.observability import observability
 from kincal.poses import optimize_poses
 from kincal.robots import aria
 from kincal.simulation import (
+    Compliance,
     MeasurementSystem,
     SimulationConfig,
     VirtualRobot,
@@ -67,9 +70,12 @@ __all__ = [
     "ACQUISITIONS",
     "ACQUISITION_LABELS",
     "COLUMNS",
+    "COMPLIANCE_CASES",
+    "COMPLIANCE_LABELS",
     "VALIDATION_SETS",
     "AcquisitionOutcome",
     "Calibration",
+    "ComplianceOutcome",
     "Designs",
     "ExperimentConfig",
     "ExperimentOutcome",
@@ -80,6 +86,8 @@ __all__ = [
     "StudyResult",
     "WorkingRegion",
     "canonical_dataset",
+    "compliance_model",
+    "mass_factors",
     "make_designs",
     "run_study",
     "validation_configurations",
@@ -103,6 +111,15 @@ VALIDATION_SETS: tuple[str, ...] = ("region", "workspace")
 
 #: commanded configurations stay this far inside the joint limits [rad]
 LIMIT_MARGIN = 1e-3
+#: the "geometric + compliance identified" cases of the non-geometric scenario, in report order
+COMPLIANCE_CASES: tuple[str, ...] = ("exact_masses", "wrong_masses", "rigid_floor")
+COMPLIANCE_LABELS: Mapping[str, str] = {
+    "exact_masses": "geometric + compliance identified (the simulation's masses)",
+    "wrong_masses": "geometric + compliance identified, masses wrong by {pct:g} %",
+    "rigid_floor": "noise floor: the same arm without compliance, geometric only",
+}
+#: robots of the tolerance study's linearisation check (full calibrations)
+TOLERANCE_CHECK_ROBOTS = 2
 
 
 # ----------------------------------------------------------------------------------------
@@ -229,6 +246,20 @@ class StudyConfig:
         Random starts of the eq. 18 optimiser.
     cluster_size : float
         Side L of the workspace-clustering cubes [m].
+    compliance : bool
+        In the non-geometric scenario, also identify the geometry with the joint compliances
+        ``c_i`` (:mod:`kincal.compliance`) from the same data sets: with the simulation's
+        masses, with masses wrong by :attr:`mass_error`, and the noise floor (the same arm
+        and noise without compliance).
+    compliance_methods : tuple of str
+        Identification algorithms of those cases (default OLS only: the three agree on the
+        geometric case to 1e-6 mm).
+    mass_error : float
+        Relative error of every mass (links and payload) of the wrong-masses case, the sign
+        drawn per body from the study seed (:func:`mass_factors`) [-].
+    tolerance_robots : int
+        Virtual robots of the Table 2 fixture's tolerance study
+        (:func:`kincal.fixture.tolerance.required_tolerance`, linearised; 0: none).
     """
 
     seed: int = 2024
@@ -247,14 +278,27 @@ class StudyConfig:
     jobs: int = 2
     pose_starts: int = 4
     cluster_size: float = 0.1
+    compliance: bool = True
+    compliance_methods: tuple[str, ...] = ("ols",)
+    mass_error: float = 0.2
+    tolerance_robots: int = 100
 
     def __post_init__(self) -> None:
-        for name in ("robots", "n_region", "n_workspace", "mc_region", "mc_workspace"):
+        for name in ("robots", "n_region", "n_workspace", "mc_region", "mc_workspace",
+                     "tolerance_robots"):  # fmt: skip
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < (0 if name == "robots" else 1):
-                raise ValueError(
-                    f"{name}: expected an integer >= {0 if name == 'robots' else 1}, got {v!r}"
-                )
+            low = 0 if name in ("robots", "tolerance_robots") else 1
+            if not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"{name}: expected an integer >= {low}, got {v!r}")
+        bad_c = [mth for mth in self.compliance_methods if mth not in ("ols", "opt1", "opt2")]
+        if bad_c or not self.compliance_methods:
+            raise ValueError(
+                "compliance_methods: expected a non-empty subset of ols, opt1, opt2, "
+                f"got {self.compliance_methods!r}"
+            )
+        object.__setattr__(self, "compliance_methods", tuple(self.compliance_methods))
+        if not (np.isfinite(self.mass_error) and 0.0 <= self.mass_error < 1.0):
+            raise ValueError(f"mass_error: expected 0 <= mass_error < 1, got {self.mass_error!r}")
         if self.m < 4:
             raise ValueError(f"m: expected >= 4 poses (24 parameters, 6 rows each), got {self.m}")
         bad = [mth for mth in self.methods if mth not in ("ols", "opt1", "opt2")]
@@ -289,7 +333,15 @@ class StudyConfig:
         d = dataclasses.asdict(self)
         d["requirement"] = self.requirement.to_dict()
         d["methods"] = list(self.methods)
+        d["compliance_methods"] = list(self.compliance_methods)
         return d
+
+    @property
+    def compliance_cases(self) -> tuple[str, ...]:
+        """The compliance cases run (:data:`COMPLIANCE_CASES`; none without compliance)."""
+        if not (self.nongeometric and self.compliance and self.simulation.compliance):
+            return ()
+        return COMPLIANCE_CASES
 
 
 # ----------------------------------------------------------------------------------------
@@ -504,12 +556,15 @@ def _calibrate(
     dataset: Dataset,
     methods: tuple[str, ...],
     q_val: Mapping[str, Array],
+    *,
+    with_nominal: bool = True,
 ) -> dict[str, Calibration]:
+    """NOM (unless ``with_nominal`` is False) and each method identified from ``nominal``."""
     truth = {k: vr.true_pose(q) for k, q in q_val.items()}
     out: dict[str, Calibration] = {}
     mask = nominal.identify_mask
     names = nominal.identified_names
-    for col in ("nom", *methods):
+    for col in ("nom", *methods) if with_nominal else methods:
         if col == "nom":
             model = nominal
             success, message = True, "nominal model (Table 1)"
@@ -573,6 +628,147 @@ def _run_acquisitions(
     return out
 
 
+# ----------------------------------------------------------------------------------------
+# geometry + compliance identified (issue 13)
+
+
+def mass_factors(n_joints: int, error: float, rng: np.random.Generator | int | None) -> Array:
+    """Factors (n + 1,) on the masses of links 1..n and the payload: each ``1 + error`` or
+    ``1 - error``, the sign drawn per body.
+
+    ``c_i tau_i`` is linear in the masses, so one common factor is absorbed exactly by the
+    compliances (``c / s``); a draw giving every body the same sign is therefore made a wrong
+    mass *distribution* by flipping the payload's sign.
+    """
+    gen = np.random.default_rng(rng)
+    signs = gen.choice(np.array([-1.0, 1.0]), size=n_joints + 1)
+    if np.all(signs == signs[0]):
+        signs[-1] = -signs[-1]
+    out: Array = 1.0 + error * signs
+    return out
+
+
+def compliance_model(nominal: Robot, compliance: Compliance, factors: Array | None = None) -> Robot:
+    """The start model of a "geometric + compliance" calibration.
+
+    ``nominal`` carrying the simulation's masses (times ``factors``: links 1..n, then the
+    payload), its centres of mass placed on the *nominal* link segments as
+    :class:`~kincal.simulation.Compliance` places them on the true ones
+    (:func:`kincal.compliance.coms_on_segments`), its payload and gravity (``-z`` of the
+    base); the compliances start at 0 (the true stiffness is unknown to the calibration) and
+    are identified where the joint carries a gravity torque somewhere in its limits
+    (:func:`kincal.compliance.loaded_joints`); the others are left out.
+    """
+    n = nominal.n_joints
+    f = np.ones(n + 1) if factors is None else np.asarray(factors, dtype=np.float64)
+    if f.shape != (n + 1,):
+        raise ValueError(f"factors: expected shape ({n + 1},), got {f.shape}")
+    robot = dataclasses.replace(
+        nominal,
+        masses=np.asarray(compliance.masses) * f[:n],
+        coms=coms_on_segments(nominal, compliance.com_fraction, compliance.com_offset),
+        payload_mass=compliance.payload_mass * f[n],
+        payload_com=np.asarray(compliance.payload_com, dtype=np.float64),
+        gravity=np.array([0.0, 0.0, -compliance.gravity]),
+        compliance=np.zeros(n),
+    )
+    loaded = np.concatenate([np.zeros(robot.n_parameters - n, dtype=bool), loaded_joints(robot)])
+    return robot.with_identify(robot.identify_mask | loaded)
+
+
+@dataclass(frozen=True, eq=False)
+class ComplianceOutcome:
+    """One "geometric + compliance identified" case on the non-geometric scenario's robot.
+
+    Attributes
+    ----------
+    case : str
+        One of :data:`COMPLIANCE_CASES`.
+    label : str
+    model : Robot
+        The start model (with masses for the compliance cases; the nominal one for the
+        noise floor).
+    mass_factors : ndarray, shape (n + 1,)
+        Factors on the simulation's masses (links, then payload); ones when exact.
+    left_out : dict of str to str
+        Compliances not identified, with the reason.
+    acquisitions : dict of str to AcquisitionOutcome
+        The compliance cases reuse the scenario's data sets; the noise floor measures the
+        rigid twin with the scenario's noise draws. ``calibrations`` holds no NOM column.
+    """
+
+    case: str
+    label: str
+    model: Robot
+    mass_factors: Array
+    left_out: dict[str, str]
+    acquisitions: dict[str, AcquisitionOutcome]
+
+
+def _replayed_children(seed: np.random.SeedSequence, count: int) -> list[np.random.SeedSequence]:
+    """The first ``count`` children ``seed.spawn`` gave (the same draws again)."""
+    return [
+        np.random.SeedSequence(
+            seed.entropy, spawn_key=(*seed.spawn_key, i), pool_size=seed.pool_size
+        )
+        for i in range(count)
+    ]
+
+
+def _compliance_cases(
+    nominal: Robot,
+    vr: VirtualRobot,
+    cfg: StudyConfig,
+    designs: Designs,
+    acqs: Mapping[str, AcquisitionOutcome],
+    q_val: Mapping[str, Array],
+    seed: np.random.SeedSequence,
+    factors: Array,
+) -> dict[str, ComplianceOutcome]:
+    comp = vr.compliance
+    if comp is None:
+        return {}
+    methods = cfg.compliance_methods
+    out: dict[str, ComplianceOutcome] = {}
+    for case in cfg.compliance_cases:
+        label = COMPLIANCE_LABELS[case].format(pct=100.0 * cfg.mass_error)
+        if case == "rigid_floor":
+            rigid = dataclasses.replace(vr, compliance=None)
+            res: dict[str, AcquisitionOutcome] = {}
+            children = _replayed_children(seed, len(ACQUISITIONS))
+            for acq, ss in zip(ACQUISITIONS, children, strict=True):
+                ds, requested = _acquire(rigid, designs, acq, np.random.default_rng(ss))
+                cals = _calibrate(
+                    nominal, rigid, canonical_dataset(ds), methods, q_val, with_nominal=False
+                )
+                res[acq] = AcquisitionOutcome(acq, ds, requested, cals)
+            out[case] = ComplianceOutcome(
+                case, label, nominal, np.ones(nominal.n_joints + 1), {}, res
+            )
+            continue
+        f = factors if case == "wrong_masses" else np.ones(nominal.n_joints + 1)
+        model = compliance_model(nominal, comp, f)
+        left_out = {
+            name: "carries no gravity torque anywhere in its limits (vertical axis, or the "
+            "centres of mass beyond it on its axis)"
+            for name, on in zip(model.parameter_names, model.identify_mask, strict=True)
+            if model.is_compliance[model.index(name)] and not on
+        }
+        res = {}
+        for acq in ACQUISITIONS:
+            ao = acqs[acq]
+            cals = _calibrate(
+                model, vr, canonical_dataset(ao.dataset), methods, q_val, with_nominal=False
+            )
+            for cal in cals.values():
+                for name in model.identified_names:
+                    if model.is_compliance[model.index(name)] and name not in cal.names:
+                        left_out[name] = f"not identifiable from the {acq} data set"
+            res[acq] = AcquisitionOutcome(acq, ao.dataset, ao.requested, cals)
+        out[case] = ComplianceOutcome(case, label, model, f, left_out, res)
+    return out
+
+
 def _virtual(nominal: Robot, true: Robot, sim: SimulationConfig) -> VirtualRobot:
     return VirtualRobot(
         nominal=nominal,
@@ -597,6 +793,8 @@ class ScenarioOutcome:
     q_validation : dict of str to ndarray (N, n)
     deflection : dict of str to ndarray (N, 6)
         Tool displacement caused by compliance at the validation poses [m, rad].
+    compliance : dict of str to ComplianceOutcome
+        The "geometric + compliance identified" cases (non-geometric scenario only).
     """
 
     scenario: str
@@ -605,6 +803,7 @@ class ScenarioOutcome:
     acquisitions: dict[str, AcquisitionOutcome]
     q_validation: dict[str, Array]
     deflection: dict[str, Array]
+    compliance: dict[str, ComplianceOutcome] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -675,6 +874,8 @@ class StudyResult:
     scenarios : dict of str to ScenarioOutcome
     experiment : ExperimentOutcome or None
     montecarlo : MonteCarloOutcome or None
+    tolerance : ToleranceStudy or None
+        The Table 2 fixture's slot tolerance (:func:`~kincal.fixture.tolerance.required_tolerance`).
     """
 
     config: StudyConfig
@@ -684,6 +885,7 @@ class StudyResult:
     scenarios: dict[str, ScenarioOutcome]
     experiment: ExperimentOutcome | None
     montecarlo: MonteCarloOutcome | None
+    tolerance: ToleranceStudy | None = None
 
     @property
     def main_scenario(self) -> str:
@@ -831,10 +1033,14 @@ def _scenario(
     designs: Designs,
     q_val: dict[str, Array],
     seed: np.random.SeedSequence,
+    factors: Array | None = None,
 ) -> ScenarioOutcome:
     sim = cfg.scenario_simulation(scenario)
     vr = _virtual(nominal, true, sim)
     acqs = _run_acquisitions(nominal, vr, designs, cfg.methods, q_val, seed)
+    comp: dict[str, ComplianceOutcome] = {}
+    if scenario == "nongeometric" and factors is not None:
+        comp = _compliance_cases(nominal, vr, cfg, designs, acqs, q_val, seed, factors)
     return ScenarioOutcome(
         scenario=scenario,
         robot=vr,
@@ -842,7 +1048,26 @@ def _scenario(
         acquisitions=acqs,
         q_validation=q_val,
         deflection={k: vr.deflection_displacement(q) for k, q in q_val.items()},
+        compliance=comp,
     )
+
+
+def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy:
+    """The Table 2 fixture's required slot tolerance on the study's virtual robots' errors."""
+    sim = cfg.simulation
+    _, st = required_tolerance(
+        aria_table2(),
+        nominal,
+        robots=cfg.tolerance_robots,
+        seed=cfg.seed,
+        check_robots=TOLERANCE_CHECK_ROBOTS,
+        requirement_pos=cfg.requirement.position_limit,
+        requirement_rot=cfg.requirement.orientation_limit,
+        length_error=sim.manufacturing.length,
+        angle_error=sim.manufacturing.angle,
+        joint_noise=sim.joint_noise_std if cfg.nongeometric else 0.0,
+    )
+    return st
 
 
 def run_study(
@@ -872,8 +1097,9 @@ def run_study(
     cfg = StudyConfig() if config is None else config
     nominal = aria() if robot is None else robot
     ss = np.random.SeedSequence(cfg.seed)
-    s_design, s_robot, s_val, s_acq, s_exp, s_mc = ss.spawn(6)
-    n_steps = 1 + len(cfg.scenarios) + int(cfg.experiment.enabled) + cfg.robots
+    s_design, s_robot, s_val, s_acq, s_exp, s_mc, s_mass = ss.spawn(7)
+    with_tol = cfg.tolerance_robots > 0
+    n_steps = 1 + len(cfg.scenarios) + int(cfg.experiment.enabled) + cfg.robots + int(with_tol)
 
     def report(stage: str, done: int) -> None:
         if progress is not None:
@@ -886,10 +1112,17 @@ def run_study(
     report("designs and validation poses ready", 1)
     true = perturb_parameters(nominal, cfg.simulation.manufacturing, np.random.default_rng(s_robot))
     # one parallel map over different tasks: _call(fn, *args), one task per worker call
+    factors = (
+        mass_factors(nominal.n_joints, cfg.mass_error, np.random.default_rng(s_mass))
+        if cfg.compliance_cases
+        else None
+    )
     tasks: list[tuple[Any, ...]] = [
-        (_scenario, nominal, true, cfg, scen, designs, q_val, s)
+        (_scenario, nominal, true, cfg, scen, designs, q_val, s, factors)
         for scen, s in zip(cfg.scenarios, s_acq.spawn(len(cfg.scenarios)), strict=True)
     ]
+    if with_tol:
+        tasks.append((_tolerance, nominal, cfg))
     if cfg.experiment.enabled:
         tasks.append((_experiment, nominal, true, cfg, designs, q_val["region"], s_exp))
     q_mc = {
@@ -909,8 +1142,10 @@ def run_study(
     )
     n_scen = len(cfg.scenarios)
     scenarios = {so.scenario: so for so in results[:n_scen]}
-    experiment = results[n_scen] if cfg.experiment.enabled else None
-    mc_results = results[n_scen + int(cfg.experiment.enabled) :]
+    tolerance = results[n_scen] if with_tol else None
+    n_first = n_scen + int(with_tol)
+    experiment = results[n_first] if cfg.experiment.enabled else None
+    mc_results = results[n_first + int(cfg.experiment.enabled) :]
     montecarlo = _collect_montecarlo(mc_results, cfg.columns) if mc_results else None
     return StudyResult(
         config=cfg,
@@ -920,4 +1155,5 @@ def run_study(
         scenarios=scenarios,
         experiment=experiment,
         montecarlo=montecarlo,
+        tolerance=tolerance,
     )
