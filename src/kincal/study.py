@@ -38,9 +38,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kincal._parallel import parallel_map
+from kincal.compliance import coms_on_segments, loaded_joints
 from kincal.dataset import Dataset
 from kincal.errors import KincalError
-from kincal.compliance import coms_on_segments, loaded_joints
 from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
 from kincal.fixture.tolerance import ToleranceStudy, required_tolerance
 from kincal.identification import identify
@@ -87,8 +87,8 @@ __all__ = [
     "WorkingRegion",
     "canonical_dataset",
     "compliance_model",
-    "mass_factors",
     "make_designs",
+    "mass_factors",
     "run_study",
     "validation_configurations",
 ]
