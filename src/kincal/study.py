@@ -72,6 +72,7 @@ __all__ = [
     "COLUMNS",
     "COMPLIANCE_CASES",
     "COMPLIANCE_LABELS",
+    "TOLERANCE_FIXTURE",
     "VALIDATION_SETS",
     "AcquisitionOutcome",
     "Calibration",
@@ -120,6 +121,8 @@ COMPLIANCE_LABELS: Mapping[str, str] = {
 }
 #: robots of the tolerance study's linearisation check (full calibrations)
 TOLERANCE_CHECK_ROBOTS = 2
+#: the fixture the tolerance study is run for, as its sentence names it
+TOLERANCE_FIXTURE = "the Table 2 fixture"
 
 
 # ----------------------------------------------------------------------------------------

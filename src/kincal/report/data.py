@@ -136,6 +136,8 @@ def figure_names(result: StudyResult) -> list[str]:
         names.append("experiment")
     if deflection_data(result):
         names.append("deflection")
+    if result.tolerance is not None:
+        names.append("tolerance")
     return names
 
 

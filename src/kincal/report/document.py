@@ -50,7 +50,13 @@ from kincal.report.numbers import (
 from kincal.report.statistics import CalibrationSummary, calibration_summary, pose_statistics
 from kincal.report.verdict import verdict
 from kincal.spatial import log_so3, rpy_zyx_from_matrix
-from kincal.study import ACQUISITION_LABELS, ACQUISITIONS, VALIDATION_SETS, StudyResult
+from kincal.study import (
+    ACQUISITION_LABELS,
+    ACQUISITIONS,
+    TOLERANCE_FIXTURE,
+    VALIDATION_SETS,
+    StudyResult,
+)
 
 __all__ = [
     "NOMINAL_MODEL_FILE",
@@ -203,6 +209,13 @@ def _settings(result: StudyResult) -> list[dict[str, Any]]:
         ),
         ("Monte Carlo worker processes", cfg.jobs, ""),
     ]
+    if cfg.compliance_cases:
+        rows += [
+            ("compliance cases, methods", ", ".join(m.upper() for m in cfg.compliance_methods), ""),
+            ("compliance cases, mass error (sign per body, seeded)", 100.0 * cfg.mass_error, "%"),
+        ]
+    if cfg.tolerance_robots:
+        rows.append(("Table 2 tolerance study, virtual robots", cfg.tolerance_robots, ""))
     return [
         {"name": n, "value": (finite(v) if isinstance(v, float) else v), "unit": u}
         for n, v, u in rows
@@ -315,6 +328,61 @@ def _experiment_doc(result: StudyResult) -> dict[str, Any] | None:
     }
 
 
+def _compliance_doc(result: StudyResult) -> dict[str, Any] | None:
+    """The "geometric + compliance identified" cases: errors, identified compliances."""
+    so = result.scenarios.get("nongeometric")
+    if so is None or not so.compliance:
+        return None
+    cfg = result.config
+    comp = so.robot.compliance
+    true_c = {} if comp is None else {f"c{i + 1}": 1.0 / k for i, k in enumerate(comp.stiffness)}
+    cases: dict[str, Any] = {}
+    for case, co in so.compliance.items():
+        acqs: dict[str, Any] = {}
+        for acq, ao in co.acquisitions.items():
+            methods: dict[str, Any] = {}
+            for m, cal in ao.calibrations.items():
+                c_rows = [
+                    {"name": n, "unit": "rad/(N m)", "identified": finite(cal.x[k]),
+                     "standard_error": finite(cal.standard_errors[k]),
+                     "true": finite(true_c.get(n, float("nan")))}
+                    for k, n in enumerate(cal.names)
+                    if n.startswith("c") and n[1:].isdigit()
+                ]  # fmt: skip
+                methods[m] = {
+                    **calibration_summary(cfg.requirement, cal, VALIDATION_SETS).to_json(),
+                    "compliances": c_rows,
+                }
+            acqs[acq] = {"rows": len(ao.dataset), "methods": methods}
+        cases[case] = {
+            "label": co.label,
+            "mass_factors_links_then_payload": finite_list(co.mass_factors),
+            "identified": [n for n in co.model.identified_names if n.startswith("c")]
+            if co.model.has_masses
+            else [],
+            "left_out": dict(co.left_out),
+            "acquisitions": acqs,
+        }
+    return {
+        "scenario": "nongeometric",
+        "methods": list(cfg.compliance_methods),
+        "model": "dq_i = c_i tau_i(q), tau at the commanded joints (kincal.compliance); the "
+        "virtual robot solves the fixed point q_link = q + tau(q_link) / k",
+        "mass_error": cfg.mass_error,
+        "cases": cases,
+    }
+
+
+def _tolerance_doc(result: StudyResult) -> dict[str, Any] | None:
+    st = result.tolerance
+    if st is None:
+        return None
+    d = st.to_dict()
+    d["config"] = {k: v for k, v in d["config"].items() if k != "elapsed_s"}  # no timing
+    d["sentence"] = st.limit.sentence(TOLERANCE_FIXTURE)
+    return d
+
+
 def study_document(result: StudyResult) -> dict[str, Any]:
     """Every number of the report, JSON-ready, in mm and deg (units in the keys).
 
@@ -407,6 +475,8 @@ def study_document(result: StudyResult) -> dict[str, Any]:
             )
         elif name == "deflection":
             figures[name].update({"data": deflection_data(result)})
+        elif name == "tolerance" and result.tolerance is not None:
+            figures[name].update({"data": result.tolerance.summary})
     comp = cfg.simulation.compliance
     robot_arg = robot_option(nominal, NOMINAL_MODEL_FILE)
     main = result.main_scenario
@@ -464,6 +534,8 @@ def study_document(result: StudyResult) -> dict[str, Any]:
         "verdict": verdict(result, summaries).to_json(),
         "montecarlo": _montecarlo_doc(result),
         "experiment": _experiment_doc(result),
+        "compliance": _compliance_doc(result),
+        "tolerance": _tolerance_doc(result),
         "settings": _settings(result),
         "config_si": plain(cfg.to_dict()),
         "figures": figures,

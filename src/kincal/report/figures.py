@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from kincal.fixture.tolerance import tolerance_figure
 from kincal.report.agreement import tolerance_text
 from kincal.report.data import (
     comparison_data,
@@ -302,6 +303,13 @@ def figure_deflection(result: StudyResult) -> Any:
     return fig
 
 
+def figure_tolerance(result: StudyResult) -> Any:
+    """The Table 2 fixture's calibrated accuracy against its slot tolerance."""
+    if result.tolerance is None:
+        raise ValueError("result: the study ran no tolerance study")
+    return tolerance_figure(result.tolerance)
+
+
 def figure(result: StudyResult, name: str) -> Any:
     """The figure of a name of :func:`kincal.report.data.figure_names`."""
     if name.startswith("fig7_"):
@@ -312,6 +320,7 @@ def figure(result: StudyResult, name: str) -> Any:
         "montecarlo": figure_montecarlo,
         "experiment": figure_experiment,
         "deflection": figure_deflection,
+        "tolerance": figure_tolerance,
     }[name](result)
 
 

@@ -22,6 +22,7 @@ from typing import Any
 from kincal.report.agreement import Groups, group_label, method_groups
 from kincal.report.figures import DISPLAY_DPI
 from kincal.report.labels import COLUMN_LABELS, PAPER_EXPERIMENT, SCENARIO_LABELS
+from kincal.report.markdown import COMPLIANCE_HEADER, compliance_rows
 from kincal.report.numbers import PER_METRE_MM
 from kincal.study import ACQUISITION_LABELS, ACQUISITIONS, VALIDATION_SETS
 
@@ -298,6 +299,20 @@ def _section_figures(doc: Mapping[str, Any], images: Mapping[str, bytes], dpi: i
                 dpi,
             )
         )
+    if "tolerance" in figs:
+        out.append(_h3("fig-tolerance-section", "Fixture tolerance"))
+        out.append(
+            _img(
+                images,
+                "tolerance",
+                "Largest working-region errors of virtual robots calibrated on the Table 2 "
+                "fixture's nominal slots against the slots' manufacturing tolerance (median "
+                "and 95th percentile over robots): "
+                + (doc["tolerance"]["sentence"] if doc.get("tolerance") else "")
+                + ".",
+                dpi,
+            )
+        )
     if "montecarlo" in figs:
         out.append(_h3("fig-montecarlo-section", "Monte Carlo"))
         out.append(
@@ -557,6 +572,15 @@ def _section_tables(doc: Mapping[str, Any]) -> str:
             out.append(
                 f'<details id="table3-{_e(scen)}"><summary>{_e(title)}</summary>{body}</details>'
             )
+    if doc.get("compliance") is not None:
+        out.append(_h3("table-compliance", "Geometric + compliance identified"))
+        out.append(
+            "<p>Non-geometric scenario, the same data sets identified with the joint "
+            "compliances c<sub>i</sub> (dq<sub>i</sub> = c<sub>i</sub> tau<sub>i</sub>(q)); the "
+            "noise floor is the same arm without compliance at the same poses with the same "
+            "noise draws.</p>"
+        )
+        out.append(_table(COMPLIANCE_HEADER, compliance_rows(doc), left=2))
     if doc["montecarlo"] is not None:
         out.append(_montecarlo_tables(doc))
     if doc["experiment"] is not None:

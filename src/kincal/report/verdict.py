@@ -17,23 +17,32 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from kincal.report.agreement import group_label, group_of, method_groups, tolerance_text
 from kincal.report.labels import SCENARIO_LABELS
 from kincal.report.numbers import PER_METRE_MM, finite
 from kincal.report.statistics import CalibrationSummary, pose_statistics
-from kincal.study import ACQUISITIONS, VALIDATION_SETS, Requirement, StudyResult
+from kincal.study import (
+    ACQUISITIONS,
+    TOLERANCE_FIXTURE,
+    VALIDATION_SETS,
+    Requirement,
+    StudyResult,
+)
 
 __all__ = [
     "EXACT_DEG",
     "EXACT_MM",
     "Comparison",
+    "ComplianceVerdict",
     "ExperimentVerdict",
     "FixtureComparison",
     "GeometricCheck",
     "MonteCarloVerdict",
     "RegionCell",
     "Summaries",
+    "ToleranceVerdict",
     "Verdict",
     "verdict",
     "verdict_text",
@@ -169,6 +178,64 @@ class ExperimentVerdict:
 
 
 @dataclass(frozen=True)
+class ComplianceVerdict:
+    """Geometry + joint compliance identified beside geometry only (non-geometric scenario).
+
+    Attributes
+    ----------
+    method : str
+        The method of the compliance cases (their first).
+    geometric : mapping of str to RegionCell
+        ``[acquisition]``: the geometric-only calibration with ``method``, working region.
+    cases : mapping
+        ``[case][acquisition]``: :class:`RegionCell` of each case of
+        :data:`kincal.study.COMPLIANCE_CASES` that ran, working region.
+    labels : mapping of str to str
+        Each case's label.
+    left_out : tuple of str
+        Compliances not identified, each with its reason.
+    """
+
+    method: str
+    geometric: Mapping[str, RegionCell]
+    cases: Mapping[str, Mapping[str, RegionCell]]
+    labels: Mapping[str, str]
+    left_out: tuple[str, ...]
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "method": self.method,
+            "geometric_only_region": {a: dataclasses.asdict(c) for a, c in self.geometric.items()},
+            "cases_region": {
+                k: {a: dataclasses.asdict(c) for a, c in v.items()} for k, v in self.cases.items()
+            },
+            "labels": dict(self.labels),
+            "left_out": list(self.left_out),
+        }
+
+
+@dataclass(frozen=True)
+class ToleranceVerdict:
+    """The Table 2 fixture's required slot tolerance (kincal.fixture.tolerance).
+
+    ``sentence`` is :meth:`kincal.fixture.tolerance.ToleranceLimit.sentence` of the study's
+    :func:`~kincal.fixture.tolerance.required_tolerance`; ``found`` is False when no
+    tolerance studied meets the requirement.
+    """
+
+    sentence: str
+    found: bool
+    robots: int
+    method: str
+    position_mm: Number
+    rotation_deg: Number
+    linear_vs_exact: Number
+
+    def to_json(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
 class Verdict:
     """The verdict of the study against the requirement: the numbers behind every sentence.
 
@@ -187,6 +254,8 @@ class Verdict:
     geometric : GeometricCheck or None
     montecarlo : MonteCarloVerdict or None
     experiment : ExperimentVerdict or None
+    compliance : ComplianceVerdict or None
+    tolerance : ToleranceVerdict or None
     """
 
     scenario: str
@@ -198,6 +267,8 @@ class Verdict:
     geometric: GeometricCheck | None
     montecarlo: MonteCarloVerdict | None
     experiment: ExperimentVerdict | None
+    compliance: ComplianceVerdict | None = None
+    tolerance: ToleranceVerdict | None = None
 
     @property
     def requirement_position_mm(self) -> float:
@@ -262,6 +333,8 @@ class Verdict:
                 "measured_position_mean_mm": ex.measured_position_mean_mm,
                 "true_position_mean_mm": ex.true_position_mean_mm,
             },
+            "compliance": None if self.compliance is None else self.compliance.to_json(),
+            "tolerance": None if self.tolerance is None else self.tolerance.to_json(),
             "text": list(self.text),
         }
 
@@ -419,6 +492,63 @@ def _experiment(result: StudyResult) -> ExperimentVerdict | None:
     )
 
 
+def _region_cell(cal_success: bool, errors: NDArray[np.float64]) -> RegionCell:
+    st = pose_statistics(errors)
+    if not cal_success:
+        return RegionCell(None, None)
+    return RegionCell(st.position.norm_max, st.orientation.norm_max)
+
+
+def _compliance(result: StudyResult) -> ComplianceVerdict | None:
+    so = result.scenarios.get("nongeometric")
+    if so is None or not so.compliance:
+        return None
+    method = result.config.compliance_methods[0]
+    geo_method = method if method in result.config.methods else result.config.methods[0]
+    geo = {
+        a: _region_cell(cal.success, cal.errors["region"])
+        for a in ACQUISITIONS
+        for cal in (so.acquisitions[a].calibrations[geo_method],)
+    }
+    cases = {
+        k: {
+            a: _region_cell(co.acquisitions[a].calibrations[method].success,
+                            co.acquisitions[a].calibrations[method].errors["region"])
+            for a in ACQUISITIONS
+        }
+        for k, co in so.compliance.items()
+    }  # fmt: skip
+    left: dict[str, str] = {}
+    for co in so.compliance.values():
+        left.update(co.left_out)
+    return ComplianceVerdict(
+        method=method,
+        geometric=geo,
+        cases=cases,
+        labels={k: co.label for k, co in so.compliance.items()},
+        left_out=tuple(f"{n} ({why})" for n, why in sorted(left.items())),
+    )
+
+
+def _tolerance(result: StudyResult) -> ToleranceVerdict | None:
+    st = result.tolerance
+    if st is None:
+        return None
+    lim = st.limit
+    pos, rot = lim.drawing_values() if lim.found else (None, None)
+    rel = [st.check.get(k) for k in ("position_rel_diff", "rotation_rel_diff")]
+    rel_f = [float(r) for r in rel if r is not None and math.isfinite(float(r))]
+    return ToleranceVerdict(
+        sentence=lim.sentence(TOLERANCE_FIXTURE),
+        found=lim.found,
+        robots=st.robots,
+        method=st.method,
+        position_mm=pos,
+        rotation_deg=rot,
+        linear_vs_exact=max(rel_f) if rel_f else None,
+    )
+
+
 def verdict(result: StudyResult, summaries: Summaries) -> Verdict:
     """The verdict of ``result`` from its calibration summaries."""
     cfg = result.config
@@ -435,6 +565,8 @@ def verdict(result: StudyResult, summaries: Summaries) -> Verdict:
         geometric=_geometric(result, summaries),
         montecarlo=_montecarlo(result, ref) if main == "nongeometric" else None,
         experiment=_experiment(result),
+        compliance=_compliance(result),
+        tolerance=_tolerance(result),
     )
 
 
@@ -635,6 +767,83 @@ def _geometric_sentence(v: Verdict) -> list[str]:
     ]
 
 
+def _lower(a: RegionCell, b: RegionCell) -> bool:
+    """``a``'s largest position error below ``b``'s (both converged)."""
+    return (
+        a.position_max_mm is not None
+        and b.position_max_mm is not None
+        and a.position_max_mm < b.position_max_mm
+    )
+
+
+def _compliance_sentences(v: Verdict) -> list[str]:
+    c = v.compliance
+    if c is None:
+        return []
+    out = []
+    m = c.method.upper()
+    exact = c.cases.get("exact_masses")
+    if exact is not None:
+        better = [a for a in ACQUISITIONS if _lower(exact[a], c.geometric[a])]
+        meet = [a for a in ACQUISITIONS if v.meets(exact[a])]
+        ok = len(better) == len(ACQUISITIONS) and len(meet) == len(ACQUISITIONS)
+        parts = "; ".join(
+            f"{_ACQ_NAME[a]} {_g(c.geometric[a].position_max_mm, 'mm')} -> "
+            f"{_cell_numbers(v, exact[a])}"
+            for a in ACQUISITIONS
+        )
+        out.append(
+            f"{_pf(ok)}: working region, geometric + compliance identified ({m}, the "
+            f"simulation's masses) against geometric only, largest errors: {parts}; "
+            f"{len(better)} of {len(ACQUISITIONS)} acquisitions lower, {len(meet)} of "
+            f"{len(ACQUISITIONS)} within the requirement."
+        )
+    wrong = c.cases.get("wrong_masses")
+    if wrong is not None and exact is not None:
+        meet = [a for a in ACQUISITIONS if v.meets(wrong[a])]
+        still = [a for a in ACQUISITIONS if _lower(wrong[a], c.geometric[a])]
+        parts = "; ".join(
+            f"{_ACQ_NAME[a]} {_g(wrong[a].position_max_mm, 'mm')} (exact masses "
+            f"{_g(exact[a].position_max_mm, 'mm')})"
+            for a in ACQUISITIONS
+        )
+        ok = len(meet) == len(ACQUISITIONS) and len(still) == len(ACQUISITIONS)
+        out.append(
+            f"{_pf(ok)}: {c.labels['wrong_masses']} ({m}), working region, largest position "
+            f"errors: {parts}; {len(still)} of {len(ACQUISITIONS)} still below geometric "
+            f"only, {len(meet)} of {len(ACQUISITIONS)} within the requirement."
+        )
+    floor = c.cases.get("rigid_floor")
+    if floor is not None:
+        parts = ", ".join(
+            f"{_ACQ_NAME[a]} {_g(floor[a].position_max_mm, 'mm')}" for a in ACQUISITIONS
+        )
+        out.append(
+            f"What remains is measurement and encoder noise on m poses: {c.labels['rigid_floor']} "
+            f"({m}, the same poses and noise draws) reaches {parts} in the working region."
+        )
+    if c.left_out:
+        out.append("Compliances left out of the identification: " + "; ".join(c.left_out) + ".")
+    return out
+
+
+def _tolerance_sentence(v: Verdict) -> list[str]:
+    t = v.tolerance
+    if t is None:
+        return []
+    check = (
+        ""
+        if t.linear_vs_exact is None
+        else f", the linearisation within {100.0 * t.linear_vs_exact:.2g} % of full calibrations"
+    )
+    head = "Fixture tolerance" if t.found else "FAIL: fixture tolerance"
+    return [
+        f"{head}: {t.sentence}, for 95 % of {t.robots} virtual robots to meet "
+        f"{v.requirement_position_mm:.3g} mm and {v.requirement_orientation_deg:.3g} deg in "
+        f"its working region ({t.method} calibration on the nominal slot poses{check})."
+    ]
+
+
 def verdict_text(v: Verdict) -> tuple[str, ...]:
     """The verdict in sentences, each computed from the numbers of ``v``.
 
@@ -646,4 +855,6 @@ def verdict_text(v: Verdict) -> tuple[str, ...]:
     text += [_comparison_sentence(v, vs) for vs in VALIDATION_SETS]
     text += _montecarlo_sentences(v)
     text += _experiment_sentence(v)
+    text += _compliance_sentences(v)
+    text += _tolerance_sentence(v)
     return tuple(text)
