@@ -9,11 +9,13 @@ import pytest
 from kincal.report.agreement import group_label, method_groups, tolerance_text
 from kincal.report.verdict import (
     Comparison,
+    ComplianceVerdict,
     ExperimentVerdict,
     FixtureComparison,
     GeometricCheck,
     MonteCarloVerdict,
     RegionCell,
+    ToleranceVerdict,
     Verdict,
 )
 from kincal.study import ACQUISITIONS, Requirement
@@ -252,3 +254,71 @@ def test_method_groups_agree_to_1e6_and_nothing_else() -> None:
     assert group_label(("ols", "opt1", "opt2")) == "OLS = OPT1 = OPT2 (agree to 1e-6 mm here)"
     assert group_label(("opt2",)) == "OPT2"
     assert tolerance_text(["mm", "deg"]) == "1e-6 mm and 1e-6 deg"
+
+
+def _compliance(exact: dict[str, float], wrong: dict[str, float]) -> ComplianceVerdict:
+    """A compliance record: geometry only at the default study's region maxima."""
+    geo = {"standard": 0.974, "clustering": 0.854, "arbitrary": 0.527}
+    return ComplianceVerdict(
+        method="ols",
+        geometric={a: RegionCell(geo[a], 0.15) for a in ACQUISITIONS},
+        cases={
+            "exact_masses": {a: RegionCell(exact[a], 0.05) for a in ACQUISITIONS},
+            "wrong_masses": {a: RegionCell(wrong[a], 0.05) for a in ACQUISITIONS},
+            "rigid_floor": {a: RegionCell(0.15, 0.03) for a in ACQUISITIONS},
+        },
+        labels={
+            "exact_masses": "geometric + compliance identified (the simulation's masses)",
+            "wrong_masses": "geometric + compliance identified, masses wrong by 20 %",
+            "rigid_floor": "noise floor: the same arm without compliance, geometric only",
+        },
+        left_out=("c1 (carries no gravity torque)",),
+    )
+
+
+def test_compliance_sentences_flip_with_the_numbers() -> None:
+    """Compliance below geometry only and within 1 mm everywhere: PASS with 'X mm -> Y mm';
+    one acquisition no lower than geometry only (0.6 mm against 0.527 mm): FAIL and '2 of 3
+    acquisitions lower'; the wrong-masses case above 1 mm: FAIL naming the number; no record:
+    no sentence. The noise floor and the left-out compliances are stated."""
+    ok = {"standard": 0.2, "clustering": 0.15, "arbitrary": 0.21}
+    v = _verdict(compliance=_compliance(ok, ok))
+    head = "working region, geometric + compliance identified"
+    assert _flag(v, head) == "PASS"
+    s = _find(v, head)
+    assert "the standard calibration 0.974 mm -> 0.2 mm <= 1 mm" in s
+    assert "3 of 3 acquisitions lower" in s
+    assert _flag(v, "geometric + compliance identified, masses wrong by 20 %") == "PASS"
+    assert "0.15 mm" in _find(v, "What remains is measurement and encoder noise")
+    assert "c1 (carries no gravity torque)" in _find(v, "Compliances left out")
+    worse = _verdict(compliance=_compliance({**ok, "arbitrary": 0.6}, ok))
+    assert _flag(worse, head) == "FAIL"
+    assert "2 of 3 acquisitions lower" in _find(worse, head)
+    bad_m = _verdict(compliance=_compliance(ok, {**ok, "clustering": 1.2}))
+    assert _flag(bad_m, "geometric + compliance identified, masses wrong") == "FAIL"
+    s = _find(bad_m, "geometric + compliance identified, masses wrong")
+    assert "the clustering fixture 1.2 mm" in s and "2 of 3 within the requirement" in s
+    assert not any("compliance" in t for t in _verdict().text)
+    assert not any(t.startswith("Poorly determined") for t in v.text)
+    poor = dataclasses.replace(v.compliance, poorly_determined={"arbitrary": ("c3", "c4")})
+    assert "the arbitrary fixture c3, c4" in _find(_verdict(compliance=poor), "Poorly determined")
+    assert v.to_json()["compliance"]["cases_region"]["exact_masses"]["standard"] == {
+        "position_max_mm": 0.2,
+        "orientation_max_deg": 0.05,
+    }
+
+
+def test_tolerance_sentence_is_stated_and_fails_when_nothing_meets() -> None:
+    """The tolerance record's sentence appears as given, with its robot count; a study where
+    no tolerance meets the requirement reads FAIL."""
+    t = ToleranceVerdict(
+        sentence="the Table 2 fixture must be made to +-0.13 mm / +-0.068 deg per slot",
+        found=True, robots=100, method="linear", position_mm=0.13, rotation_deg=0.068,
+        linear_vs_exact=0.014,
+    )  # fmt: skip
+    v = _verdict(tolerance=t)
+    s = _find(v, "Fixture tolerance")
+    assert t.sentence in s and "95 % of 100 virtual robots" in s and "1.4 %" in s
+    assert _flag(v, "Fixture tolerance") == ""
+    none = dataclasses.replace(t, found=False, sentence="the Table 2 fixture cannot meet it")
+    assert _flag(_verdict(tolerance=none), "fixture tolerance") == "FAIL"

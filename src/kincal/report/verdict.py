@@ -194,6 +194,9 @@ class ComplianceVerdict:
         Each case's label.
     left_out : tuple of str
         Compliances not identified, each with its reason.
+    poorly_determined : mapping of str to tuple of str
+        ``[acquisition]``: compliances of the exact-masses case whose standard error exceeds
+        half their true value (the simulation's ``1 / k``).
     """
 
     method: str
@@ -201,6 +204,7 @@ class ComplianceVerdict:
     cases: Mapping[str, Mapping[str, RegionCell]]
     labels: Mapping[str, str]
     left_out: tuple[str, ...]
+    poorly_determined: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -211,6 +215,7 @@ class ComplianceVerdict:
             },
             "labels": dict(self.labels),
             "left_out": list(self.left_out),
+            "poorly_determined": {a: list(v) for a, v in self.poorly_determined.items()},
         }
 
 
@@ -521,12 +526,25 @@ def _compliance(result: StudyResult) -> ComplianceVerdict | None:
     left: dict[str, str] = {}
     for co in so.compliance.values():
         left.update(co.left_out)
+    poor: dict[str, tuple[str, ...]] = {}
+    comp = so.robot.compliance
+    exact = so.compliance.get("exact_masses")
+    if exact is not None and comp is not None:
+        for a in ACQUISITIONS:
+            cal = exact.acquisitions[a].calibrations[method]
+            poor[a] = tuple(
+                n
+                for k, n in enumerate(cal.names)
+                if exact.model.is_compliance[exact.model.index(n)]
+                and not cal.standard_errors[k] <= 0.5 / comp.stiffness[int(n[1:]) - 1]
+            )
     return ComplianceVerdict(
         method=method,
         geometric=geo,
         cases=cases,
         labels={k: co.label for k, co in so.compliance.items()},
         left_out=tuple(f"{n} ({why})" for n, why in sorted(left.items())),
+        poorly_determined=poor,
     )
 
 
@@ -824,6 +842,14 @@ def _compliance_sentences(v: Verdict) -> list[str]:
         )
     if c.left_out:
         out.append("Compliances left out of the identification: " + "; ".join(c.left_out) + ".")
+    poor = {a: ns for a, ns in c.poorly_determined.items() if ns}
+    if poor:
+        out.append(
+            "Poorly determined by the data (standard error above half the true compliance), "
+            "their effect on the tool near the noise: "
+            + "; ".join(f"{_ACQ_NAME[a]} {', '.join(ns)}" for a, ns in poor.items())
+            + "."
+        )
     return out
 
 
