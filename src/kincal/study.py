@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from kincal._parallel import parallel_map
 from kincal.compliance import coms_on_segments, loaded_joints
 from kincal.dataset import Dataset
-from kincal.errors import KincalError
+from kincal.errors import InputError, KincalError
 from kincal.fixture import FixtureDesign, aria_table2, cluster_design, reach
 from kincal.fixture.tolerance import ToleranceStudy, required_tolerance
 from kincal.identification import identify
@@ -1055,21 +1055,25 @@ def _scenario(
     )
 
 
-def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy:
-    """The Table 2 fixture's required slot tolerance on the study's virtual robots' errors."""
+def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy | None:
+    """The Table 2 fixture's required slot tolerance on the study's virtual robots' errors
+    (None when the Table 2 slots do not suit the nominal robot: unreachable, unidentifiable)."""
     sim = cfg.simulation
-    _, st = required_tolerance(
-        aria_table2(),
-        nominal,
-        robots=cfg.tolerance_robots,
-        seed=cfg.seed,
-        check_robots=TOLERANCE_CHECK_ROBOTS,
-        requirement_pos=cfg.requirement.position_limit,
-        requirement_rot=cfg.requirement.orientation_limit,
-        length_error=sim.manufacturing.length,
-        angle_error=sim.manufacturing.angle,
-        joint_noise=sim.joint_noise_std if cfg.nongeometric else 0.0,
-    )
+    try:
+        _, st = required_tolerance(
+            aria_table2(),
+            nominal,
+            robots=cfg.tolerance_robots,
+            seed=cfg.seed,
+            check_robots=TOLERANCE_CHECK_ROBOTS,
+            requirement_pos=cfg.requirement.position_limit,
+            requirement_rot=cfg.requirement.orientation_limit,
+            length_error=sim.manufacturing.length,
+            angle_error=sim.manufacturing.angle,
+            joint_noise=sim.joint_noise_std if cfg.nongeometric else 0.0,
+        )
+    except InputError:
+        return None
     return st
 
 
