@@ -22,6 +22,13 @@ errors (joint compliance, encoder and measurement noise), repeats the latter ove
 virtual robots (Monte Carlo), and simulates the experiment of sec. 5: a motion-capture-guided
 calibration on the Table 2 poses with its before/after error reduction.
 
+Beyond the paper (issue 13): in the non-geometric scenario the same data sets are also
+identified with the joint compliances (:func:`compliance_model`, :mod:`kincal.compliance`),
+once with the simulation's masses and once with masses wrong by ``mass_error`` per body
+(:func:`mass_factors`), beside a noise floor (the same arm without compliance, measured at the
+same poses with the same noise draws) (:class:`ComplianceOutcome`); and the Table 2 fixture's
+required slot tolerance is computed (:func:`kincal.fixture.tolerance.required_tolerance`).
+
 Everything here is SI (m, rad); :mod:`kincal.report` turns a :class:`StudyResult` into
 mm/deg tables, figures, ``study.json`` and the HTML report. The result is a deterministic
 function of :class:`StudyConfig` (its ``seed`` included).
