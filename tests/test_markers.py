@@ -340,6 +340,11 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
         assert 5e-5 < rms < 1.2e-4  # the 0.05 mm noise per coordinate, fitted
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(model_path)])
         assert res.exit_code == 2 and "marker offsets" in res.output
+        # --robust is available on marker data now (it was refused, exit 2): clean data, no row
+        # is left out
         res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", str(model_path),
-                                       "--robust", "--out-dir", str(tmp_path / "r")])  # fmt: skip
-        assert res.exit_code == 2 and "not available for marker data" in res.output
+                                       "--sigma-pos-mm", "0.05", "--method", "ols", "--robust",
+                                       "--out-dir", str(tmp_path / "r")])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        robust = json.loads((tmp_path / "r" / "calibration.json").read_text())
+        assert robust["outlier_test"]["ols"]["rows"] == []

@@ -21,23 +21,31 @@ the start; solve (``ols`` Gauss-Newton, ``opt1`` bounded, ``opt2`` Levenberg-Mar
 first-order optimality and variance factor at the solution; standard errors. It returns a
 :class:`MarkerCalibration`: the robot part as a :class:`~kincal.identification.CalibrationResult`
 (its ``errors`` and ``residuals`` are per observation, one per visible marker cell) and the
-marker offsets with their standard errors. No outlier elimination is run on marker data.
+marker offsets with their standard errors. :func:`identify_markers` runs no outlier test;
+:func:`robust_identify_markers` leaves out the rows :func:`marker_outliers` names, and
+:func:`bootstrap_markers` resamples rows.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
+from scipy import optimize, stats
 
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.identification import CORRELATION_WARNING, STATUS_MESSAGES, CalibrationResult
+from kincal.identification import (
+    CORRELATION_WARNING,
+    OUTLIER_MAX_FRACTION,
+    STATUS_MESSAGES,
+    Bootstrap,
+    CalibrationResult,
+)
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.model import Robot
@@ -48,13 +56,19 @@ from kincal.units import SIGMA_POS, SIGMA_ROT
 
 __all__ = [
     "MARKER_METHODS",
+    "MARKER_OUTLIER_ALPHA",
+    "MARKER_OUTLIER_MAX_FRACTION",
     "MARKER_SPAN_M",
     "MIN_MARKER_ROWS",
     "MarkerCalibration",
+    "MarkerOutliers",
     "MarkerProblem",
+    "bootstrap_markers",
     "identify_markers",
     "initial_offsets",
+    "marker_outliers",
     "marker_parameter_names",
+    "robust_identify_markers",
 ]
 
 Array = NDArray[np.float64]
@@ -605,3 +619,259 @@ def _bounds(
     lo = np.concatenate([centre - span, x_start[P:] - MARKER_SPAN_M])
     hi = np.concatenate([centre + span, x_start[P:] + MARKER_SPAN_M])
     return lo, hi
+
+
+# ----------------------------------------------------------------------------------------
+# outliers, the robust fit and the pose bootstrap on marker data
+#: the outlier test names a row on clean data with about this chance (over all the rows)
+MARKER_OUTLIER_ALPHA = 0.01
+#: at most this fraction of the rows is named; reaching it makes the robust fit fail
+MARKER_OUTLIER_MAX_FRACTION = OUTLIER_MAX_FRACTION
+
+
+@dataclass(frozen=True)
+class MarkerOutliers:
+    """Rows of a marker dataset whose deleted residual is far beyond the noise
+    (:func:`marker_outliers`).
+
+    Attributes
+    ----------
+    rows : ndarray of int
+        The named rows (0-based, ascending).
+    labels : tuple of str
+        Each named row as the CSV names it (``dataset.row_label``).
+    statistic : ndarray, shape (N,)
+        Deleted (leave-one-row-out) residual ``d_i`` of every row at the fit on all rows
+        (weighted units: chi-square with ``dof[i]`` degrees of freedom under the declared noise).
+    dof : ndarray of int, shape (N,)
+        Residuals of each row (3 per visible marker).
+    threshold : ndarray, shape (N,)
+        The limit of each row at that fit (``chi2.isf(alpha / N, dof) * scale``).
+    capped : bool
+        The elimination stopped at ``max_fraction`` of the rows: the bad rows cannot be told
+        from the good ones, the robust fit must not be trusted.
+    """
+
+    rows: NDArray[np.intp]
+    labels: tuple[str, ...]
+    statistic: Array
+    dof: NDArray[np.intp]
+    threshold: Array
+    capped: bool
+
+
+def _row_statistics(fit: MarkerCalibration, dataset: Dataset) -> tuple[Array, NDArray[np.intp]]:
+    """Deleted residual ``d_i = r_i^T (I - H_ii)^-1 r_i`` and residual count of each row.
+
+    ``H_ii`` is the row's diagonal block of the hat matrix of the stacked problem at ``fit``
+    (all of the row's visible markers together), from the SVD of the residual Jacobian.
+    """
+    prob = MarkerProblem(fit.robot, dataset, fit.result.sigma_pos)
+    x = np.concatenate([fit.robot.parameters[fit.robot.identify_mask], fit.offsets[1:].ravel()])
+    r, J = prob.residuals_and_jacobian(x)
+    U, s, _ = np.linalg.svd(J, full_matrices=False)
+    U = U[:, s > s[0] * 1e-12]
+    N = len(dataset)
+    d = np.zeros(N)
+    k = np.zeros(N, dtype=np.intp)
+    for i in range(N):
+        obs = np.flatnonzero(prob.row == i)
+        idx = (3 * obs[:, None] + np.arange(3)).ravel()
+        Ui, ri = U[idx], r[idx]
+        A = np.eye(idx.size) - Ui @ Ui.T
+        try:
+            z = np.linalg.solve(A, ri)
+        except np.linalg.LinAlgError:  # a row of leverage 1 (it alone fixes some offset)
+            z = np.linalg.pinv(A) @ ri
+        d[i] = float(ri @ z)
+        k[i] = idx.size
+    return d, k
+
+
+def marker_outliers(
+    robot: Robot,
+    dataset: Dataset,
+    method: str = "ols",
+    *,
+    sigma_pos: float = SIGMA_POS,
+    alpha: float = MARKER_OUTLIER_ALPHA,
+    max_fraction: float = MARKER_OUTLIER_MAX_FRACTION,
+    fit: MarkerCalibration | None = None,
+    **identify_options: Any,
+) -> MarkerOutliers:
+    """Rows whose deleted residual is far beyond the noise, by elimination (as the pose path's
+    outlier test, :func:`kincal.identification.identify`, on whole rows).
+
+    For each row ``i`` the statistic is the residual a fit without that row would leave at its
+    visible markers, ``d_i = r_i^T (I - H_ii)^-1 r_i``, chi-square with ``3 m_i`` degrees of
+    freedom (``m_i`` visible markers) under the declared noise. The noise scale is taken
+    robustly, ``max(1, median(d / chi2.median(dof)))``, so a wrongly declared sigma does not
+    name every row; the limit is ``chi2.isf(alpha / N, dof) * scale``. The worst row beyond its
+    limit is set aside, the rest refitted (OLS), and so on, at most ``max_fraction`` of the
+    rows.
+
+    Parameters
+    ----------
+    robot, dataset, method, sigma_pos
+        As :func:`identify_markers`.
+    alpha : float
+        Chance that a clean dataset has any row named (1 %).
+    max_fraction : float
+        At most this fraction of the rows is named; reaching it sets ``capped``.
+    fit : MarkerCalibration, optional
+        The fit on all rows, when it is at hand (else it is made here).
+    identify_options
+        Further options of :func:`identify_markers` (``drop_unidentifiable``, ...).
+    """
+    number(alpha, "alpha", low=0.0, high=1.0, strict=True)
+    number(max_fraction, "max_fraction", low=0.0, high=1.0, strict=True)
+    if fit is None:
+        fit = identify_markers(robot, dataset, method, sigma_pos=sigma_pos, **identify_options)
+    N = len(dataset)
+    d_all, k_all = _row_statistics(fit, dataset)
+    live = np.ones(N, dtype=bool)
+    flagged: list[int] = []
+    d = d_all
+    threshold_all = np.zeros(N)
+    capped = True
+    for step in range(int(max_fraction * N)):
+        if step:
+            rows = np.flatnonzero(live)
+            sub = dataset.subset(rows)
+            try:
+                refit = identify_markers(robot, sub, "ols", sigma_pos=sigma_pos, **identify_options)
+            except (IdentifiabilityError, InputError):
+                capped = False  # the rest no longer determines the problem: stop here
+                break
+            d = np.full(N, -np.inf)
+            d[rows] = _row_statistics(refit, sub)[0]
+        scale = max(1.0, float(np.median(d[live] / stats.chi2.median(k_all[live]))))
+        threshold = stats.chi2.isf(alpha / N, k_all) * scale
+        if not step:
+            threshold_all = threshold
+        ratio = np.where(live, d / threshold, -np.inf)
+        worst = int(np.argmax(ratio))
+        if ratio[worst] <= 1.0:
+            capped = False
+            break
+        flagged.append(worst)
+        live[worst] = False
+    else:
+        capped = bool(flagged)
+    rows_out = np.array(sorted(flagged), dtype=np.intp)
+    return MarkerOutliers(
+        rows=rows_out, labels=tuple(dataset.row_label(int(i)) for i in rows_out),
+        statistic=d_all, dof=k_all, threshold=threshold_all, capped=capped,
+    )  # fmt: skip
+
+
+def robust_identify_markers(
+    robot: Robot,
+    dataset: Dataset,
+    method: str = "ols",
+    *,
+    sigma_pos: float = SIGMA_POS,
+    alpha: float = MARKER_OUTLIER_ALPHA,
+    max_fraction: float = MARKER_OUTLIER_MAX_FRACTION,
+    **identify_options: Any,
+) -> tuple[MarkerCalibration, MarkerOutliers]:
+    """:func:`identify_markers` with the outlier rows of :func:`marker_outliers` left out.
+
+    The fit is made on the other rows; the returned record describes every row as the pose
+    path's does for rows it leaves out: ``result.errors`` / ``errors_before`` and
+    ``observation_row`` / ``observation_marker`` cover every visible cell of ``dataset``,
+    ``result.row_weights`` is 0 for the cells of the rows left out (1 else), ``result.outliers``
+    / ``outlier_labels`` name those rows, and a warning lists them. The degrees of freedom, cost,
+    variance factor and standard errors are those of the fit without them. When the elimination
+    reaches ``max_fraction`` of the rows the status is ``"too_many_outliers"`` (not a success).
+
+    Returns
+    -------
+    (MarkerCalibration, MarkerOutliers)
+    """
+    full = identify_markers(robot, dataset, method, sigma_pos=sigma_pos, **identify_options)
+    if not full.success:
+        return full, marker_outliers(robot, dataset, method, sigma_pos=sigma_pos, alpha=alpha,
+                                     max_fraction=max_fraction, fit=full, **identify_options)  # fmt: skip
+    out = marker_outliers(robot, dataset, method, sigma_pos=sigma_pos, alpha=alpha,
+                          max_fraction=max_fraction, fit=full, **identify_options)  # fmt: skip
+    if out.rows.size == 0:
+        return full, out
+    keep = np.setdiff1d(np.arange(len(dataset)), out.rows)
+    fit = identify_markers(robot, dataset.subset(keep), method, sigma_pos=sigma_pos,
+                           **identify_options)  # fmt: skip
+    res = fit.result
+    prob_all = MarkerProblem(fit.robot, dataset, sigma_pos)
+    x_all = np.concatenate([fit.robot.parameters[fit.robot.identify_mask], fit.offsets[1:].ravel()])
+    nom = MarkerProblem(robot, dataset, sigma_pos)
+    x_nom = np.concatenate([robot.parameters[robot.identify_mask], fit.offsets_start[1:].ravel()])
+    e_after = np.zeros((prob_all.n_obs, 6))
+    e_after[:, :3] = prob_all.errors(x_all)
+    e_before = np.zeros((prob_all.n_obs, 6))
+    e_before[:, :3] = nom.errors(x_nom)
+    weights = np.where(np.isin(prob_all.row, out.rows), 0.0, 1.0)
+    status = res.status
+    message = res.message
+    if out.capped and res.success:
+        status = "too_many_outliers"
+        message = (STATUS_MESSAGES[status] + f"{out.rows.size} of {len(dataset)} rows named "
+                   f"(the cap, {max_fraction:.0%}): " + "; ".join(out.labels))  # fmt: skip
+    warning = (f"left out of the fit as outliers (deleted residual beyond the chi-square limit "
+               f"at alpha {alpha:g}): " + "; ".join(out.labels))  # fmt: skip
+    res = replace(
+        res, status=status, success=status == "converged", message=message, errors=e_after,
+        errors_before=e_before, residuals=prob_all.residuals(x_all) * np.repeat(weights, 3),
+        cost_before=float(np.sum((e_before[:, :3] * prob_all.w) ** 2)),
+        outliers=tuple(int(i) for i in out.rows), outlier_labels=out.labels,
+        row_weights=weights, warnings=(*res.warnings, warning),
+    )  # fmt: skip
+    fit = replace(fit, result=res, observation_row=prob_all.row,
+                  observation_marker=prob_all.marker)  # fmt: skip
+    return fit, out
+
+
+def bootstrap_markers(
+    robot: Robot,
+    dataset: Dataset,
+    method: str = "ols",
+    *,
+    resamples: int = 200,
+    rng: np.random.Generator | int | None = None,
+    rows: NDArray[np.intp] | None = None,
+    **identify_options: Any,
+) -> Bootstrap:
+    """Row bootstrap of :func:`identify_markers`: its spread over ``resamples`` draws of the
+    rows with replacement, robot parameters and marker offsets (``names`` as the fit's).
+
+    The spread is the uncertainty the data themselves show, model errors included, without
+    trusting the declared sigma; compare it with the scaled and formal standard errors. Rows
+    are drawn from ``rows`` (default: every row; give the rows the fit kept, so that outliers
+    left out stay out). A resample that is not identifiable (a marker drawn in no row) or does
+    not converge is counted in ``failed``.
+    """
+    integer(resamples, "resamples", low=2)
+    gen = np.random.default_rng(rng)
+    kept = np.arange(len(dataset)) if rows is None else np.asarray(rows, dtype=np.intp)
+    if kept.size < 2:
+        raise InputError(f"expected at least 2 rows to draw from, got {kept.size}", key="rows")
+    names: tuple[str, ...] | None = None
+    xs: list[Array] = []
+    failed = 0
+    for _ in range(resamples):
+        draw = kept[gen.integers(0, kept.size, kept.size)]
+        try:
+            fit = identify_markers(robot, dataset.subset(draw), method, **identify_options)
+        except IdentifiabilityError:
+            failed += 1
+            continue
+        if names is None:
+            names = fit.names
+        if not fit.success or fit.names != names:
+            failed += 1
+            continue
+        xs.append(fit.x)
+    if names is None:
+        names = robot.identified_names + marker_parameter_names(dataset.n_markers)
+    samples = np.array(xs).reshape(-1, len(names))
+    se = samples.std(axis=0, ddof=1) if len(xs) > 1 else np.full(len(names), np.nan)
+    return Bootstrap(names, se, samples, resamples, failed)

@@ -54,10 +54,11 @@ from kincal.errors import KincalError
 from kincal.identification import CalibrationResult, identify, initial_frames
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics
+from kincal.markers import identify_markers, initial_offsets
 from kincal.model import Robot
 from kincal.observability import finite_or_none
 from kincal.spatial import matrix_from_quat_wxyz, pose_error, quat_wxyz_from_matrix
-from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH
+from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH, SIGMA_POS
 
 __all__ = [
     "BUDGET_MULTIPLE",
@@ -134,24 +135,48 @@ def _rms(e: Array) -> float:
     return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
-def _residual(robot: Robot, q: Array, T: Array) -> tuple[float, float]:
-    e = pose_error(T, forward_kinematics(robot, q))
-    return _rms(e[:, :3]), _rms(e[:, 3:])
+#: a started model: the robot with its frames registered in closed form, and for marker data
+#: the closed-form marker offsets (K, 3) in the tool frame (None for pose data)
+_Started = tuple[Robot, Array | None]
+
+
+def _start(robot: Robot, data: Dataset) -> _Started:
+    """The closed-form start of the fit: :func:`~kincal.identification.initial_frames` for
+    poses, :func:`~kincal.markers.initial_offsets` (frames and marker offsets) for markers."""
+    if data.markers is None:
+        return initial_frames(robot, data), None
+    return initial_offsets(robot, data)
+
+
+def _residual(start: _Started, q: Array, data: Dataset) -> tuple[float, float]:
+    """Position and orientation RMS of the started model on ``data`` at joints ``q``: per pose,
+    or for markers per visible marker cell (orientation 0: points only)."""
+    robot, offsets = start
+    T = forward_kinematics(robot, q)
+    if offsets is None or data.markers is None:
+        e = pose_error(data.T, T)
+        return _rms(e[:, :3]), _rms(e[:, 3:])
+    points = T[:, None, :3, 3] + np.einsum("nij,kj->nki", T[:, :3, :3], offsets)
+    seen = np.all(np.isfinite(data.markers), axis=2)
+    return _rms((data.markers - points)[seen]), 0.0
 
 
 def _frame_names(robot: Robot) -> tuple[str, ...]:
     return robot.parameter_names[5 * robot.n_joints : 5 * robot.n_joints + 12]
 
 
-def _with_frames(robot: Robot, data: Dataset) -> Robot:
+def _with_frames(robot: Robot, data: Dataset) -> _Started:
     """The robot with base and tool registered to the data in closed form."""
     names = {*robot.identified_names, *_frame_names(robot)}
     probe = robot.with_identify([n for n in robot.parameter_names if n in names])
-    return initial_frames(probe, data)
+    return _start(probe, data)
 
 
-def _with_poses(data: Dataset, T: Array) -> Dataset:
-    return replace(data, T=T)
+def _with_positions(data: Dataset, factor: float) -> Dataset:
+    """``data`` with every measured position (pose or marker) times ``factor``."""
+    T = data.T.copy()
+    T[:, :3, 3] *= factor
+    return replace(data, T=T, markers=None if data.markers is None else data.markers * factor)
 
 
 def tolerance_budget(
@@ -178,20 +203,22 @@ def diagnose_data(robot: Robot, dataset: Dataset) -> tuple[Diagnosis, ...]:
 
     The model's frames are registered in closed form first where the identify mask has them
     (as :func:`kincal.identification.identify` starts), so a measurement in an unknown frame
-    that the model does identify is not a mistake.
+    that the model does identify is not a mistake. Marker data (``dataset.markers``) are
+    checked the same way on their points, the marker offsets started in closed form as
+    :func:`kincal.markers.identify_markers` starts (``units``, ``joint_sign``,
+    ``joint_offset_pi``, ``measurement_frame``; no orientation, so no quaternion check).
     """
-    start = initial_frames(robot, dataset)
+    start = _start(robot, dataset)
     q, T = dataset.q, dataset.T
-    pos, rot = _residual(start, q, T)
+    pos, rot = _residual(start, q, dataset)
     found: list[Diagnosis] = []
 
     def better(as_given: float, fixed: float) -> bool:
         return fixed * DIAGNOSIS_FACTOR < as_given
 
     for factor, text in ((1e3, "metres under _mm headers"), (1e-3, "millimetres under _m headers")):
-        Ts = T.copy()
-        Ts[:, :3, 3] *= factor
-        p_fixed = _residual(initial_frames(robot, _with_poses(dataset, Ts)), q, Ts)[0]
+        scaled = _with_positions(dataset, factor)
+        p_fixed = _residual(_start(robot, scaled), q, scaled)[0]
         if better(pos, p_fixed):
             found.append(Diagnosis(
                 "units", f"the positions look like {text}: scaled by {factor:g} they fit the "
@@ -201,7 +228,8 @@ def diagnose_data(robot: Robot, dataset: Dataset) -> tuple[Diagnosis, ...]:
         wxyz = quat_wxyz_from_matrix(T[:, :3, :3])
         Tq = T.copy()
         Tq[:, :3, :3] = matrix_from_quat_wxyz(wxyz[:, [3, 0, 1, 2]])
-        r_fixed = _residual(initial_frames(robot, _with_poses(dataset, Tq)), q, Tq)[1]
+        fixed = replace(dataset, T=Tq)
+        r_fixed = _residual(_start(robot, fixed), q, fixed)[1]
         if better(rot, r_fixed):
             found.append(Diagnosis(
                 "quaternion_order", "the quaternion order looks like x, y, z, w under the "
@@ -214,7 +242,11 @@ def diagnose_data(robot: Robot, dataset: Dataset) -> tuple[Diagnosis, ...]:
         for name, change in (("joint_sign", "reversed"), ("joint_offset_pi", "offset by pi")):
             qa = q.copy()
             qa[:, i] = -qa[:, i] if name == "joint_sign" else qa[:, i] + math.pi
-            p_fixed = _residual(start, qa, T)[0]
+            # marker offsets are always started from the data: start them from the fixed joints
+            fixed_start = (
+                start if dataset.markers is None else _start(robot, replace(dataset, q=qa))
+            )
+            p_fixed = _residual(fixed_start, qa, dataset)[0]
             if better(pos, p_fixed):
                 found.append(Diagnosis(
                     name, f"joint q{i + 1} ({joint_names[i]}) looks {change}: check the "
@@ -222,7 +254,7 @@ def diagnose_data(robot: Robot, dataset: Dataset) -> tuple[Diagnosis, ...]:
                 ))  # fmt: skip
     frames_identified = all(n in robot.identified_names for n in _frame_names(robot)[:6])
     if not frames_identified and pos > BUDGET_MULTIPLE * tolerance_budget(robot, q):
-        p_fixed = _residual(_with_frames(robot, dataset), q, T)[0]
+        p_fixed = _residual(_with_frames(robot, dataset), q, dataset)[0]
         if better(pos, p_fixed):
             found.append(Diagnosis(
                 "measurement_frame", "the measurement frame is not the model's base frame: "
@@ -372,16 +404,28 @@ def frame_hint(
 
     Refits with ``base_*`` / ``tool_*`` added to the mask (when they are not in it) and returns
     a hint when the variance factor falls at least :data:`DIAGNOSIS_FACTOR` times, else None.
+    Marker data are refitted with :func:`kincal.markers.identify_markers` (``sigma_pos`` of
+    ``identify_options``; the tool rotation stays out, it is redundant for points).
     """
     frames = _frame_names(robot)
     if all(n in robot.identified_names for n in frames):
         return None
+    if dataset.markers is not None:
+        frames = frames[:9]  # for points the tool rotation is redundant with the offsets
+        if all(n in robot.identified_names for n in frames):
+            return None
     names = {*robot.identified_names, *frames}
     probe = robot.with_identify([n for n in robot.parameter_names if n in names])
     try:
-        refit = identify(
-            probe, dataset, result.method, drop_unidentifiable=True, **identify_options
-        )
+        if dataset.markers is not None:
+            refit = identify_markers(
+                probe, dataset, result.method, drop_unidentifiable=True,
+                sigma_pos=identify_options.get("sigma_pos", SIGMA_POS),
+            ).result  # fmt: skip
+        else:
+            refit = identify(
+                probe, dataset, result.method, drop_unidentifiable=True, **identify_options
+            )
     except (KincalError, ValueError):
         return None
     if refit.variance_factor * DIAGNOSIS_FACTOR <= result.variance_factor:

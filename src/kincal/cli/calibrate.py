@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
     from kincal.dataset import Dataset
     from kincal.identification import CalibrationResult
+    from kincal.markers import MarkerCalibration, MarkerOutliers
     from kincal.model import Robot
     from kincal.quality import FitQuality
 
@@ -166,7 +167,6 @@ def calibrate(
     offsets of markers 2..K together (docs/conventions.md, "Several markers per row").
     """
     from kincal.identification import bootstrap, identify
-    from kincal.io.model_file import dumps_robot
     from kincal.model import identify_mask_from_spec
     from kincal.quality import assess_fit, coverage_notes, diagnose_data, frame_hint
 
@@ -202,13 +202,7 @@ def calibrate(
     )
     console.print(escape(robot_line(nominal)), highlight=False)
     ds = _read(data, model)
-    if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
-        if robust or n_bootstrap:
-            fail("--robust and --bootstrap are not available for marker data (m1_x_m ..)")
-        _calibrate_markers(data, robot, model, ds, methods, sigma_pos_mm * 1e-3, out,
-                           drop_unidentifiable, opt1_span_mm * 1e-3, opt1_span_deg / _DEG,
-                           identify_names, accept)  # fmt: skip
-        return
+    # the same data checks for poses and markers (kincal.quality.diagnose_data)
     diagnoses = diagnose_data(model, ds)
     if diagnoses:
         fail(f"{data}: the data do not fit the model {model.name!r} as given:\n"
@@ -216,6 +210,22 @@ def calibrate(
     notes = coverage_notes(model, ds)
     for note in notes:
         err_console.print(f"[yellow]note:[/] {escape(note)}", highlight=False)
+    command = ["kincal", "calibrate", str(data), "--robot", robot, "--method", method,
+               "--sigma-pos-mm", f"{sigma_pos_mm:g}", "--sigma-rot-deg", f"{sigma_rot_deg:g}",
+               "--opt1-span-mm", f"{opt1_span_mm:g}", "--opt1-span-deg", f"{opt1_span_deg:g}",
+               "--out-dir", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
+    command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
+    command += ["--identify", identify_names] if identify_names else []
+    command += ["--compliance"] * compliance
+    command += ["--accept", accept] if accept is not None else []
+    if ds.markers is not None:  # several markers per row (m1_x_m ..): kincal.markers
+        _calibrate_markers(
+            data, model, ds, methods, out, nominal, notes, shlex.join(command), accept,
+            verbose=verbose, robust=robust, n_bootstrap=n_bootstrap, sigma_pos=sigma_pos_mm * 1e-3,
+            drop_unidentifiable=drop_unidentifiable, span_length=opt1_span_mm * 1e-3,
+            span_angle=opt1_span_deg / _DEG,
+        )  # fmt: skip
+        return
     options: dict[str, Any] = {
         "sigma_pos": sigma_pos_mm * 1e-3, "sigma_rot": sigma_rot_deg / _DEG,
     }  # fmt: skip
@@ -246,23 +256,11 @@ def calibrate(
         hint = frame_hint(model, ds, first, **options)
         if hint:
             hints.append(hint)
-    good = [r for r in results if r.method in quality and quality[r.method].ok]
-    converged = [r for r in results if r.success]
-    pool = good or (converged if accept is not None else [])
-    best = min(pool, key=lambda r: r.cost) if pool else None
-    _print_summary(results, quality, best)
+    best, accepted = _choose(results, quality, accept, hints)
     boot = None
-    if best is not None and n_bootstrap:
+    if n_bootstrap:
         boot = bootstrap(model, ds, best.method, resamples=n_bootstrap, rng=0,
                          drop_unidentifiable=drop_unidentifiable, **options)  # fmt: skip
-    command = ["kincal", "calibrate", str(data), "--robot", robot, "--method", method,
-               "--sigma-pos-mm", f"{sigma_pos_mm:g}", "--sigma-rot-deg", f"{sigma_rot_deg:g}",
-               "--opt1-span-mm", f"{opt1_span_mm:g}", "--opt1-span-deg", f"{opt1_span_deg:g}",
-               "--out-dir", str(out), "--bootstrap", str(n_bootstrap)]  # fmt: skip
-    command += ["--drop-unidentifiable"] * drop_unidentifiable + ["--robust"] * robust
-    command += ["--identify", identify_names] if identify_names else []
-    command += ["--compliance"] * compliance
-    command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
         "kincal_version": __version__,
         "command": shlex.join(command),
@@ -276,11 +274,9 @@ def calibrate(
         },
         "robot": model.name,
         "units": "SI: metres, radians",
-        "best_method": None if best is None else best.method,
-        "choice": "the converged method that passes the fit-quality gate with the lowest cost "
-        "(eq. 19); with --accept, the converged one with the lowest cost",
-        "standard_errors": "standard_error is scaled by the a-posteriori variance factor (the "
-        "one written to model.yaml); standard_error_formal uses the declared sigmas",
+        "best_method": best.method,
+        "choice": CHOICE,
+        "standard_errors": STANDARD_ERRORS,
         "results": {
             r.method: {**r.to_dict(), "correlation": _matrix(r.correlation)} for r in results
         },
@@ -288,22 +284,9 @@ def calibrate(
         "hints": hints,
         "notes": list(notes),
         "bootstrap": None if boot is None else boot.to_dict(),
-        "accepted": None,
+        "accepted": accepted,
     }
-    if best is None:
-        if not converged:
-            fail("; ".join(f"{r.method}: {r.message}" for r in results)
-                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
-        fail("the fit-quality gate failed for every converged method: "
-             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
-             + "".join(f"\nhint: {h}" for h in hints)
-             + "\nnothing written; --accept REASON writes the model anyway and records the "
-             "reason in calibration.json and model.yaml", EXIT_POOR_FIT)  # fmt: skip
     best_quality = quality[best.method]
-    if not best_quality.ok:
-        record["accepted"] = {"status": best_quality.status, "reason": accept}
-        err_console.print(f"[yellow]warning:[/] accepted despite {best_quality.status}: "
-                          f"{escape(str(accept))}", highlight=False)  # fmt: skip
     calibrated = best.robot
     calibrated = dataclasses.replace(
         calibrated,
@@ -316,6 +299,52 @@ def calibrate(
                                 zip(best.names, best.standard_errors, strict=True)},
         }},
     )  # fmt: skip
+    _write(out, calibrated, record, best.method)
+
+
+#: what calibration.json's ``choice`` says (one rule for poses and markers: :func:`_choose`)
+CHOICE = ("the converged method that passes the fit-quality gate with the lowest cost (eq. 19); "
+          "with --accept, the converged one with the lowest cost")  # fmt: skip
+#: what calibration.json's ``standard_errors`` says
+STANDARD_ERRORS = ("standard_error is scaled by the a-posteriori variance factor (the one "
+                   "written to model.yaml); standard_error_formal uses the declared sigmas")  # fmt: skip
+
+
+def _choose(
+    results: list[CalibrationResult], quality: dict[str, FitQuality], accept: str | None,
+    hints: list[str],
+) -> tuple[CalibrationResult, dict[str, Any] | None]:  # fmt: skip
+    """The gate and the best method, for poses and markers alike: the converged method that
+    passes the fit-quality gate with the lowest cost; with ``--accept``, the converged one with
+    the lowest cost. Prints the summary table; exits 3 (nothing converged) or 5 (the gate failed
+    without --accept) when there is none. Returns the best result and the ``accepted`` record
+    (None when it passes the gate)."""
+    good = [r for r in results if r.method in quality and quality[r.method].ok]
+    converged = [r for r in results if r.success]
+    pool = good or (converged if accept is not None else [])
+    best = min(pool, key=lambda r: r.cost) if pool else None
+    _print_summary(results, quality, best)
+    if best is None:
+        if not converged:
+            fail("; ".join(f"{r.method}: {r.message}" for r in results)
+                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
+        fail("the fit-quality gate failed for every converged method: "
+             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
+             + "".join(f"\nhint: {h}" for h in hints)
+             + "\nnothing written; --accept REASON writes the model anyway and records the "
+             "reason in calibration.json and model.yaml", EXIT_POOR_FIT)  # fmt: skip
+    bq = quality[best.method]
+    if bq.ok:
+        return best, None
+    err_console.print(f"[yellow]warning:[/] accepted despite {bq.status}: {escape(str(accept))}",
+                      highlight=False)  # fmt: skip
+    return best, {"status": bq.status, "reason": accept}
+
+
+def _write(out: Path, calibrated: Robot, record: dict[str, Any], method: str) -> None:
+    """model.yaml and calibration.json into ``out`` (one unit), and the lines that say so."""
+    from kincal.io.model_file import dumps_robot
+
     try:
         out.mkdir(parents=True, exist_ok=True)
         # model.yaml first, the record that says which model it is last
@@ -326,105 +355,135 @@ def calibrate(
     except OSError as exc:
         fail(f"cannot write into {out}: {exc}")
     console.print(escape(f"wrote {out / 'calibration.json'} and {out / 'model.yaml'} "
-                         f"({best.method.upper()})"), highlight=False, soft_wrap=True)  # fmt: skip
+                         f"({method.upper()})"), highlight=False, soft_wrap=True)  # fmt: skip
     console.print(escape(f"report: kincal report {shlex.quote(str(out))} [--validate HELDOUT.csv]"),
                   highlight=False, soft_wrap=True)  # fmt: skip
 
 
 def _calibrate_markers(
-    data: Path, spec: str, model: Robot, ds: Dataset, methods: list[str], sigma_pos: float,
-    out: Path, drop_unidentifiable: bool, span_length: float, span_angle: float,
-    identify_names: str | None, accept: str | None,
+    data: Path, model: Robot, ds: Dataset, methods: list[str], out: Path,
+    nominal: dict[str, Any], notes: tuple[str, ...], command: str, accept: str | None, *,
+    verbose: bool, robust: bool, n_bootstrap: int, sigma_pos: float, drop_unidentifiable: bool,
+    span_length: float, span_angle: float,
 ) -> None:  # fmt: skip
-    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together."""
-    from rich.table import Table
+    """``kincal calibrate`` on a marker dataset: robot and marker offsets identified together
+    (kincal.markers), through the same gate, choice and record as the pose path."""
+    import numpy as np
 
-    from kincal.io.model_file import dumps_robot
-    from kincal.markers import MarkerCalibration, identify_markers
-    from kincal.quality import assess_fit
+    from kincal.markers import (
+        bootstrap_markers,
+        identify_markers,
+        marker_outliers,
+        robust_identify_markers,
+    )
+    from kincal.quality import assess_fit, frame_hint
 
-    fits: list[MarkerCalibration] = []
+    options: dict[str, Any] = {"sigma_pos": sigma_pos, "span_length": span_length,
+                               "span_angle": span_angle,
+                               "drop_unidentifiable": drop_unidentifiable}  # fmt: skip
+    fits: dict[str, MarkerCalibration] = {}
+    tests: dict[str, MarkerOutliers] = {}
     quality: dict[str, FitQuality] = {}
     for m in methods:
         try:
-            fit = identify_markers(model, ds, m, sigma_pos=sigma_pos, span_length=span_length,
-                                   span_angle=span_angle, drop_unidentifiable=drop_unidentifiable)  # fmt: skip
+            if robust:
+                fit, tests[m] = robust_identify_markers(model, ds, m, **options)
+            else:
+                fit = identify_markers(model, ds, m, **options)
         except IdentifiabilityError as exc:
             fail(f"{exc}\nhint: pass --drop-unidentifiable to fix the robot's parameters at "
                  "their nominal values, or remove them from the model's identify list",
                  EXIT_UNIDENTIFIABLE)  # fmt: skip
         except ValueError as exc:
             fail(str(exc))
-        _print_result(model, fit.result)
-        t = Table(title=f"{m.upper()}: marker offsets in the tool frame (marker 1 is the tool)")
-        for col in ("marker", "x [mm]", "y [mm]", "z [mm]", "std. error [mm]", "cells"):
-            t.add_column(escape(col), justify="right")
-        for row in fit.marker_table():
-            t.add_row(str(row["marker"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
-                      ", ".join(f"{v * 1e3:.3g}" for v in row["standard_error_m"]),
-                      str(row["observations"]))  # fmt: skip
-        console.print(t)
-        fits.append(fit)
+        if verbose:
+            _print_result(model, fit.result)
+            _print_markers(fit)
+        for w in fit.result.warnings:
+            err_console.print(f"[yellow]warning:[/] {m.upper()}: {escape(w)}", highlight=False,
+                              soft_wrap=True)  # fmt: skip
+        fits[m] = fit
         if fit.success:
             quality[m] = assess_fit(fit.result)
-    good = [f for f in fits if f.result.method in quality and quality[f.result.method].ok]
-    converged = [f for f in fits if f.success]
-    pool = good or (converged if accept is not None else [])
-    best = min(pool, key=lambda f: f.result.cost) if pool else None
-    _print_summary([f.result for f in fits], quality, None if best is None else best.result)
-    if best is None:
-        if not converged:
-            fail("; ".join(f"{f.result.method}: {f.result.message}" for f in fits)
-                 + " (no parameter file written)", EXIT_NOT_CONVERGED)  # fmt: skip
-        fail("the fit-quality gate failed for every converged method: "
-             + "; ".join(f"{m}: {q.message()}" for m, q in quality.items())
-             + "\nnothing written; --accept REASON writes the model anyway", EXIT_POOR_FIT)  # fmt: skip
-    bq = quality[best.result.method]
-    accepted = None if bq.ok else {"status": bq.status, "reason": accept}
+    results = [f.result for f in fits.values()]
+    hints: list[str] = []
+    if any(q.status == "poor_fit" for q in quality.values()):
+        first = next(r for r in results if r.method in quality)
+        hint = frame_hint(model, ds, first, sigma_pos=sigma_pos)
+        if hint:
+            hints.append(hint)
+    best_result, accepted = _choose(results, quality, accept, hints)
+    best = fits[best_result.method]
+    if not verbose:
+        _print_markers(best)
+    suspected: list[str] = []
+    if not robust:  # the outlier test still runs: its rows are named, the fit keeps them
+        test = marker_outliers(model, ds, best_result.method, fit=best, **options)
+        if test.rows.size:
+            suspected = list(test.labels)
+            err_console.print("[yellow]warning:[/] rows whose deleted residual is beyond the "
+                              "chi-square limit (kept in the fit; --robust leaves them out): "
+                              + escape("; ".join(suspected)), highlight=False, soft_wrap=True)  # fmt: skip
+    boot = None
+    if n_bootstrap:
+        kept = np.setdiff1d(np.arange(len(ds)), np.asarray(best_result.outliers, dtype=np.intp))
+        boot = bootstrap_markers(model, ds, best_result.method, resamples=n_bootstrap, rng=0,
+                                 rows=kept, **options)  # fmt: skip
     note = ("marker 1 is the tool (tool_x, tool_y, tool_z of this model); markers 2.."
             f"{best.n_markers} are measurement fixtures identified with the robot, not part of "
             "the controller model")  # fmt: skip
-    command = ["kincal", "calibrate", str(data), "--robot", spec, "--method", ",".join(methods),
-               "--sigma-pos-mm", f"{sigma_pos * 1e3:g}", "--out-dir", str(out)]  # fmt: skip
-    command += ["--drop-unidentifiable"] * drop_unidentifiable
-    command += ["--identify", identify_names] if identify_names else []
-    command += ["--accept", accept] if accept is not None else []
     record: dict[str, Any] = {
-        "kincal_version": __version__, "command": shlex.join(command),
-        "nominal_model": robot_record(spec, model, identify_names),
+        "kincal_version": __version__, "command": command, "nominal_model": nominal,
         "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
                   "has_orientation": False, "n_markers": ds.n_markers,
                   "path_absolute": str(data.absolute())},
         "robot": model.name, "units": "SI: metres, radians",
-        "best_method": best.result.method,
+        "best_method": best_result.method, "choice": CHOICE, "standard_errors": STANDARD_ERRORS,
         "markers_note": note,
-        "results": {f.result.method: {**f.to_dict(), "correlation": _matrix(f.correlation)}
-                    for f in fits},
-        "quality": {m: q.to_dict() for m, q in quality.items()}, "accepted": accepted,
+        "results": {m: {**f.to_dict(), "correlation": _matrix(f.correlation)}
+                    for m, f in fits.items()},
+        "quality": {m: q.to_dict() for m, q in quality.items()},
+        "hints": hints, "notes": list(notes),
+        "outlier_test": {
+            m: {"rows": [int(k) for k in t.rows], "labels": list(t.labels), "capped": t.capped,
+                "note": "rows left out of the fit (--robust): deleted residual beyond "
+                "chi2.isf(0.01 / N, dof) times the robust noise scale"}
+            for m, t in tests.items()
+        },
+        "suspected_outliers": suspected,
+        "bootstrap": None if boot is None else boot.to_dict(), "accepted": accepted,
     }  # fmt: skip
+    bq = quality[best_result.method]
     c = best.robot
     calibrated = dataclasses.replace(
         c,
         metadata={**c.metadata, "calibration": {
-            "method": best.result.method, "input_sha256": ds.sha256, "input_file": str(data),
-            "kincal_version": __version__, "dropped": list(best.result.dropped),
+            "method": best_result.method, "input_sha256": ds.sha256, "input_file": str(data),
+            "nominal_model": {"name": nominal["name"], "sha256": nominal["sha256"]},
+            "kincal_version": __version__, "dropped": list(best_result.dropped),
             "quality": bq.status, "accepted_reason": accepted and accept,
             "standard_errors": {n: float(v) for n, v in
                                 zip(best.names, best.standard_errors, strict=True)},
             "markers": {"note": note, "offsets_m": [[float(v) for v in o] for o in best.offsets]},
         }},
     )  # fmt: skip
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        write_files([
-            (out / "model.yaml", dumps_robot(calibrated)),
-            (out / "calibration.json", json.dumps(record, indent=2, allow_nan=False) + "\n"),
-        ])  # fmt: skip
-    except OSError as exc:
-        fail(f"cannot write into {out}: {exc}")
     console.print(escape(f"note: {note}"), highlight=False)
-    console.print(f"best: {best.result.method.upper()} (converged, quality {bq.status}, lowest "
-                  f"cost); wrote {out / 'calibration.json'} and {out / 'model.yaml'}")  # fmt: skip
+    _write(out, calibrated, record, best_result.method)
+
+
+def _print_markers(fit: MarkerCalibration) -> None:
+    """The marker offsets of a :class:`kincal.markers.MarkerCalibration` (a table)."""
+    from rich.table import Table
+
+    m = fit.result.method
+    t = Table(title=f"{m.upper()}: marker offsets in the tool frame (marker 1 is the tool)")
+    for col in ("marker", "x [mm]", "y [mm]", "z [mm]", "std. error [mm]", "cells"):
+        t.add_column(escape(col), justify="right")
+    for row in fit.marker_table():
+        t.add_row(str(row["marker"]), *(f"{v * 1e3:.4f}" for v in row["offset_m"]),
+                  ", ".join(f"{v * 1e3:.3g}" for v in row["standard_error_m"]),
+                  str(row["observations"]))  # fmt: skip
+    console.print(t)
 
 
 def _matrix(a: np.ndarray) -> list[list[float | None]]:

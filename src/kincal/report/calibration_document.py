@@ -8,6 +8,12 @@ on the calibration data and on held-out data. Every check that fails is an
 :class:`~kincal.errors.InputError` naming the file: a report about other data than the
 calibration's would be silently wrong.
 
+A calibration on marker data (``m1_x_m ..``, :mod:`kincal.markers`) is reported per
+observation (one entry per visible marker cell: its point error under the recorded marker
+offsets, position only), with the offsets of :class:`MarkerSummary` (markers 2..K are
+measurement fixtures, not part of the controller model); rotation errors do not apply (only
+points were measured) and are left out, also for held-out pose data.
+
 Numbers are SI inside the records (metres, radians) except where a name says its unit; the
 requirement verdict (:class:`RequirementVerdict`) is computed here, and its sentence is built
 from its numbers (:meth:`RequirementVerdict.sentence`).
@@ -20,7 +26,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +51,8 @@ __all__ = [
     "CalibrationReport",
     "FileRecord",
     "GateCheck",
+    "MarkerRow",
+    "MarkerSummary",
     "MethodRow",
     "ParameterRow",
     "PoseSet",
@@ -104,7 +112,11 @@ class PoseSet:
         Pose errors ``(dp [m], dphi [rad])`` of the nominal and the calibrated model.
     has_orientation : bool
     outliers : tuple of int
-        Rows (0-based) the calibration named as outliers (calibration data only).
+        Entries (0-based) of the rows the calibration named as outliers (calibration data only).
+    row, marker : ndarray of int, optional
+        Marker data only: each entry is one visible marker cell; its dataset row and marker
+        (0-based). ``labels``, ``q``, ``positions`` (the measured marker point), ``before`` and
+        ``after`` are then per entry.
     """
 
     name: str
@@ -116,9 +128,21 @@ class PoseSet:
     after: Array
     has_orientation: bool
     outliers: tuple[int, ...] = ()
+    row: NDArray[np.intp] | None = None
+    marker: NDArray[np.intp] | None = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
+
+    @property
+    def n_rows(self) -> int:
+        """Dataset rows (poses): ``len(self)`` unless the entries are marker observations."""
+        return len(self) if self.row is None else int(np.unique(self.row).size)
+
+    @property
+    def entries(self) -> str:
+        """What one entry is, plural: ``"poses"`` or ``"marker observations"``."""
+        return "poses" if self.row is None else "marker observations"
 
     def statistics(self, part: str, which: str) -> PartStatistics:
         """Statistics in mm (``part="position"``) or deg (``"orientation"``), ``which`` before/after."""
@@ -218,6 +242,30 @@ class RequirementVerdict:
 
 
 @dataclass(frozen=True)
+class MarkerRow:
+    """One marker of a marker calibration (display units: mm)."""
+
+    marker: int  # 1-based, as the CSV's m<k>
+    offset_mm: tuple[float, float, float]
+    standard_error_mm: tuple[float, float, float]
+    observations: int
+    rms_before_mm: float | None
+    rms_after_mm: float | None
+    role: str
+
+
+@dataclass(frozen=True)
+class MarkerSummary:
+    """The markers of a marker calibration: offsets in the tool frame and residuals per marker."""
+
+    n_markers: int
+    n_rows: int
+    n_observations: int
+    markers: tuple[MarkerRow, ...]
+    note: str
+
+
+@dataclass(frozen=True)
 class CalibrationReport:
     """Everything the calibration report shows (see the module doc)."""
 
@@ -252,6 +300,7 @@ class CalibrationReport:
     calibration_version: str | None
     report_version: str
     bootstrap_resamples: int | None
+    markers: MarkerSummary | None = None
 
 
 # -- reading ------------------------------------------------------------------------------------
@@ -359,6 +408,80 @@ def _pose_set(name: str, ds: Dataset, nominal: Robot, calibrated: Robot,
     )  # fmt: skip
 
 
+def _marker_set(name: str, ds: Dataset, nominal: Robot, calibrated: Robot,
+                offsets_before: Array, offsets_after: Array,
+                outlier_rows: Sequence[int] = ()) -> PoseSet:  # fmt: skip
+    """Per visible marker cell: the point errors of the nominal model (``offsets_before``) and
+    the calibrated one (``offsets_after``), as :class:`kincal.markers.MarkerProblem` has them."""
+    assert ds.markers is not None
+    seen = np.all(np.isfinite(ds.markers), axis=2)
+    row, marker = (a.astype(np.intp) for a in np.nonzero(seen))
+    measured = ds.markers[row, marker]
+
+    def errors(robot: Robot, offsets: Array) -> Array:
+        T = forward_kinematics(robot, ds.q)[row]
+        e = np.zeros((row.size, 6))
+        e[:, :3] = measured - T[:, :3, 3] - np.einsum("mij,mj->mi", T[:, :3, :3], offsets[marker])
+        return e
+
+    return PoseSet(
+        name=name, file=str(ds.source),
+        labels=tuple(f"{ds.row_label(int(i))}, marker {int(k) + 1}" for i, k in zip(row, marker,
+                                                                                    strict=True)),
+        q=np.asarray(ds.q)[row], positions=measured, before=errors(nominal, offsets_before),
+        after=errors(calibrated, offsets_after), has_orientation=False,
+        outliers=tuple(int(j) for j in np.flatnonzero(np.isin(row, list(outlier_rows)))),
+        row=row, marker=marker,
+    )  # fmt: skip
+
+
+def _recorded_offsets(res: Mapping[str, Any], calibrated: Robot, model_yaml: str,
+                      n_markers: int) -> tuple[Array, Array]:  # fmt: skip
+    """The chosen method's marker offsets (after, and their closed-form start) [m], checked
+    against model.yaml's ``metadata.calibration.markers.offsets_m``."""
+    table = (res.get("markers") or {}).get("offsets") or []
+    try:
+        after = np.array([m["offset_m"] for m in table], dtype=np.float64)
+        start = np.array([m["offset_start_m"] for m in table], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"the record's marker offsets are unreadable: {exc}",
+                         file=model_yaml) from exc  # fmt: skip
+    if after.shape != (n_markers, 3) or start.shape != (n_markers, 3):
+        raise InputError(f"the record has {len(table)} marker offsets, the data {n_markers} "
+                         "markers per row", file=model_yaml)  # fmt: skip
+    cal = calibrated.metadata.get("calibration")
+    rec = cal.get("markers") if isinstance(cal, Mapping) else None
+    written = None if not isinstance(rec, Mapping) else rec.get("offsets_m")
+    if (
+        written is None
+        or np.shape(written) != after.shape
+        or not np.allclose(np.asarray(written, dtype=np.float64), after, rtol=0.0, atol=1e-12)
+    ):
+        raise InputError("the marker offsets of model.yaml (metadata.calibration.markers) are "
+                         "not the record's", file=model_yaml)  # fmt: skip
+    return start, after
+
+
+def _marker_summary(res: Mapping[str, Any], ps: PoseSet, note: str) -> MarkerSummary:
+    assert ps.marker is not None and ps.row is not None
+    rows = []
+    for k, m in enumerate((res.get("markers") or {}).get("offsets") or []):
+        at = ps.marker == k
+        nb = np.linalg.norm(ps.before[at, :3], axis=1)
+        na = np.linalg.norm(ps.after[at, :3], axis=1)
+        rows.append(MarkerRow(
+            marker=k + 1, offset_mm=tuple(float(v) * 1e3 for v in m["offset_m"]),  # type: ignore[arg-type]
+            standard_error_mm=tuple(float(v) * 1e3 for v in m["standard_error_m"]),  # type: ignore[arg-type]
+            observations=int(at.sum()),
+            rms_before_mm=float(np.sqrt(np.mean(nb**2))) * 1e3 if at.any() else None,
+            rms_after_mm=float(np.sqrt(np.mean(na**2))) * 1e3 if at.any() else None,
+            role="the tool point (tool_x, tool_y, tool_z of the model)" if k == 0 else
+            "a measurement fixture in the tool frame, not part of the controller model",
+        ))  # fmt: skip
+    return MarkerSummary(n_markers=len(rows), n_rows=ps.n_rows, n_observations=len(ps),
+                         markers=tuple(rows), note=note)  # fmt: skip
+
+
 def _check_reproduced(ps: PoseSet, result: Mapping[str, Any], model_yaml: str) -> None:
     """The recomputed fit statistics equal the recorded ones, or InputError."""
     for which, key, e in (("before", "residuals_before", ps.before),
@@ -399,6 +522,20 @@ def _requirement_verdict(
     return RequirementVerdict(int(after.shape[0]), tuple(checks))
 
 
+def _is_length(robot: Robot, name: str) -> bool:
+    """A length parameter (a marker offset ``marker<k>_<x|y|z>`` is one)."""
+    return name.startswith("marker") or bool(robot.is_length[robot.index(name)])
+
+
+def _display(robot: Robot, name: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    if name.startswith("marker"):
+        v = float(value) * 1e3
+        return v if math.isfinite(v) else None
+    return display(robot, name, value)
+
+
 def _f(v: Any) -> float | None:
     return None if v is None else float(v)
 
@@ -414,8 +551,8 @@ def _methods(record: Mapping[str, Any], robot: Robot, best: str) -> tuple[Method
         common = [n for n in other if n in chosen]
         if common and r.get("success"):
             d = {n: abs(float(other[n]) - float(chosen[n])) for n in common}
-            lengths = [v for n, v in d.items() if robot.is_length[robot.index(n)]]
-            angles = [v for n, v in d.items() if not robot.is_length[robot.index(n)]]
+            lengths = [v for n, v in d.items() if _is_length(robot, n)]
+            angles = [v for n, v in d.items() if not _is_length(robot, n)]
             dmm = max(lengths) * 1e3 if lengths else None
             ddeg = math.degrees(max(angles)) if angles else None
         rms, mx = after.get("rms"), after.get("max")
@@ -476,7 +613,19 @@ def calibration_report(
     calibrated = load_robot(model_yaml)
     nominal, nominal_file = _nominal(record, robot, str(cal_json))
     ds, data_file = _calibration_data(record, nominal, data, str(cal_json))
-    cal_set = _pose_set("calibration data", ds, nominal, calibrated, res.get("outlier_rows", []))
+    markers: MarkerSummary | None = None
+    offsets: tuple[Array, Array] | None = None
+    if ds.markers is not None:
+        if "markers" not in res:
+            raise InputError("the calibration data have marker columns but the record has no "
+                             "marker offsets", file=str(cal_json))  # fmt: skip
+        offsets = _recorded_offsets(res, calibrated, str(model_yaml), ds.n_markers)
+        cal_set = _marker_set("calibration data", ds, nominal, calibrated, *offsets,
+                              res.get("outlier_rows", []))  # fmt: skip
+        markers = _marker_summary(res, cal_set, str(record.get("markers_note", "")))
+    else:
+        cal_set = _pose_set("calibration data", ds, nominal, calibrated,
+                            res.get("outlier_rows", []))  # fmt: skip
     _check_reproduced(cal_set, res, str(model_yaml))
     held: list[PoseSet] = []
     held_files: list[FileRecord] = []
@@ -484,22 +633,39 @@ def calibration_report(
         hd = read_csv(p, calibrated)
         if hd.sha256 == ds.sha256:
             raise InputError("is the calibration data itself, not held-out data", file=str(p))
-        held.append(_pose_set(Path(p).name, hd, nominal, calibrated))
+        if hd.markers is not None:
+            if offsets is None or hd.n_markers != ds.n_markers:
+                raise InputError(
+                    f"held-out marker data ({hd.n_markers} markers per row) need the offsets of "
+                    "a calibration on the same markers; this calibration "
+                    + ("was on poses" if offsets is None else f"has {ds.n_markers}"),
+                    file=str(p),
+                )  # fmt: skip
+            held.append(_marker_set(Path(p).name, hd, nominal, calibrated, *offsets))
+        else:
+            hs = _pose_set(Path(p).name, hd, nominal, calibrated)
+            if markers is not None and hs.has_orientation:
+                # the tool rotation is not identified from points: orientation does not apply
+                hs = replace(hs, before=_positions_only(hs.before), after=_positions_only(hs.after),
+                             has_orientation=False)  # fmt: skip
+            held.append(hs)
         held_files.append(FileRecord("held-out data", str(Path(p).absolute()), hd.sha256,
                                      "differs from the calibration data (sha256)"))  # fmt: skip
     boot = record.get("bootstrap") or {}
     boot_se = boot.get("standard_errors") or {}
+    # marker offsets follow the robot's parameters, as in the recorded correlation matrix
+    marker_params = (res.get("markers") or {}).get("parameters") or []
     params = tuple(
         ParameterRow(
-            name=p["name"], unit=parameter_unit(calibrated, p["name"]),
-            nominal=display(calibrated, p["name"], p["nominal"]),
-            identified=display(calibrated, p["name"], p["identified"]),
-            standard_error=display(calibrated, p["name"], p["standard_error"]),
-            standard_error_formal=display(calibrated, p["name"], p["standard_error_formal"]),
-            standard_error_bootstrap=(display(calibrated, p["name"], boot_se[p["name"]])
-                                      if boot_se.get(p["name"]) is not None else None),
+            name=p["name"],
+            unit="mm" if p["name"].startswith("marker") else parameter_unit(calibrated, p["name"]),
+            nominal=_display(calibrated, p["name"], p.get("nominal")),
+            identified=_display(calibrated, p["name"], p["identified"]),
+            standard_error=_display(calibrated, p["name"], p["standard_error"]),
+            standard_error_formal=_display(calibrated, p["name"], p["standard_error_formal"]),
+            standard_error_bootstrap=_display(calibrated, p["name"], boot_se.get(p["name"])),
         )
-        for p in res["parameters"]
+        for p in [*res["parameters"], *marker_params]
     )  # fmt: skip
     corr = res.get("correlation")
     correlation = (None if corr is None else
@@ -540,4 +706,11 @@ def calibration_report(
         files=files, calibration_command=record.get("command"), report_command=command,
         calibration_version=record.get("kincal_version"), report_version=__version__,
         bootstrap_resamples=None if not boot else int(boot.get("resamples", 0)),
+        markers=markers,
     )  # fmt: skip
+
+
+def _positions_only(e: Array) -> Array:
+    out = e.copy()
+    out[:, 3:] = 0.0
+    return out

@@ -181,9 +181,9 @@ def figure_error_array(ps: PoseSet, requirement_mm: float, requirement_deg: floa
                 if c == 0:
                     ax.set_ylabel(f"{title} [{unit}]")
                 if r == len(rows) - 1:
-                    ax.set_xlabel("pose [-]")
+                    ax.set_xlabel("pose [-]" if ps.row is None else "marker observation [-]")
         fig.suptitle(
-            f"Per-pose errors, {ps.name} ({len(ps)} poses): nominal model (before) and calibrated "
+            f"Per-pose errors, {ps.name} ({len(ps)} {ps.entries}): nominal model (before) and calibrated "
             f"(after); dashed: requirement {requirement_mm:.3g} mm, {requirement_deg:.3g} deg"
             + ("; x: outliers" if out.any() else "")
         )

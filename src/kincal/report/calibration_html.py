@@ -98,8 +98,16 @@ def _summary(rep: CalibrationReport) -> str:
     b, a = cal.statistics("position", "before"), cal.statistics("position", "after")
     gate_ok = rep.quality_status == "ok"
     acc = ("" if rep.accepted_reason is None else
-           f" It was <b>accepted despite the failed gate</b>: {_e(rep.accepted_reason)}.")  # fmt: skip
-    fit = (f"On the {len(cal)} calibration poses the position error is {_n(b.norm_rms, '.3g')} mm "
+           f" It was <b>accepted despite failing the fit-quality gate</b>: "
+           f"{_e(rep.accepted_reason)}.")  # fmt: skip
+    where = f"{len(cal)} calibration poses"
+    if rep.markers is not None:
+        mk = rep.markers
+        where = (f"{mk.n_rows} calibration rows ({mk.n_observations} visible marker points of "
+                 f"{mk.n_markers} markers; only points were measured, so there are no rotation "
+                 "errors)")  # fmt: skip
+    what = "position error" if rep.markers is None else "point error"
+    fit = (f"On the {where} the {what} is {_n(b.norm_rms, '.3g')} mm "
            f"RMS / {_n(b.norm_max, '.3g')} mm max with the nominal model and "
            f"{_n(a.norm_rms, '.3g')} mm RMS / {_n(a.norm_max, '.3g')} mm max after calibration")  # fmt: skip
     if cal.has_orientation:
@@ -118,9 +126,13 @@ def _summary(rep: CalibrationReport) -> str:
 
 def _data(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
     cal = rep.calibration
-    rows = [[_e(cal.name), str(len(cal)), "yes" if cal.has_orientation else "no",
+
+    def count(ps: PoseSet) -> str:
+        return str(len(ps)) if ps.row is None else f"{ps.n_rows} ({len(ps)} marker points)"
+
+    rows = [[_e(cal.name), count(cal), "yes" if cal.has_orientation else "no",
              f'<code>{_e(cal.file)}</code>']]  # fmt: skip
-    rows += [[_e(h.name), str(len(h)), "yes" if h.has_orientation else "no",
+    rows += [[_e(h.name), count(h), "yes" if h.has_orientation else "no",
               f"<code>{_e(h.file)}</code>"] for h in rep.heldout]  # fmt: skip
     return (
         _table(["data set", "poses", "orientation measured", "file"], rows)
@@ -183,11 +195,33 @@ def _parameters(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
         "seen (it is the one written to model.yaml); the formal one assumes the declared "
         "measurement noise.</p>"
         + _table(header, rows, left=2)
+        + _markers(rep)
         + "<h3 id=\"identifiability\">Identifiability</h3><ul>"
         + "".join(f"<li>{n}</li>" for n in notes) + "</ul>"
         + _img(images, "correlation", f"Correlation matrix of the {rep.method.upper()} "
                "parameters (red +1, blue -1).")
         + "<h3 id=\"methods\">Methods</h3>" + f"<p>{_e(_agreement(rep))}</p>" + methods
+    )  # fmt: skip
+
+
+def _markers(rep: CalibrationReport) -> str:
+    """The marker offsets and the residuals per marker (marker calibrations only)."""
+    mk = rep.markers
+    if mk is None:
+        return ""
+    rows = [[str(m.marker), *(_n(v, ".4f") for v in m.offset_mm),
+             ", ".join(_n(v, ".3g") for v in m.standard_error_mm), str(m.observations),
+             _n(m.rms_before_mm, ".4g"), _n(m.rms_after_mm, ".4g"), _e(m.role)]
+            for m in mk.markers]  # fmt: skip
+    return (
+        "<h3 id=\"markers\">Markers</h3>"
+        f"<p>{mk.n_markers} markers of one rigid body per row, identified together with the "
+        "robot: marker 1 is the tool point (the model's <code>tool_x, tool_y, tool_z</code>); "
+        f"the offsets of markers 2..{mk.n_markers} (<code>marker2_x</code> ..) are "
+        "<b>measurement fixtures, not part of the controller model</b>: no export writes them. "
+        f"{_e(mk.note)}.</p>"
+        + _table(["marker", "x [mm]", "y [mm]", "z [mm]", "std. error x, y, z [mm]",
+                  "observations", "RMS before [mm]", "RMS after [mm]", "role"], rows)
     )  # fmt: skip
 
 
@@ -234,13 +268,18 @@ def _errors(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
         "calibration poses, as the paper's Fig. 7 and Fig. 11 arrays: columns x, y, z and the "
         "norm; rows position and orientation, before and after.</p>",
         _img(images, "errors_calibration", f"Per-pose errors on the calibration data ({len(cal)} "
-             f"poses); rows: {', '.join(r[0] for r in rows)}."),
+             f"{cal.entries}); rows: {', '.join(r[0] for r in rows)}."),
         _stats_table([cal]),
         _img(images, "distribution", "Distribution of the per-pose error norms, before and after, "
              "on every data set (log scale)."),
         "<h3 id=\"outliers\">Outliers</h3>",
     ]  # fmt: skip
-    if rep.outlier_labels:
+    if rep.outlier_labels and cal.row is not None:
+        items = "".join(f"<li>{_e(lab)}</li>" for lab in rep.outlier_labels)
+        parts.append(f"<p>{len(rep.outlier_labels)} rows were named outliers by the "
+                     "calibration (--robust) and left out of the fit (their marker points are "
+                     f"marked x in the figure):</p><ul>{items}</ul>")  # fmt: skip
+    elif rep.outlier_labels:
         norms = {k: float(np.linalg.norm(cal.after[k, :3])) for k in cal.outliers}
         items = "".join(
             f"<li>{_e(lab)}: position error after calibration {norms[k] * 1e3:.3g} mm</li>"
@@ -280,14 +319,17 @@ def _validation(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
         f"<p>Requirement: position error at most {rep.requirement_mm:.3g} mm and orientation "
         f"error at most {rep.requirement_deg:.3g} deg (defaults: paper sec. 2.4 and eq. 3), "
         f"checked on the norms of the calibrated model's errors over all {v.n_poses} held-out "
-        "poses together.</p>",
+        + ("poses together" if rep.markers is None else "entries together (each a marker point, "
+           "or a pose's position: the calibration measured points only, so orientation "
+           "does not apply)") + ".</p>",
         _verdict_block(rep),
         _table(["part", "statistic", "value", "limit", "result"], rows),
         _stats_table(list(rep.heldout)),
     ]  # fmt: skip
     for k, hs in enumerate(rep.heldout):
         out.append(_img(images, f"errors_heldout_{k + 1}",
-                        f"Per-pose errors on the held-out data {hs.name} ({len(hs)} poses)."))  # fmt: skip
+                        f"Per-pose errors on the held-out data {hs.name} ({len(hs)} "
+                        f"{hs.entries})."))  # fmt: skip
     return "".join(out)
 
 
