@@ -89,7 +89,9 @@ def x_true(nom: Robot, true: Robot) -> np.ndarray:
 def test_diagnose_data_finds_units_and_joint_sign_on_marker_data() -> None:
     """:func:`kincal.quality.diagnose_data` on marker data: clean data give no diagnosis;
     millimetres under ``_m`` headers are diagnosed ``units``; joint 2 reversed is diagnosed
-    ``joint_sign`` naming q2 (the marker offsets started in closed form, as the fit starts)."""
+    ``joint_sign`` naming q2 (the marker offsets started in closed form, as the fit starts);
+    points in a frame 1.6 m away and turned 90 deg, with the base not identified, are diagnosed
+    ``measurement_frame``."""
     nom, _, q, M = simulated(1, 30)
     assert diagnose_data(nom, Dataset.from_markers(q, M)) == ()
     found = diagnose_data(nom, Dataset.from_markers(q, M * 1e3))
@@ -101,6 +103,11 @@ def test_diagnose_data_finds_units_and_joint_sign_on_marker_data() -> None:
     found = diagnose_data(nom, Dataset.from_markers(flipped, M))
     assert "joint_sign" in [d.name for d in found]
     assert any("q2" in d.message for d in found)
+    # in a camera frame metres away with base_* not identified: measurement_frame
+    G = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    far = np.einsum("ij,nkj->nki", G, M) + np.array([1.5, -0.4, 0.3])
+    found = diagnose_data(nom, Dataset.from_markers(q, far))
+    assert "measurement_frame" in [d.name for d in found]
 
 
 def test_cli_marker_files_with_wrong_position_units_exit_2(tmp_path: Path) -> None:
@@ -188,6 +195,23 @@ def test_bootstrap_standard_errors_agree_with_the_analytic_ones() -> None:
     assert boot.names == fit.names and boot.failed == 0
     ratio = boot.standard_errors / fit.standard_errors
     assert np.all((ratio > 0.5) & (ratio < 2.0)), dict(zip(fit.names, ratio.round(2), strict=True))
+
+
+def test_cli_without_robust_names_the_outlier_row_in_the_gate_failure(tmp_path: Path) -> None:
+    """Without --robust the outlier test still runs: a marker CSV with one row 8 mm off fails
+    the gate (exit 5, nothing written) and the hint names that row and --robust."""
+    nom, _, q, M = simulated(10, 30)
+    M[4] += np.array([0.008, -0.005, 0.004])
+    model = tmp_path / "nominal.yaml"
+    save_robot(nom, model)
+    data = tmp_path / "m.csv"
+    write_csv(data, Dataset.from_markers(q, M), nom)
+    res = run("calibrate", data, "--robot", model, "--method", "ols", "--out-dir", tmp_path / "c")
+    assert res.exit_code == 5, res.output
+    text = " ".join(res.output.split())
+    assert "hint: rows whose deleted residual is beyond the chi-square limit" in text
+    assert "line 6, id '4'" in text and "--robust leaves them out" in text
+    assert not (tmp_path / "c").exists()
 
 
 # -- 3, 4. the CLI and the report ----------------------------------------------------------------

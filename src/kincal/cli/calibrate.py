@@ -164,7 +164,9 @@ def calibrate(
     parameters and per-pose errors.
 
     A CSV with marker columns (m1_x_m ..) is identified with kincal.markers: the robot and the
-    offsets of markers 2..K together (docs/conventions.md, "Several markers per row").
+    offsets of markers 2..K together (docs/conventions.md, "Several markers per row"), through
+    the same data checks, gate, choice and record; its outlier test names rows (--robust leaves
+    them out) and --bootstrap resamples rows.
     """
     from kincal.identification import bootstrap, identify
     from kincal.model import identify_mask_from_spec
@@ -412,18 +414,24 @@ def _calibrate_markers(
         hint = frame_hint(model, ds, first, sigma_pos=sigma_pos)
         if hint:
             hints.append(hint)
+    suspected: list[str] = []
+    converged = [f for f in fits.values() if f.success]
+    if not robust and converged:
+        # the outlier test runs without --robust too (on the lowest-cost converged fit): its
+        # rows are named, in a warning and as a hint when the gate fails; the fit keeps them
+        first_fit = min(converged, key=lambda f: f.result.cost)
+        test = marker_outliers(model, ds, first_fit.result.method, fit=first_fit, **options)
+        suspected = list(test.labels)
+        if suspected:
+            text = ("rows whose deleted residual is beyond the chi-square limit (kept in the "
+                    "fit; --robust leaves them out): " + "; ".join(suspected))  # fmt: skip
+            err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False,
+                              soft_wrap=True)  # fmt: skip
+            hints.append(text)
     best_result, accepted = _choose(results, quality, accept, hints)
     best = fits[best_result.method]
     if not verbose:
         _print_markers(best)
-    suspected: list[str] = []
-    if not robust:  # the outlier test still runs: its rows are named, the fit keeps them
-        test = marker_outliers(model, ds, best_result.method, fit=best, **options)
-        if test.rows.size:
-            suspected = list(test.labels)
-            err_console.print("[yellow]warning:[/] rows whose deleted residual is beyond the "
-                              "chi-square limit (kept in the fit; --robust leaves them out): "
-                              + escape("; ".join(suspected)), highlight=False, soft_wrap=True)  # fmt: skip
     boot = None
     if n_bootstrap:
         kept = np.setdiff1d(np.arange(len(ds)), np.asarray(best_result.outliers, dtype=np.intp))

@@ -59,7 +59,8 @@ def report(
     paper's Fig. 7 / Fig. 11 form, the fit-quality gate, held-out validation with a PASS/FAIL
     verdict on the maximum and on the 95th percentile, and provenance (files, sha256, versions,
     command lines). Exit 6 when held-out data fail the requirement on the maximum (the report
-    is written first).
+    is written first). A calibration on marker data (m1_x_m ..) is reported per marker point,
+    with the marker offsets and their residuals; rotation errors do not apply and are left out.
     """
     from kincal.report.calibration_document import calibration_report
     from kincal.report.calibration_figures import calibration_figures, render_pngs

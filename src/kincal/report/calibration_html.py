@@ -136,7 +136,8 @@ def _data(rep: CalibrationReport, images: Mapping[str, bytes]) -> str:
               f"<code>{_e(h.file)}</code>"] for h in rep.heldout]  # fmt: skip
     return (
         _table(["data set", "poses", "orientation measured", "file"], rows)
-        + _img(images, "workspace", "Where the poses lie: measured tool positions [mm] in the "
+        + _img(images, "workspace", "Where the poses lie: measured "
+               + ("tool positions" if cal.row is None else "marker points") + " [mm] in the "
                "base frame, in three projections.")
         + _img(images, "joints", "Joint coverage: every pose's joint values against the joint "
                "limits of the nominal model.")
