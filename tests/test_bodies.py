@@ -508,3 +508,25 @@ def test_reference_body_columns_with_bodies_calibrate(tmp_path: Path) -> None:
     assert fit.success
     np.testing.assert_allclose(fit.offsets, OFFSETS[:2], atol=1e-9)
     np.testing.assert_allclose(fit.result.x, true.parameters[nom.identify_mask], atol=1e-9)
+
+
+def test_body_data_get_the_data_checks_on_body_1() -> None:
+    """``diagnose_data`` on several bodies per row checks body 1 (the tool frame) in the rows
+    that measure it: clean data with missing poses give no diagnosis; positions in metres under
+    millimetre headers (all bodies scaled by 1e3) are named as a unit mistake."""
+    from kincal.quality import diagnose_data
+
+    rng = np.random.default_rng(5)
+    nom = nominal(base=False)
+    true = virtual(rng, nom)
+    q = random_joints(nom, rng, 40)
+    B = noisy(rng, body_poses(true, q, OFFSETS[:2]))
+    B[rng.random((40, 2)) < 0.1] = np.nan
+    lost = np.all(np.isnan(B), axis=(1, 2, 3))
+    B[lost, 0] = body_poses(true, q, OFFSETS[:1])[lost, 0]
+    assert np.isnan(B[:, 0]).any()  # body 1 is missing in some rows
+    assert diagnose_data(nom, Dataset.from_bodies(q, B)) == ()
+    scaled = B.copy()
+    scaled[..., :3, 3] *= 1e3
+    kinds = {d.name for d in diagnose_data(nom, Dataset.from_bodies(q, scaled))}
+    assert "units" in kinds

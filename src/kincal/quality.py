@@ -82,6 +82,8 @@ QualityStatus = Literal["ok", "poor_fit", "implausible_parameters", "ill_conditi
 
 #: a mistake is diagnosed when undoing it lowers the residual RMS at least this many times
 DIAGNOSIS_FACTOR = 10.0
+#: rows of body 1 below which body data are not diagnosed (a closed-form frame needs 3)
+_MIN_DIAGNOSIS_ROWS = 3
 #: the nominal residual must exceed this many tolerance budgets for a frame diagnosis
 BUDGET_MULTIPLE = 3.0
 #: residual RMS allowed, in units of the declared noise (variance factor up to its square)
@@ -207,7 +209,15 @@ def diagnose_data(robot: Robot, dataset: Dataset) -> tuple[Diagnosis, ...]:
     checked the same way on their points, the marker offsets started in closed form as
     :func:`kincal.markers.identify_markers` starts (``units``, ``joint_sign``,
     ``joint_offset_pi``, ``measurement_frame``; no orientation, so no quaternion check).
+    Data of several bodies per row (``dataset.bodies``) are checked on body 1, the tool frame,
+    in the rows that measure it (too few such rows: nothing is checked).
     """
+    if dataset.bodies is not None:
+        seen = np.flatnonzero(np.all(np.isfinite(dataset.T), axis=(1, 2)))
+        if seen.size < _MIN_DIAGNOSIS_ROWS:
+            return ()
+        one = dataset.subset(seen)
+        dataset = replace(one, T=one.bodies[:, 0], bodies=None)  # type: ignore[index]
     start = _start(robot, dataset)
     q, T = dataset.q, dataset.T
     pos, rot = _residual(start, q, dataset)
