@@ -1,10 +1,15 @@
 """Wall time of ``kincal study`` with its defaults, and its reproducibility.
 
-Runs the command line ``kincal study --out DIR`` (defaults: seed 2024, non-geometric errors
-on, 16 Monte Carlo robots, 2 worker processes) ``--repeats`` times in a subprocess, each into
-a fresh directory, and reports:
+Runs the command line ``kincal study --out-dir DIR`` (defaults: seed 2024, non-geometric
+errors on, 16 Monte Carlo robots, 2 worker processes) ``--repeats`` times in a subprocess,
+each into a fresh directory, and reports:
 
-* the wall time of each run (target: < 60 s on 2 cores);
+* the wall time and the CPU time (user + sys of the command and its worker processes, from
+  ``resource.getrusage``; on a shared machine the CPU time is the stable number) of each run
+  (target, issue 15: < 10 s);
+* the CPU time of each stage, from one more run in this process with ``--jobs 1`` whose
+  stage functions are wrapped by timers (inclusive times: the identification inside the
+  Monte Carlo robots is also counted in their line; skip it with ``--no-breakdown``);
 * whether ``study.json`` is byte-identical across the runs (it must be: exit status 1 if not,
   or if the command fails);
 * the key numbers of the report: the largest position / orientation error in the working
@@ -18,8 +23,10 @@ Run ``benchmarks/run.sh`` or ``.venv/bin/python benchmarks/bench_study.py [--rep
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -27,7 +34,70 @@ import tempfile
 import time
 from pathlib import Path
 
-TARGET_S = 60.0
+TARGET_S = 10.0
+
+
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _self_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+#: (module, attribute, label) of the stages timed by the breakdown run, outermost first
+_STAGES = (
+    ("kincal.study", "make_designs", "designs (eq. 18 poses + clustering)"),
+    ("kincal.study", "optimize_poses", "  eq. 18 pose optimisation (multistart)"),
+    ("kincal.study", "cluster_design", "  workspace clustering"),
+    ("kincal.fixture.clustering", "exchange_poses", "    exchange algorithm"),
+    ("kincal.fixture.clustering", "check_reachability", "    reachability (IK, 10 robots)"),
+    ("kincal.study", "validation_configurations", "validation poses"),
+    ("kincal.study", "_scenario", "scenarios (geometric, non-geometric)"),
+    ("kincal.study", "_experiment", "simulated experiment"),
+    ("kincal.study", "_mc_robot", "Monte Carlo robots"),
+    ("kincal.study", "_acquire", "  acquisitions (IK / measurement)"),
+    ("kincal.study", "identify", "  identification (OLS, OPT1, OPT2)"),
+    ("kincal.study", "run_study", "study total"),
+    ("kincal.report", "write_report", "report (JSON, figures, HTML)"),
+)
+
+
+def _breakdown(out: Path, extra: list[str]) -> None:
+    """Run ``kincal study --jobs 1`` in this process with timers on the stages; print them."""
+    import importlib
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from kincal.cli import app
+
+    cpu: dict[str, float] = {}
+    for mod_name, attr, label in _STAGES:
+        mod = importlib.import_module(mod_name)
+        fn = getattr(mod, attr)
+
+        @functools.wraps(fn)
+        def timed(*a: object, _fn=fn, _label=label, **k: object) -> object:  # type: ignore[no-untyped-def]
+            c0 = time.process_time()
+            try:
+                return _fn(*a, **k)
+            finally:
+                cpu[_label] = cpu.get(_label, 0.0) + time.process_time() - c0
+
+        setattr(mod, attr, timed)
+    c0, t0 = _self_cpu(), time.perf_counter()
+    try:
+        app(["study", "--jobs", "1", "--out-dir", str(out), *extra])
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise
+    cpu_all, wall = _self_cpu() - c0, time.perf_counter() - t0
+    print(f"breakdown run (--jobs 1, in process): wall {wall:.1f} s, CPU {cpu_all:.1f} s")
+    for _, _, label in _STAGES:
+        if label in cpu:
+            print(f"  {label:44s} {cpu[label]:7.2f} s CPU  {100 * cpu[label] / cpu_all:5.1f} %")
 
 
 def _command() -> list[str]:
@@ -40,6 +110,7 @@ def _command() -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=2, help="runs (>= 2 checks reproducibility)")
+    ap.add_argument("--no-breakdown", action="store_true", help="skip the per-stage run")
     ap.add_argument("extra", nargs="*", help="extra options for kincal study (after --)")
     args = ap.parse_args()
     env = {**os.environ, "MPLBACKEND": "Agg"}
@@ -50,9 +121,9 @@ def main() -> int:
         for k in range(max(1, args.repeats)):
             out = root / f"run{k}"
             cmd = [*_command(), "study", "--out-dir", str(out), *args.extra]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _children_cpu()
             proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-            dt = time.perf_counter() - t0
+            dt, cpu = time.perf_counter() - t0, _children_cpu() - c0
             if proc.returncode != 0:
                 print(proc.stdout[-3000:])
                 print(proc.stderr[-3000:], file=sys.stderr)
@@ -61,8 +132,9 @@ def main() -> int:
             times.append(dt)
             texts.append((out / "study.json").read_bytes())
             print(
-                f"run {k + 1}: {dt:6.1f} s  ({'PASS' if dt < TARGET_S else 'FAIL'}: "
-                f"target < {TARGET_S:.0f} s, {os.cpu_count()} cores)"
+                f"run {k + 1}: wall {dt:6.1f} s, CPU {cpu:6.1f} s  "
+                f"({'PASS' if dt < TARGET_S else 'FAIL'}: target < {TARGET_S:.0f} s wall, "
+                f"{os.cpu_count()} cores)"
             )
         doc = json.loads(texts[0])
         same = all(t == texts[0] for t in texts)
@@ -107,6 +179,9 @@ def main() -> int:
                 f"{r['measured_orientation_mean_factor']:.0f}x (paper ~5x)"
             )
         print(f"wall time: best {min(times):.1f} s, mean {sum(times) / len(times):.1f} s")
+        if not args.no_breakdown:
+            os.environ.setdefault("MPLBACKEND", "Agg")
+            _breakdown(root / "breakdown", list(args.extra))
         return 0 if same else 1
     finally:
         shutil.rmtree(root, ignore_errors=True)

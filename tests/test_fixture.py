@@ -229,6 +229,27 @@ def test_monte_carlo_identical_whatever_the_workers() -> None:
     assert np.array_equal(a.rotation_error, c.rotation_error, equal_nan=True)
 
 
+def test_monte_carlo_warm_start_reaches_the_same_minimum() -> None:
+    """OPT1 and OPT2 started from the OLS solution (the default) land on the minimum the
+    nominal start reaches: NOM and OLS are bit-identical, every status is the same, and the
+    OPT1 / OPT2 errors differ by less than 1e-8 m / 1e-8 rad (the cold runs stop within
+    their step tolerance of it, about 1e-9 in the parameters); the warm OPT1 / OPT2 models
+    equal OLS's (they start at its converged solution)."""
+    kw = dict(robots=12, seed=11, region_poses=30, workspace_poses=30)
+    warm = evaluate_design(aria_table2(), aria(), **kw)  # type: ignore[arg-type]
+    cold = evaluate_design(aria_table2(), aria(), warm_start=False, **kw)  # type: ignore[arg-type]
+    assert warm.status == cold.status
+    assert np.array_equal(warm.success, cold.success)
+    for j in range(2):  # nom, ols
+        assert np.array_equal(warm.position_error[:, j], cold.position_error[:, j], equal_nan=True)
+    for a, b in ((warm.position_error, cold.position_error),
+                 (warm.rotation_error, cold.rotation_error)):  # fmt: skip
+        assert np.nanmax(np.abs(a - b)) < 1e-8
+        assert np.nanmax(np.abs(a[:, 2:] - a[:, 1:2])) < 1e-12  # warm OPT1, OPT2 = OLS
+    assert np.abs(warm.parameter_error - cold.parameter_error).max() < 1e-8
+    assert set(warm.config["stage_cpu_s"]) >= {"identify OLS", "identify OPT1", "validation"}
+
+
 def test_monte_carlo_on_a_local_dask_cluster() -> None:
     """Through joblib's Dask backend on a small in-process LocalCluster: same numbers."""
     distributed = pytest.importorskip("distributed")
