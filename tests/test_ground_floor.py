@@ -131,6 +131,18 @@ def test_parallel_map_is_ordered_and_identical_across_workers() -> None:
     assert _parallel.parallel_map(_draw, [], jobs=2) == []
 
 
+def test_parallel_map_default_chunks_are_small_and_ordered() -> None:
+    """Without ``chunk``, 40 tasks on 2 workers go in chunks of
+    ``ceil(40 / (2 * CHUNKS_PER_WORKER))`` tasks (one ``on_done`` call per chunk, the last
+    with 40), and the results are the serial ones in task order."""
+    tasks = [(s, k) for k, s in enumerate(np.random.SeedSequence(8).spawn(40))]
+    done: list[int] = []
+    two = _parallel.parallel_map(_draw, tasks, jobs=2, on_done=done.append)
+    size = math.ceil(40 / (2 * _parallel.CHUNKS_PER_WORKER))
+    assert len(done) == math.ceil(40 / size) and done[-1] == 40 and done == sorted(done)
+    assert two == _parallel.parallel_map(_draw, tasks)
+
+
 def test_unreachable_dask_scheduler_is_an_input_error() -> None:
     """A scheduler nobody listens on is an InputError naming the address, not a traceback."""
     pytest.importorskip("distributed")

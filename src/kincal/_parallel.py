@@ -14,7 +14,12 @@ from typing import Any
 
 from kincal.errors import InputError
 
-__all__ = ["WORKER_ENV", "parallel_map"]
+__all__ = ["CHUNKS_PER_WORKER", "WORKER_ENV", "parallel_map"]
+
+#: default chunks per worker: enough that the workers finish together (with four, a 1,000-robot
+#: run on 2 workers has chunks of 125 robots, seconds each, and a core idles while the last
+#: one runs), few enough that sending the shared context with each chunk costs nothing
+CHUNKS_PER_WORKER = 16
 
 #: environment of worker processes: the problems are small (tens of rows by tens of columns),
 #: and multithreaded BLAS on them is several times slower on a loaded machine.
@@ -52,7 +57,7 @@ def parallel_map(
     dask_scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``): run on that cluster instead.
     chunk : int, optional
-        Tasks per worker call (default: about four chunks per worker).
+        Tasks per worker call (default: about :data:`CHUNKS_PER_WORKER` chunks per worker).
     on_done : callable, optional
         Called with the number of tasks finished so far, after each finished chunk.
     """
@@ -67,7 +72,7 @@ def parallel_map(
     import joblib
 
     workers = joblib.cpu_count() if jobs == -1 else max(int(jobs), 1)
-    size = chunk if chunk is not None else max(1, math.ceil(n / (4 * workers)))
+    size = chunk if chunk is not None else max(1, math.ceil(n / (CHUNKS_PER_WORKER * workers)))
     chunks = [tasks[a : a + size] for a in range(0, n, size)]
     if dask_scheduler is not None:
         return _on_dask(fn, chunks, dask_scheduler, on_done)
