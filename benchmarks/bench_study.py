@@ -4,9 +4,10 @@ Runs the command line ``kincal study --out-dir DIR`` (defaults: seed 2024, non-g
 errors on, 16 Monte Carlo robots, 2 worker processes) ``--repeats`` times in a subprocess,
 each into a fresh directory, and reports:
 
-* the wall time and the CPU time (user + sys of the command and its worker processes, from
-  ``resource.getrusage``; on a shared machine the CPU time is the stable number) of each run
-  (target, issue 15: < 10 s);
+* the wall time (target, issue 15: < 10 s) and the CPU time of each run: user + sys of the
+  command from ``resource.getrusage``, with only those worker processes the command reaps
+  itself (loky's workers may outlive it and are then not counted: the breakdown run below
+  gives the whole CPU time of the study on one core);
 * the CPU time of each stage, from one more run in this process with ``--jobs 1`` whose
   stage functions are wrapped by timers (inclusive times: the identification inside the
   Monte Carlo robots is also counted in their line; skip it with ``--no-breakdown``);
@@ -58,8 +59,8 @@ _STAGES = (
     ("kincal.study", "_scenario", "scenarios (geometric, non-geometric)"),
     ("kincal.study", "_experiment", "simulated experiment"),
     ("kincal.study", "_mc_robot", "Monte Carlo robots"),
-    ("kincal.study", "_acquire", "  acquisitions (IK / measurement)"),
-    ("kincal.study", "identify", "  identification (OLS, OPT1, OPT2)"),
+    ("kincal.study", "_acquire", "acquisitions, all (IK / measurement)"),
+    ("kincal.study", "identify", "identification, all (OLS, OPT1, OPT2)"),
     ("kincal.study", "run_study", "study total"),
     ("kincal.report", "write_report", "report (JSON, figures, HTML)"),
 )
