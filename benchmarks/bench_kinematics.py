@@ -95,6 +95,31 @@ def best_of(fn: Callable[[], object], repeats: int) -> float:
     return best
 
 
+def rounds(tasks: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+    """Times [s] of every task in each of ``repeats`` rounds, the tasks interleaved within a
+    round (one warm-up call each first), so that a same-run ratio compares calls made under the
+    same machine load. Clock: ``CLOCK``."""
+    clock = time.thread_time if CLOCK[0] == "cpu" else time.perf_counter
+    for fn in tasks.values():
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in tasks}
+    for _ in range(repeats):
+        for name, fn in tasks.items():
+            t0 = clock()
+            fn()
+            times[name].append(clock() - t0)
+    return times
+
+
+def ratio_spread(num: list[float], den: list[float]) -> str:
+    """``den/num`` rate ratio of the best times, and the median [min, max] of the per-round
+    ratios (a rate ratio: time of ``den`` over time of ``num``)."""
+    per_round = np.array(den) / np.array(num)
+    best = min(den) / min(num)
+    lo, med, hi = np.min(per_round), np.median(per_round), np.max(per_round)
+    return f"{best:6.2f} x   (per round: median {med:.2f}, range {lo:.2f}-{hi:.2f})"
+
+
 def random_joints(robot: Robot, rng: np.random.Generator, n: int) -> Array:
     """Uniform joint values inside the limits, shape (n, n_joints) [rad, m]."""
     return rng.uniform(robot.limits[:, 0], robot.limits[:, 1], size=(n, robot.n_joints))
@@ -267,29 +292,37 @@ def numpy_fk(robot: Robot, q: Array) -> Array:
 # -- numba compile vs cache ---------------------------------------------------------------------
 _COMPILE_PROBE = r"""
 import json, time
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
+import numba
 import numpy as np
 from kincal.robots import aria
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.jacobian import identification_jacobian, joint_jacobian
-out = {"import_s": time.perf_counter() - t0}
+out = {"import kincal (+numba)": [time.perf_counter() - t0, time.process_time() - c0]}
+@numba.njit(cache=True)
+def _floor(q):
+    return q[0, 0] + 1.0
 r = aria()
-q = np.zeros((4, 6))
-for name, fn in [("forward_kinematics", lambda: forward_kinematics(r, q)),
+q1, q = np.zeros((1, 6)), np.zeros((100, 6))
+for name, fn in [("numba floor (a one-line kernel)", lambda: _floor(q)),
+                 ("forward_kinematics, 1 pose", lambda: forward_kinematics(r, q1)),
+                 ("forward_kinematics, 100 poses", lambda: forward_kinematics(r, q)),
                  ("link_frames", lambda: link_frames(r, q)),
                  ("identification_jacobian", lambda: identification_jacobian(r, q, "all")),
                  ("joint_jacobian", lambda: joint_jacobian(r, q))]:
-    t = time.perf_counter(); fn(); first = time.perf_counter() - t
+    t, c = time.perf_counter(), time.process_time()
+    fn()
+    first = [time.perf_counter() - t, time.process_time() - c]
     steady = float("inf")
     for _ in range(20):
         t = time.perf_counter(); fn(); steady = min(steady, time.perf_counter() - t)
-    out[name] = [first, steady]
+    out[name] = first + [steady]
 print(json.dumps(out))
 """
 
 
 _THREADS_PROBE = r"""
-import json, sys, time
+import json, os, sys, time
 import numpy as np
 from kincal.kinematics import forward_kinematics, set_threads
 from kincal.jacobian import identification_jacobian
@@ -298,25 +331,34 @@ N, repeats = int(sys.argv[1]), int(sys.argv[2])
 r = aria()
 q = np.random.default_rng(7).uniform(r.limits[:, 0], r.limits[:, 1], size=(N, 6))
 out = np.empty((N, 4, 4))
-res = {}
+jout = np.empty((N, 6, int(r.identify_mask.sum())))
+res = {"cpus": len(os.sched_getaffinity(0)), "load": os.getloadavg()[0]}
 for label, fn in (("fk", lambda: forward_kinematics(r, q, out=out)),
-                  ("jac24", lambda: identification_jacobian(r, q))):
-    for threads in (1, 2, 1, 2):  # interleaved: both see the same machine load
+                  ("jac24", lambda: identification_jacobian(r, q, out=jout))):
+    for threads in (1, 2):
         set_threads(threads)
         fn()
-        key = f"{label}_{threads}"
-        for _ in range(repeats):
-            t0 = time.perf_counter()
+    for _ in range(repeats):  # 1 and 2 threads interleaved: both see the same machine load
+        for threads in (1, 2):
+            set_threads(threads)
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
-            res[key] = min(res.get(key, float("inf")), time.perf_counter() - t0)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            key = f"{label}_{threads}"
+            if wall < res.get(key, float("inf")):
+                res[key], res[key + "_cpu"] = wall, cpu
+            res.setdefault(key + "_all", []).append(wall)
 set_threads(1)
+import numba
+res["layer"] = numba.threading_layer()
 print(json.dumps(res))
 """
 
 
-def thread_times(n: int, repeats: int) -> dict[str, float]:
-    """Best times [s] of FK and the 24-column Jacobian on 1 and 2 threads (a subprocess with
-    NUMBA_NUM_THREADS=2; 1 and 2 threads interleaved)."""
+def thread_times(n: int, repeats: int) -> dict[str, Any]:
+    """Best wall times [s] (and the process CPU time of that call) of FK and the 24-column
+    Jacobian on 1 and 2 threads, 1 and 2 interleaved (a subprocess with NUMBA_NUM_THREADS=2);
+    also the CPUs the process may run on and the 1-minute load average."""
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run(
         [sys.executable, "-c", _THREADS_PROBE, str(n), str(repeats)], env=env,
@@ -453,16 +495,36 @@ def main(argv: list[str] | None = None) -> int:
         print(f"EQUIVALENCE FAIL  {f}")
 
     N = args.n
-    fk_rate = add("kincal forward_kinematics", N, lambda: forward_kinematics(robot, q), FK_TARGET)
+    R = args.repeats
     buf = np.empty((N, 4, 4))
-    add("kincal forward_kinematics(out=buffer)", N, lambda: forward_kinematics(robot, q, out=buf))
+    cols24 = int(robot.identify_mask.sum())
+    jbuf = np.empty((N, 6, cols24))
+    # the same-run block: kincal and the C kernels interleaved round by round
+    same: dict[str, Callable[[], object]] = {
+        "fk": lambda: forward_kinematics(robot, q),
+        "fk_out": lambda: forward_kinematics(robot, q, out=buf),
+        "jac24": lambda: identification_jacobian(robot, q, "identified"),
+        "jac24_out": lambda: identification_jacobian(robot, q, "identified", out=jbuf),
+    }
+    if c_kernels is not None and not failures:
+        for name, fn in c_kernels.items():
+            same[f"c_{name}"] = lambda fn=fn: fn(robot, q, buf)
+    st = rounds(same, R)
+    fk_rate = N / min(st["fk"])
+    rows.append(("kincal forward_kinematics", N, min(st["fk"]), FK_TARGET))
+    rows.append(("kincal forward_kinematics(out=buffer)", N, min(st["fk_out"]), None))
+    rows.append(("kincal identification_jacobian, 24 cols", N, min(st["jac24"]), None))
+    rows.append(("kincal identification_jacobian(out=), 24", N, min(st["jac24_out"]), None))
+    c_rates: dict[str, float] = {}
+    for name in ("scalar", "vectorised"):
+        if f"c_{name}" in st:
+            c_rates[name] = N / min(st[f"c_{name}"])
+            rows.append((f"C reference FK, {name} (into a buffer)", N, min(st[f"c_{name}"]), None))
     add("kincal link_frames (n + 1 frames)", N, lambda: link_frames(robot, q))
     jac_rate = add(
         "kincal identification_jacobian, 42 cols", N,
         lambda: identification_jacobian(robot, q, "all"), JAC_TARGET,
     )  # fmt: skip
-    jac24_rate = add("kincal identification_jacobian, 24 cols", N,
-                     lambda: identification_jacobian(robot, q, "identified"))  # fmt: skip
     jj_rate = add("kincal joint_jacobian", N, lambda: joint_jacobian(robot, q))
     Nn = min(N, 20_000)
     np_rate = add("numpy (N,4,4) matmul chain", Nn, lambda: numpy_fk(robot, q[:Nn]))
@@ -473,11 +535,6 @@ def main(argv: list[str] | None = None) -> int:
             forward_kinematics(robot, qk)
 
     one_rate = add("kincal forward_kinematics, 1 pose per call", len(q1), one_pose_calls)
-
-    c_rates: dict[str, float] = {}
-    if c_kernels is not None and not failures:
-        for name, fn in c_kernels.items():
-            c_rates[name] = add(f"C reference FK, {name}", N, lambda fn=fn: fn(robot, q, buf))
 
     pin_fk_rate = pin_j_rate = pin_floor_rate = None
     if pin is not None and not failures:
@@ -508,7 +565,28 @@ def main(argv: list[str] | None = None) -> int:
         tgt = f"{target:>11,.0f}" if target else " " * 11
         status = "" if target is None else ("PASS" if rate >= target else "FAIL")
         print(f"{label:44s} {n:9,d} {t * 1e3:10.2f} {rate:13,.0f} {tgt}  {status}")
-    print()
+    print(f"\nratios   same run, {R} interleaved rounds: best / best, and the spread of the "
+          "per-round ratios")  # fmt: skip
+    verdicts = []
+
+    def verdict(label: str, ok: bool) -> None:
+        verdicts.append(f"{label}: {'PASS' if ok else 'FAIL'}")
+
+    for name in c_rates:
+        print(f"ratio    kincal FK(out=) / C {name + ' kernel':17s} = "
+              f"{ratio_spread(st['fk_out'], st[f'c_{name}'])}")  # fmt: skip
+    if "vectorised" in c_rates:
+        vec = min(st["c_vectorised"]) / min(st["fk_out"])
+        verdict(f"FK >= {FK_OVER_C_TARGET}x C vectorised", vec >= FK_OVER_C_TARGET)
+    print(f"ratio    kincal Jacobian (24) / FK, out= both    = "
+          f"{ratio_spread(st['jac24_out'], st['fk_out'])}")  # fmt: skip
+    print(f"ratio    kincal Jacobian (24) / FK, fresh output = "
+          f"{ratio_spread(st['jac24'], st['fk'])}")  # fmt: skip
+    jac_fk = min(st["fk_out"]) / min(st["jac24_out"])
+    verdict(f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK (out=)", jac_fk >= JAC_OVER_FK_TARGET)
+    jac_fk_plain = min(st["fk"]) / min(st["jac24"])
+    verdict(f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK (fresh output)",
+            jac_fk_plain >= JAC_OVER_FK_TARGET)  # fmt: skip
     if pin_fk_rate:
         print(f"ratio    kincal FK / pinocchio FK + oMi loop    = {fk_rate / pin_fk_rate:8.1f} x")
     if pin_floor_rate:
@@ -518,20 +596,6 @@ def main(argv: list[str] | None = None) -> int:
     if pin_j_rate:
         print(f"ratio    kincal joint_jacobian / pinocchio loop = {jj_rate / pin_j_rate:8.1f} x")
     print(f"ratio    kincal FK / numpy chain                = {fk_rate / np_rate:8.1f} x")
-    verdicts = []
-
-    def verdict(label: str, ok: bool) -> None:
-        verdicts.append(f"{label}: {'PASS' if ok else 'FAIL'}")
-
-    for name, rate in c_rates.items():
-        print(f"ratio    kincal FK / C {name + ' kernel':17s}   = {fk_rate / rate:8.2f} x")
-    if "vectorised" in c_rates:
-        verdict(f"FK >= {FK_OVER_C_TARGET}x C vectorised",
-                fk_rate / c_rates["vectorised"] >= FK_OVER_C_TARGET)  # fmt: skip
-    print(f"ratio    kincal Jacobian (24) / kincal FK       = {jac24_rate / fk_rate:8.2f} x")
-    verdict(
-        f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK", jac24_rate / fk_rate >= JAC_OVER_FK_TARGET
-    )
     one_us = 1e6 / one_rate
     print(f"per call kincal forward_kinematics, 1 pose      = {one_us:8.2f} us")
     if pin_floor_rate:
@@ -540,31 +604,42 @@ def main(argv: list[str] | None = None) -> int:
     verdict(f"FK >= {FK_TARGET:,.0f}/s", fk_rate >= FK_TARGET)
     verdict(f"Jacobian (42) >= {JAC_TARGET:,.0f}/s", jac_rate >= JAC_TARGET)
     if not args.no_threads:
-        tt = thread_times(N, args.repeats)
-        print(f"\nthreads  NUMBA_NUM_THREADS=2 subprocess, best of {args.repeats}, N = {N:,}")
+        tt = thread_times(N, R)
+        print(f"\nthreads  NUMBA_NUM_THREADS=2 subprocess, 1 and 2 threads interleaved, best of "
+              f"{R}, N = {N:,}, out= buffers; the process may run on {tt['cpus']} CPUs, "
+              f"load average {tt['load']:.1f}")  # fmt: skip
         for label, key in (("forward_kinematics", "fk"), ("identification_jacobian, 24", "jac24")):
             r1, r2 = N / tt[f"{key}_1"], N / tt[f"{key}_2"]
+            per_round = np.array(tt[f"{key}_1_all"]) / np.array(tt[f"{key}_2_all"])
+            cores = tt[f"{key}_2_cpu"] / tt[f"{key}_2"]
+            eff = tt[f"{key}_1_cpu"] / tt[f"{key}_2_cpu"]
             print(f"  {label:30s} 1 thread {r1:12,.0f}/s  2 threads {r2:12,.0f}/s  "
-                  f"ratio {r2 / r1:5.2f} x")  # fmt: skip
+                  f"ratio {r2 / r1:5.2f} x (per round {np.min(per_round):.2f}-"
+                  f"{np.max(per_round):.2f})")  # fmt: skip
+            print(f"  {'':30s} on 2 threads: CPU time / wall {cores:.2f} (2 = both cores ours); "
+                  f"CPU time 1 thread / 2 threads {eff:.2f} (2 x this = the speed-up two "
+                  "free cores would give)")  # fmt: skip
         ratio = tt["fk_1"] / tt["fk_2"]
+        print(f"  threading layer {tt['layer']}")
         verdict(f"FK 2 threads >= {THREADS_TARGET}x 1 thread", ratio >= THREADS_TARGET)
     print("targets  " + "; ".join(verdicts))
 
     if not args.no_compile:
         ct = compile_times()
-        print("\nnumba first call [s]: cold = fresh NUMBA_CACHE_DIR (compile), "
-              "cached = same dir again (load)")  # fmt: skip
-        print(f"{'function':28s} {'cold':>9s} {'cached':>9s} {'later call, 4 poses':>20s}")
-        print(f"{'import kincal (+numba)':28s} {ct['cold']['import_s']:9.3f} "
-              f"{ct['cached']['import_s']:9.3f}")  # fmt: skip
+        print("\nnumba first call: cold = fresh NUMBA_CACHE_DIR (compile), cached = same dir "
+              "again (load); CPU seconds of the process (wall in brackets)")  # fmt: skip
+        print(f"{'first call of':34s} {'cold CPU [s]':>18s} {'cached CPU [s]':>18s} "
+              f"{'later call':>11s}")  # fmt: skip
         tot_c = tot_w = 0.0
-        for name in ("forward_kinematics", "link_frames", "identification_jacobian",
-                     "joint_jacobian"):  # fmt: skip
-            c, w = ct["cold"][name][0], ct["cached"][name][0]
-            tot_c += c
-            tot_w += w
-            print(f"{name:28s} {c:9.3f} {w:9.3f} {ct['cached'][name][1] * 1e6:18.1f}us")
-        print(f"{'total first calls':28s} {tot_c:9.3f} {tot_w:9.3f}")
+        for name, cold in ct["cold"].items():
+            warm = ct["cached"][name]
+            later = f"{warm[2] * 1e6:9.1f}us" if len(warm) > 2 else ""
+            print(f"{name:34s} {cold[1]:8.3f} ({cold[0]:6.2f}) {warm[1]:8.3f} ({warm[0]:6.2f}) "
+                  f"{later:>11s}")  # fmt: skip
+            if name.startswith(("forward", "link", "identification", "joint")):
+                tot_c += cold[1]
+                tot_w += warm[1]
+        print(f"{'total first calls (kincal)':34s} {tot_c:8.3f} {'':8s} {tot_w:8.3f}")
     return 1 if failures else 0
 
 

@@ -50,7 +50,11 @@ def parameter_columns(
 
 
 def identification_jacobian(
-    robot: Robot, q: ArrayLike, parameters: str | Sequence[str] = "identified"
+    robot: Robot,
+    q: ArrayLike,
+    parameters: str | Sequence[str] = "identified",
+    *,
+    out: Array | None = None,
 ) -> Array:
     """Analytic Jacobian of the tool pose w.r.t. named model parameters (eq. 12-13).
 
@@ -61,6 +65,10 @@ def identification_jacobian(
         Joint values [rad, m].
     parameters : "identified", "all" or sequence of str
         Which columns, in this order (default: the robot's identify mask).
+    out : ndarray, shape (N, 6, P), optional
+        Where to write the result: a writeable C-contiguous float64 array (saves the
+        allocation in a loop; for large N a fresh 115 MB output per 100,000 poses x 24 columns
+        costs as much as the kernel).
 
     Returns
     -------
@@ -70,13 +78,33 @@ def identification_jacobian(
     qa = robot.check_joints(q)
     cols = parameter_columns(robot, parameters)
     if robot.has_masses:
-        return _compliant_jacobian(robot, qa, cols)
-    return _rigid_jacobian(robot, qa, cols)
+        J = _compliant_jacobian(robot, qa, cols)
+        if out is None:
+            return J
+        out = _check_out(out, J.shape)
+        out[...] = J
+        return out
+    return _rigid_jacobian(robot, qa, cols, out)
 
 
-def _rigid_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:
+def _check_out(out: Array, shape: tuple[int, ...]) -> Array:
+    if (
+        not isinstance(out, np.ndarray)
+        or out.shape != shape
+        or out.dtype != np.float64
+        or not out.flags.c_contiguous
+        or not out.flags.writeable
+    ):
+        got = getattr(out, "shape", type(out).__name__)
+        raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
+    return out
+
+
+def _rigid_jacobian(
+    robot: Robot, qa: Array, cols: NDArray[np.int64], out: Array | None = None
+) -> Array:
     """The kernel's columns ``cols`` (geometric only) at joint values ``qa`` as given."""
-    return run_jacobian_kernel(qa, kernel_arguments(robot), cols)
+    return run_jacobian_kernel(qa, kernel_arguments(robot), cols, out)
 
 
 def _compliant_jacobian(robot: Robot, qa: Array, cols: NDArray[np.int64]) -> Array:

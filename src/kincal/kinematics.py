@@ -312,10 +312,19 @@ def joint_parameter_columns(robot: Robot) -> NDArray[np.int64]:
     )
 
 
-def run_jacobian_kernel(q: Array, pr: KernelArguments, cols: NDArray[np.int64]) -> Array:
+def run_jacobian_kernel(
+    q: Array, pr: KernelArguments, cols: NDArray[np.int64], out: Array | None = None
+) -> Array:
     """Columns ``cols`` (indices into the full parameter vector) of the identification
-    Jacobian ``(N, 6, len(cols))`` of validated joint values (one or more threads)."""
-    out = np.empty((q.shape[0], 6, cols.size))
+    Jacobian ``(N, 6, len(cols))`` of validated joint values (one or more threads).
+
+    ``out`` (optional): a writeable C-contiguous float64 array of that shape to write into. For
+    large batches a fresh output costs as much as the kernel: 100,000 poses x 24 columns are
+    115 MB, beyond glibc's reuse of freed blocks (32 MB), so every call maps and zeroes new
+    pages (``benchmarks/bench_kinematics.py`` prints both).
+    """
+    shape = (q.shape[0], 6, cols.size)
+    out = np.empty(shape) if out is None else _check_out(out, shape)
     if _parallel(q.shape[0]):
         check = _kernels.jacobian_kernel_parallel(q, pr.packed, cols, out)
     else:
