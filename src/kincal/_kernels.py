@@ -3,7 +3,10 @@
 Private: the public, validated entry points are in :mod:`kincal.kinematics` and
 :mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
 and cosines of a block, then the chain, both vectorised across poses; see the block comment
-below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
+below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Forward
+kinematics, link frames and the Jacobian are one compiled kernel, ``chain_kernel``, with a mode
+(the two passes are the same, so a first run compiles them once rather than once per kernel;
+``fk_kernel``, ``frames_kernel`` and ``jacobian_kernel`` are its plain-Python entry points). Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
 
@@ -68,8 +71,8 @@ BLOCK = 64
 # padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
 # same L1 cache sets
 PAD = 8
-# poses per block of the Jacobian kernels (their n + 1 frames per pose stay in L1)
-JBLOCK = 32
+# (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, stay in L1)
+JBLOCK = BLOCK
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
 
@@ -192,67 +195,6 @@ def _link_block(m, P, i, S, C, Z, X, Y):  # type: ignore[no-untyped-def]  # prag
         Y[10, j] = r20 * a02 + r21 * a12 + r22 * a22
 
 
-@_INLINE
-def _fk_block(q, k0, m, P, S, C, Z, X, Y, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Tool poses of ``k0 .. k0 + m`` into ``out``; returns the finiteness check of pass 1."""
-    n = q.shape[1]
-    chk = _trig_block(q, k0, m, P, S, C, Z)
-    _base_block(m, P, X)
-    for i in range(n):  # ping-pong X -> Y -> X: in and out never alias, so LLVM vectorises
-        if i % 2 == 0:
-            _link_block(m, P, i, S, C, Z, X, Y)
-        else:
-            _link_block(m, P, i, S, C, Z, Y, X)
-    R = Y if n % 2 == 1 else X
-    o = P_TAIL * n + P_TT
-    t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
-    t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
-    t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
-    for j in range(m):
-        k = k0 + j
-        r00, r01, r02 = R[0, j], R[1, j], R[2, j]
-        r10, r11, r12 = R[4, j], R[5, j], R[6, j]
-        r20, r21, r22 = R[8, j], R[9, j], R[10, j]
-        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
-        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
-        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
-        out[k, 0, 3] = R[3, j] + r00 * t03 + r01 * t13 + r02 * t23
-        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
-        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
-        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
-        out[k, 1, 3] = R[7, j] + r10 * t03 + r11 * t13 + r12 * t23
-        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
-        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
-        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
-        out[k, 2, 3] = R[11, j] + r20 * t03 + r21 * t13 + r22 * t23
-        out[k, 3, 0] = 0.0
-        out[k, 3, 1] = 0.0
-        out[k, 3, 2] = 0.0
-        out[k, 3, 3] = 1.0
-    return chk
-
-
-@_JIT
-def fk_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` for every row of ``q``.
-
-    ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
-    value is not finite (the caller raises; ``out`` then holds garbage).
-    """
-    N, n = q.shape
-    # one allocation (a single pose pays for one): rows S, C, Z (n each), X, Y (12 each)
-    work = np.empty((3 * n + 24, min(BLOCK, N) + PAD))
-    S = work[:n]
-    C = work[n : 2 * n]
-    Z = work[2 * n : 3 * n]
-    X = work[3 * n : 3 * n + 12]
-    Y = work[3 * n + 12 :]
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        chk += _fk_block(q, k0, min(BLOCK, N - k0), P, S, C, Z, X, Y, out)
-    return chk
-
-
 @_JIT
 def fk_pose_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`fk_kernel` for a few poses: per pose, scalar, no work arrays.
@@ -332,26 +274,6 @@ def fk_pose_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cov
     return chk
 
 
-@_PARALLEL
-def fk_kernel_parallel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """:func:`fk_kernel` on numba's threads, one task per CHUNK poses."""
-    N, n = q.shape
-    n_chunks = (N + CHUNK - 1) // CHUNK
-    chk = 0.0
-    for t in numba.prange(n_chunks):
-        S = np.empty((n, BLOCK + PAD))
-        C = np.empty((n, BLOCK + PAD))
-        Z = np.empty((n, BLOCK + PAD))
-        X = np.empty((12, BLOCK + PAD))
-        Y = np.empty((12, BLOCK + PAD))
-        end = min(N, (t + 1) * CHUNK)
-        part = 0.0
-        for k0 in range(t * CHUNK, end, BLOCK):
-            part += _fk_block(q, k0, min(BLOCK, end - k0), P, S, C, Z, X, Y, out)
-        chk += part
-    return chk
-
-
 @_INLINE
 def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Link frames of ``k0 .. k0 + m``: ``F[i]`` (12, BLOCK) = frame i, rows 0-2; returns the check."""
@@ -360,44 +282,6 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
     _base_block(m, P, F[0])
     for i in range(n):
         _link_block(m, P, i, S, C, Z, F[i], F[i + 1])
-    return chk
-
-
-@_JIT
-def frames_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Link frames ``out[k, i] = Tb A_1 ... A_i`` for i = 0..n (frame 0 is the base transform).
-
-    Returns 0.0, or NaN when a joint value is not finite.
-    """
-    N, n = q.shape
-    S = np.empty((n, BLOCK + PAD))
-    C = np.empty((n, BLOCK + PAD))
-    Z = np.empty((n, BLOCK + PAD))
-    F = np.empty((n + 1, 12, BLOCK + PAD))
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        m = min(BLOCK, N - k0)
-        chk += _frames_block(q, k0, m, P, S, C, Z, F)
-        for j in range(m):
-            k = k0 + j
-            for i in range(n + 1):
-                Fi = F[i]
-                out[k, i, 0, 0] = Fi[0, j]
-                out[k, i, 0, 1] = Fi[1, j]
-                out[k, i, 0, 2] = Fi[2, j]
-                out[k, i, 0, 3] = Fi[3, j]
-                out[k, i, 1, 0] = Fi[4, j]
-                out[k, i, 1, 1] = Fi[5, j]
-                out[k, i, 1, 2] = Fi[6, j]
-                out[k, i, 1, 3] = Fi[7, j]
-                out[k, i, 2, 0] = Fi[8, j]
-                out[k, i, 2, 1] = Fi[9, j]
-                out[k, i, 2, 2] = Fi[10, j]
-                out[k, i, 2, 3] = Fi[11, j]
-                out[k, i, 3, 0] = 0.0
-                out[k, i, 3, 1] = 0.0
-                out[k, i, 3, 2] = 0.0
-                out[k, i, 3, 3] = 1.0
     return chk
 
 
@@ -430,22 +314,21 @@ def _column_kinds(n, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
 
 
 @_INLINE
-def _jacobian_block(q, k0, m, P, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _jacobian_block(k0, m, n, P, kinds, index, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Columns ``(kinds, index)`` of the identification Jacobian of poses ``k0 .. k0 + m``.
 
-    The frames come from the vectorised passes (``F``); the columns are then written pose by
+    ``out`` is the flat (N * 6 * len(kinds)) output. The frames come from the vectorised
+    passes (``F``); the columns are then written pose by
     pose (contiguous stores), each only where requested. The branch on a column's kind
     repeats the same pattern every pose, so it is predicted. ``F`` is indexed directly (no
     per-column array views: each would cost a reference count).
     """
-    n = q.shape[1]
     nc = kinds.shape[0]
     ob = P_TAIL * n
     t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
     b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
-    chk = _frames_block(q, k0, m, P, S, C, Z, F)
     for j in range(m):
-        k = k0 + j
+        o = (k0 + j) * 6 * nc
         pe0 = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
         pe1 = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
         pe2 = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
@@ -512,17 +395,144 @@ def _jacobian_block(q, k0, m, P, kinds, index, S, C, Z, F, out):  # type: ignore
                 w0 = F[n, 0, j] * l0 + F[n, 1, j] * l1 + F[n, 2, j] * l2
                 w1 = F[n, 4, j] * l0 + F[n, 5, j] * l1 + F[n, 6, j] * l2
                 w2 = F[n, 8, j] * l0 + F[n, 9, j] * l1 + F[n, 10, j] * l2
-            out[k, 0, jj] = v0
-            out[k, 1, jj] = v1
-            out[k, 2, jj] = v2
-            out[k, 3, jj] = w0
-            out[k, 4, jj] = w1
-            out[k, 5, jj] = w2
+            out[o + jj] = v0
+            out[o + nc + jj] = v1
+            out[o + 2 * nc + jj] = v2
+            out[o + 3 * nc + jj] = w0
+            out[o + 4 * nc + jj] = w1
+            out[o + 5 * nc + jj] = w2
+
+
+@_INLINE
+def _tool_block(k0, m, n, P, R, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses ``R T_n_tool`` of poses ``k0 .. k0 + m`` into the flat (N * 16) ``out``."""
+    o = P_TAIL * n + P_TT
+    t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+    t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+    t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+    for j in range(m):
+        b = 16 * (k0 + j)
+        r00, r01, r02 = R[0, j], R[1, j], R[2, j]
+        r10, r11, r12 = R[4, j], R[5, j], R[6, j]
+        r20, r21, r22 = R[8, j], R[9, j], R[10, j]
+        out[b] = r00 * t00 + r01 * t10 + r02 * t20
+        out[b + 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[b + 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[b + 3] = R[3, j] + r00 * t03 + r01 * t13 + r02 * t23
+        out[b + 4] = r10 * t00 + r11 * t10 + r12 * t20
+        out[b + 5] = r10 * t01 + r11 * t11 + r12 * t21
+        out[b + 6] = r10 * t02 + r11 * t12 + r12 * t22
+        out[b + 7] = R[7, j] + r10 * t03 + r11 * t13 + r12 * t23
+        out[b + 8] = r20 * t00 + r21 * t10 + r22 * t20
+        out[b + 9] = r20 * t01 + r21 * t11 + r22 * t21
+        out[b + 10] = r20 * t02 + r21 * t12 + r22 * t22
+        out[b + 11] = R[11, j] + r20 * t03 + r21 * t13 + r22 * t23
+        out[b + 12] = 0.0
+        out[b + 13] = 0.0
+        out[b + 14] = 0.0
+        out[b + 15] = 1.0
+
+
+@_INLINE
+def _copy_frames(k0, m, n, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Link frames 0..n of poses ``k0 .. k0 + m`` into the flat (N * (n + 1) * 16) ``out``."""
+    for j in range(m):
+        for i in range(n + 1):
+            b = 16 * ((k0 + j) * (n + 1) + i)
+            for r in range(12):
+                out[b + r] = F[i, r, j]
+            out[b + 12] = 0.0
+            out[b + 13] = 0.0
+            out[b + 14] = 0.0
+            out[b + 15] = 1.0
+
+
+# what chain_kernel writes
+MODE_FK, MODE_FRAMES, MODE_JACOBIAN = 0, 1, 2
+#: the ``cols`` argument of the FK and frames modes
+NO_COLUMNS = np.zeros(0, dtype=np.int64)
+
+
+@_INLINE
+def _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Poses ``k0 .. k0 + m``: the two passes (frames into ``F``), then the mode's output."""
+    n = q.shape[1]
+    chk = _frames_block(q, k0, m, P, S, C, Z, F)
+    if mode == MODE_FK:
+        _tool_block(k0, m, n, P, F[n], out)
+    elif mode == MODE_FRAMES:
+        _copy_frames(k0, m, n, F, out)
+    else:
+        _jacobian_block(k0, m, n, P, kinds, index, F, out)
     return chk
 
 
 @_JIT
-def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def chain_kernel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses, link frames or Jacobian columns of every row of ``q``, by ``mode``.
+
+    One compiled kernel for the three (the two passes are the same; a first run compiles them
+    once). ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or
+    (N, 6, len(cols)) result; ``cols`` is ``NO_COLUMNS`` except for the Jacobian. Returns 0.0,
+    or NaN when a joint value is not finite (the caller raises; ``out`` then holds garbage).
+    """
+    N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
+    S = np.empty((n, BLOCK + PAD))
+    C = np.empty((n, BLOCK + PAD))
+    Z = np.empty((n, BLOCK + PAD))
+    F = np.empty((n + 1, 12, BLOCK + PAD))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        chk += _chain_block(q, k0, min(BLOCK, N - k0), P, mode, kinds, index, S, C, Z, F, out)
+    return chk
+
+
+@_PARALLEL
+def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`chain_kernel` on numba's threads, one task per CHUNK poses (compiled on first use,
+    that is only with more than one thread)."""
+    N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
+    n_chunks = (N + CHUNK - 1) // CHUNK
+    chk = 0.0
+    for t in numba.prange(n_chunks):
+        S = np.empty((n, BLOCK + PAD))
+        C = np.empty((n, BLOCK + PAD))
+        Z = np.empty((n, BLOCK + PAD))
+        F = np.empty((n + 1, 12, BLOCK + PAD))
+        end = min(N, (t + 1) * CHUNK)
+        part = 0.0
+        for k0 in range(t * CHUNK, end, BLOCK):
+            m = min(BLOCK, end - k0)
+            part += _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out)
+        chk += part
+    return chk
+
+
+def _flat(out: np.ndarray) -> np.ndarray:
+    """The flat view of a C-contiguous output (never a copy: the kernel writes through it)."""
+    if not out.flags.c_contiguous:
+        raise ValueError("out: expected a C-contiguous array")
+    return out.reshape(-1)
+
+
+def fk_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
+    """End-effector transforms ``out[k] = Tb A_1 ... A_n Tt`` (N, 4, 4) for every row of ``q``.
+
+    ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
+    value is not finite (the caller raises; ``out`` then holds garbage).
+    """
+    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FK, _flat(out)))
+
+
+def frames_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
+    """Link frames ``out[k, i] = Tb A_1 ... A_i`` (N, n + 1, 4, 4), i = 0..n (frame 0 is the
+    base transform). Returns 0.0, or NaN when a joint value is not finite."""
+    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FRAMES, _flat(out)))
+
+
+def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray) -> float:
     """Identification Jacobian (N, 6, len(cols)) of the tool pose w.r.t. the named parameters.
 
     Rows are ``(dp, dphi)``: the change of the tool position and the spatial rotation vector
@@ -531,33 +541,16 @@ def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma:
     vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
     is not finite.
     """
-    N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    S = np.empty((n, JBLOCK + PAD))
-    C = np.empty((n, JBLOCK + PAD))
-    Z = np.empty((n, JBLOCK + PAD))
-    F = np.empty((n + 1, 12, JBLOCK + PAD))
-    chk = 0.0
-    for k0 in range(0, N, JBLOCK):
-        chk += _jacobian_block(q, k0, min(JBLOCK, N - k0), P, kinds, index, S, C, Z, F, out)
-    return chk
+    return float(chain_kernel(q, P, cols, MODE_JACOBIAN, _flat(out)))
 
 
-@_PARALLEL
-def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """:func:`jacobian_kernel` on numba's threads, one task per CHUNK poses."""
-    N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    n_chunks = (N + CHUNK - 1) // CHUNK
-    chk = 0.0
-    for t in numba.prange(n_chunks):
-        S = np.empty((n, JBLOCK + PAD))
-        C = np.empty((n, JBLOCK + PAD))
-        Z = np.empty((n, JBLOCK + PAD))
-        F = np.empty((n + 1, 12, JBLOCK + PAD))
-        end = min(N, (t + 1) * CHUNK)
-        part = 0.0
-        for k0 in range(t * CHUNK, end, JBLOCK):
-            part += _jacobian_block(q, k0, min(JBLOCK, end - k0), P, kinds, index, S, C, Z, F, out)
-        chk += part
-    return chk
+def fk_kernel_parallel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
+    """:func:`fk_kernel` on numba's threads."""
+    return float(chain_kernel_parallel(q, P, NO_COLUMNS, MODE_FK, _flat(out)))
+
+
+def jacobian_kernel_parallel(
+    q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray
+) -> float:
+    """:func:`jacobian_kernel` on numba's threads."""
+    return float(chain_kernel_parallel(q, P, cols, MODE_JACOBIAN, _flat(out)))

@@ -224,24 +224,24 @@ def _run_fk(q: Array, packed: Array, out: Array) -> float:
     if N <= _SMALL_BATCH:
         return _ENTRY["fk_pose_kernel"](q, packed, out)
     if _THREADS[0] > 1 and _parallel(N):
-        return float(_kernels.fk_kernel_parallel(q, packed, out))
-    return _ENTRY["fk_kernel"](q, packed, out)
+        return _kernels.fk_kernel_parallel(q, packed, out)
+    return _ENTRY["chain_kernel"](q, packed, _kernels.NO_COLUMNS, _kernels.MODE_FK, out.reshape(-1))
 
 
-class _Entries(dict[str, Callable[[Array, Array, Array], float]]):
-    """Compiled entry points of the FK kernels for C-contiguous float64 (2-D, 1-D, 3-D) arrays.
+class _Entries(dict[str, Callable[..., float]]):
+    """Compiled entry points of kernels for C-contiguous float64 arrays (and int64 columns).
 
     The first call of a kernel goes through its numba dispatcher (compile or load from the
     cache); later calls use the compiled overload directly, skipping the dispatcher's type
     matching of the arguments (the callers have checked dtype, layout and shape).
     """
 
-    def __missing__(self, name: str) -> Callable[[Array, Array, Array], float]:
+    def __missing__(self, name: str) -> Callable[..., float]:
         kernel = getattr(_kernels, name)
 
-        def first_call(q: Array, packed: Array, out: Array) -> float:
-            check = float(kernel(q, packed, out))
-            sig = tuple(numba.typeof(x) for x in (q, packed, out))  # type: ignore[no-untyped-call]
+        def first_call(*args: object) -> float:
+            check = float(kernel(*args))
+            sig = tuple(numba.typeof(x) for x in args)  # type: ignore[no-untyped-call]
             overload = kernel.overloads.get(sig)
             if overload is not None:
                 self[name] = overload.entry_point
