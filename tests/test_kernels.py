@@ -523,3 +523,24 @@ def test_threads_setting_gives_the_same_bits() -> None:
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="set_threads: expected a positive integer"):
             set_threads(bad)  # type: ignore[arg-type]
+
+
+def test_jacobian_out_equals_fresh_output_and_is_checked() -> None:
+    """``identification_jacobian(..., out=buf)`` writes the fresh call's values into ``buf``
+    (returning it), for a rigid robot and across block edges; an out of the wrong shape, dtype
+    or layout raises instead of being written."""
+    rng = np.random.default_rng(1521)
+    robot = random_robot(rng)
+    for N in (1, _kernels.BLOCK + 1):
+        q = random_joints(robot, rng, N)
+        J = identification_jacobian(robot, q, "all")
+        buf = np.full(J.shape, np.nan)
+        got = identification_jacobian(robot, q, "all", out=buf)
+        assert got is buf
+        np.testing.assert_array_equal(buf, J)
+    q = random_joints(robot, rng, 3)
+    P = robot.n_parameters
+    for bad in (np.empty((3, 6, P - 1)), np.empty((3, 6, P), dtype=np.float32),
+                np.empty((3, P, 6)).transpose(0, 2, 1)):  # fmt: skip
+        with pytest.raises(ValueError, match="out"):
+            identification_jacobian(robot, q, "all", out=bad)
