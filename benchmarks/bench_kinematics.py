@@ -299,12 +299,12 @@ from kincal.robots import aria
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.jacobian import identification_jacobian, joint_jacobian
 out = {"import kincal (+numba)": [time.perf_counter() - t0, time.process_time() - c0]}
-@numba.njit(cache=True)
+@numba.njit(cache=False)  # defined in this probe's string: not cacheable, compiled every time
 def _floor(q):
     return q[0, 0] + 1.0
 r = aria()
 q1, q = np.zeros((1, 6)), np.zeros((100, 6))
-for name, fn in [("numba floor (a one-line kernel)", lambda: _floor(q)),
+for name, fn in [("numba floor: a one-line kernel", lambda: _floor(q)),
                  ("forward_kinematics, 1 pose", lambda: forward_kinematics(r, q1)),
                  ("forward_kinematics, 100 poses", lambda: forward_kinematics(r, q)),
                  ("link_frames", lambda: link_frames(r, q)),
