@@ -18,6 +18,12 @@ Measures, for N ARIA poses drawn uniformly inside the joint limits (default N = 
 * numba's first-call compile time (fresh ``NUMBA_CACHE_DIR``, in a subprocess) against the
   load time from that cache (a second subprocess).
 
+kincal FK and Jacobian (fresh output and ``out=`` buffer) and both C kernels are timed in
+interleaved rounds (each round calls each once), so every ratio compares calls made under the
+same load; the ratio of the best times is printed with the median and range of the per-round
+ratios. The 2-thread probe also prints its CPU time / wall (below 2: the second core was busy)
+and the CPU time on 1 thread over that on 2 (twice it: the speed-up of two free cores).
+
 Targets (issue 15; ratios are measured in the same run): FK >= 0.9x the vectorised C kernel;
 identification Jacobian (24 columns) >= 0.5x FK; 2 threads >= 1.8x one; one pose per call
 < 3 us; and the absolute FK >= 5,000,000 poses/s, Jacobian (42 columns) >= 1,000,000 poses/s
