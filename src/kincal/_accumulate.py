@@ -22,17 +22,30 @@ import numpy as np
 
 __all__ = ["deleted_residuals", "pose_errors", "weighted_rows"]
 
-_JIT = numba.njit(cache=True, nogil=True)
+_JIT = numba.njit(cache=True, nogil=True, fastmath={"contract"})
+_INLINE = numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _log_so3(R):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Rotation vector of one 3 x 3 rotation (Shepperd quaternion, then as_rotvec)."""
-    r00, r11, r22 = R[0, 0], R[1, 1], R[2, 2]
+#: a unit quaternion ``(v, w)``, ``w >= 0``, with ``|v| = sin(angle / 2)`` at most this (angles up
+#: to 0.1 rad) gets its rotation vector from the series of ``asin`` (no trigonometry)
+ASIN_SERIES_BELOW = 0.05
+#: below this rotation angle [rad] the coefficient of ``Jr^-1`` comes from its series (no
+#: trigonometry, no cancellation): terms to ``theta^6``, truncation below 3e-23 relative
+JR_SERIES_BELOW = 1e-2
+
+
+@_INLINE
+def _log_so3(r00, r01, r02, r10, r11, r12, r20, r21, r22):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Rotation vector of one 3 x 3 rotation (Shepperd quaternion, then as_rotvec).
+
+    ``f v`` with ``f = angle / sin(angle / 2)``, ``angle = 2 atan2(|v|, w)``; up to 0.1 rad (the
+    calibration residuals) ``f = 2 asin(s) / s`` by its series in ``s = |v|``, which equals
+    scipy's ``atan2`` form and its own series below 1e-3 rad to rounding.
+    """
     tr = r00 + r11 + r22
-    qx = R[2, 1] - R[1, 2]
-    qy = R[0, 2] - R[2, 0]
-    qz = R[1, 0] - R[0, 1]
+    qx = r21 - r12
+    qy = r02 - r20
+    qz = r10 - r01
     qw = 1.0 + tr
     # the largest of (r00, r11, r22, tr), first one on ties (numpy.argmax)
     big = tr
@@ -45,51 +58,91 @@ def _log_so3(R):  # type: ignore[no-untyped-def]  # pragma: no cover
         which = 0
     if which == 0:
         qx = 1.0 - tr + 2.0 * r00
-        qy = R[1, 0] + R[0, 1]
-        qz = R[2, 0] + R[0, 2]
-        qw = R[2, 1] - R[1, 2]
+        qy = r10 + r01
+        qz = r20 + r02
+        qw = r21 - r12
     elif which == 1:
         qy = 1.0 - tr + 2.0 * r11
-        qz = R[2, 1] + R[1, 2]
-        qx = R[0, 1] + R[1, 0]
-        qw = R[0, 2] - R[2, 0]
+        qz = r21 + r12
+        qx = r01 + r10
+        qw = r02 - r20
     elif which == 2:
         qz = 1.0 - tr + 2.0 * r22
-        qx = R[0, 2] + R[2, 0]
-        qy = R[1, 2] + R[2, 1]
-        qw = R[1, 0] - R[0, 1]
+        qx = r02 + r20
+        qy = r12 + r21
+        qw = r10 - r01
     n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if qw < 0.0:
         n = -n
-    qx /= n
-    qy /= n
-    qz /= n
-    qw /= n
-    angle = 2.0 * math.atan2(math.sqrt(qx * qx + qy * qy + qz * qz), qw)
-    if angle <= 1e-3:
-        a2 = angle * angle
-        f = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    inv = 1.0 / n
+    qx *= inv
+    qy *= inv
+    qz *= inv
+    qw *= inv
+    s2 = qx * qx + qy * qy + qz * qz
+    if s2 <= ASIN_SERIES_BELOW * ASIN_SERIES_BELOW:
+        # angle / sin(angle / 2) = 2 asin(s) / s, s = |v|: terms to s^10 (truncation 5e-18)
+        f = 2.0 + s2 * (1.0 / 3.0 + s2 * (3.0 / 20.0 + s2 * (5.0 / 56.0 + s2 * (
+            35.0 / 576.0 + s2 * (63.0 / 1408.0)))))  # fmt: skip
     else:
+        angle = 2.0 * math.atan2(math.sqrt(s2), qw)
         f = angle / math.sin(0.5 * angle)
     return f * qx, f * qy, f * qz
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _error(Tm, Tk, e, R):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``e[:] = (p_meas - p_model, log(R_meas R_model^T))`` of one pose (``R``: 3 x 3 work)."""
-    for i in range(3):
-        for j in range(3):
-            R[i, j] = Tm[i, 0] * Tk[j, 0] + Tm[i, 1] * Tk[j, 1] + Tm[i, 2] * Tk[j, 2]
-        e[i] = Tm[i, 3] - Tk[i, 3]
-    e[3], e[4], e[5] = _log_so3(R)
+@_INLINE
+def _jr_inv_coefficient(px, py, pz):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``(theta^2, c)`` of ``Jr^-1(phi) = I + S/2 + c S^2``, ``c = 1/theta^2 - (1 + cos theta) /
+    (2 theta sin theta)`` (:func:`kincal.spatial.right_jacobian_inv_so3`); below
+    :data:`JR_SERIES_BELOW` its series ``1/12 + theta^2/720 + theta^4/30240 + theta^6/1209600``,
+    where the closed form cancels (its two terms are ``1/theta^2`` each)."""
+    th2 = px * px + py * py + pz * pz
+    if th2 < JR_SERIES_BELOW * JR_SERIES_BELOW:
+        c = 1.0 / 12.0 + th2 * (1.0 / 720.0 + th2 * (1.0 / 30240.0 + th2 * (1.0 / 1209600.0)))
+    else:
+        th = math.sqrt(th2)
+        c = 1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    return th2, c
+
+
+@_INLINE
+def _error(Tm, Tk, k):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``(p_meas - p_model, log(R_meas R_model^T))`` of pose ``k`` as six scalars (scalar
+    indexing throughout: an array view per pose costs a reference count)."""
+    m00, m01, m02 = Tm[k, 0, 0], Tm[k, 0, 1], Tm[k, 0, 2]
+    m10, m11, m12 = Tm[k, 1, 0], Tm[k, 1, 1], Tm[k, 1, 2]
+    m20, m21, m22 = Tm[k, 2, 0], Tm[k, 2, 1], Tm[k, 2, 2]
+    c00, c01, c02 = Tk[k, 0, 0], Tk[k, 0, 1], Tk[k, 0, 2]
+    c10, c11, c12 = Tk[k, 1, 0], Tk[k, 1, 1], Tk[k, 1, 2]
+    c20, c21, c22 = Tk[k, 2, 0], Tk[k, 2, 1], Tk[k, 2, 2]
+    px, py, pz = _log_so3(
+        m00 * c00 + m01 * c01 + m02 * c02,
+        m00 * c10 + m01 * c11 + m02 * c12,
+        m00 * c20 + m01 * c21 + m02 * c22,
+        m10 * c00 + m11 * c01 + m12 * c02,
+        m10 * c10 + m11 * c11 + m12 * c12,
+        m10 * c20 + m11 * c21 + m12 * c22,
+        m20 * c00 + m21 * c01 + m22 * c02,
+        m20 * c10 + m21 * c11 + m22 * c12,
+        m20 * c20 + m21 * c21 + m22 * c22,
+    )
+    return (
+        Tm[k, 0, 3] - Tk[k, 0, 3],
+        Tm[k, 1, 3] - Tk[k, 1, 3],
+        Tm[k, 2, 3] - Tk[k, 2, 3],
+        px,
+        py,
+        pz,
+    )
 
 
 @_JIT
 def pose_errors(T_meas, T_model, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """``out[k] = (p_meas - p_model, log(R_meas R_model^T))`` for every pose ``k`` (N, 6)."""
-    R = np.empty((3, 3))
     for k in range(T_meas.shape[0]):
-        _error(T_meas[k], T_model[k], out[k], R)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4], out[k, 5] = _error(
+            T_meas, T_model, k
+        )
 
 
 @_JIT
@@ -104,49 +157,79 @@ def weighted_rows(T_meas, T_model, J, w, sw, rows, A, offset, e):  # type: ignor
     unweighted errors (chunk, 6).
     """
     P = J.shape[2]
-    Jinv = np.empty((3, 3))
-    R = np.empty((3, 3))
     for k in range(T_meas.shape[0]):
-        ek = e[k]
-        _error(T_meas[k], T_model[k], ek, R)
-        base = offset + rows * k
+        ex, ey, ez, px, py, pz = _error(T_meas, T_model, k)
+        e[k, 0], e[k, 1], e[k, 2], e[k, 3], e[k, 4], e[k, 5] = ex, ey, ez, px, py, pz
+        b = offset + rows * k
         s = sw[k]
-        for i in range(3):
-            wi = w[i] * s
-            A[base + i, P] = ek[i] * wi
-            for j in range(P):
-                A[base + i, j] = -J[k, i, j] * wi
+        w0, w1, w2 = w[0] * s, w[1] * s, w[2] * s
+        for j in range(P):
+            A[b, j] = -J[k, 0, j] * w0
+            A[b + 1, j] = -J[k, 1, j] * w1
+            A[b + 2, j] = -J[k, 2, j] * w2
+        A[b, P] = ex * w0
+        A[b + 1, P] = ey * w1
+        A[b + 2, P] = ez * w2
         if rows == 6:
-            # Jr^-1(phi) = I + S/2 + c S^2 (kincal.spatial.right_jacobian_inv_so3)
-            px, py, pz = ek[3], ek[4], ek[5]
-            th2 = px * px + py * py + pz * pz
-            th = math.sqrt(th2)
-            if th < 1e-6:
-                c = 1.0 / 12.0 + th2 / 720.0
-            else:
-                c = 1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
-            # S^2 = p p^T - th2 I
-            Jinv[0, 0] = 1.0 + c * (px * px - th2)
-            Jinv[1, 1] = 1.0 + c * (py * py - th2)
-            Jinv[2, 2] = 1.0 + c * (pz * pz - th2)
-            Jinv[0, 1] = -0.5 * pz + c * px * py
-            Jinv[1, 0] = 0.5 * pz + c * px * py
-            Jinv[0, 2] = 0.5 * py + c * px * pz
-            Jinv[2, 0] = -0.5 * py + c * px * pz
-            Jinv[1, 2] = -0.5 * px + c * py * pz
-            Jinv[2, 1] = 0.5 * px + c * py * pz
-            for i in range(3):
-                wi = w[3 + i] * s
-                A[base + 3 + i, P] = ek[3 + i] * wi
-                for j in range(P):
-                    A[base + 3 + i, j] = (
-                        -(
-                            Jinv[i, 0] * J[k, 3, j]
-                            + Jinv[i, 1] * J[k, 4, j]
-                            + Jinv[i, 2] * J[k, 5, j]
-                        )
-                        * wi
-                    )
+            th2, c = _jr_inv_coefficient(px, py, pz)
+            # Jr^-1 = I + S/2 + c S^2, S^2 = p p^T - th2 I; row i scaled by -w_i sw_k
+            w3, w4, w5 = -w[3] * s, -w[4] * s, -w[5] * s
+            m00 = (1.0 + c * (px * px - th2)) * w3
+            m01 = (-0.5 * pz + c * px * py) * w3
+            m02 = (0.5 * py + c * px * pz) * w3
+            m10 = (0.5 * pz + c * px * py) * w4
+            m11 = (1.0 + c * (py * py - th2)) * w4
+            m12 = (-0.5 * px + c * py * pz) * w4
+            m20 = (-0.5 * py + c * px * pz) * w5
+            m21 = (0.5 * px + c * py * pz) * w5
+            m22 = (1.0 + c * (pz * pz - th2)) * w5
+            for j in range(P):
+                u, v, t = J[k, 3, j], J[k, 4, j], J[k, 5, j]
+                A[b + 3, j] = m00 * u + m01 * v + m02 * t
+                A[b + 4, j] = m10 * u + m11 * v + m12 * t
+                A[b + 5, j] = m20 * u + m21 * v + m22 * t
+            A[b + 3, P] = -px * w3
+            A[b + 4, P] = -py * w4
+            A[b + 5, P] = -pz * w5
+
+
+@_INLINE
+def _gram6(U, p, rank, M):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Lower triangle of ``M = I - U_p U_p^T`` for six rows: the 21 sums in registers, side by
+    side (one long chain of dependent additions each would wait on the adder's latency)."""
+    s00 = s10 = s11 = s20 = s21 = s22 = 0.0
+    s30 = s31 = s32 = s33 = s40 = s41 = s42 = s43 = s44 = 0.0
+    s50 = s51 = s52 = s53 = s54 = s55 = 0.0
+    for m in range(rank):
+        u0, u1, u2 = U[p, 0, m], U[p, 1, m], U[p, 2, m]
+        u3, u4, u5 = U[p, 3, m], U[p, 4, m], U[p, 5, m]
+        s00 += u0 * u0
+        s10 += u1 * u0
+        s11 += u1 * u1
+        s20 += u2 * u0
+        s21 += u2 * u1
+        s22 += u2 * u2
+        s30 += u3 * u0
+        s31 += u3 * u1
+        s32 += u3 * u2
+        s33 += u3 * u3
+        s40 += u4 * u0
+        s41 += u4 * u1
+        s42 += u4 * u2
+        s43 += u4 * u3
+        s44 += u4 * u4
+        s50 += u5 * u0
+        s51 += u5 * u1
+        s52 += u5 * u2
+        s53 += u5 * u3
+        s54 += u5 * u4
+        s55 += u5 * u5
+    M[0, 0] = 1.0 - s00
+    M[1, 0], M[1, 1] = -s10, 1.0 - s11
+    M[2, 0], M[2, 1], M[2, 2] = -s20, -s21, 1.0 - s22
+    M[3, 0], M[3, 1], M[3, 2], M[3, 3] = -s30, -s31, -s32, 1.0 - s33
+    M[4, 0], M[4, 1], M[4, 2], M[4, 3], M[4, 4] = -s40, -s41, -s42, -s43, 1.0 - s44
+    M[5, 0], M[5, 1], M[5, 2], M[5, 3], M[5, 4], M[5, 5] = -s50, -s51, -s52, -s53, -s54, 1.0 - s55
 
 
 @_JIT
@@ -161,12 +244,15 @@ def deleted_residuals(r, U, out):  # type: ignore[no-untyped-def]  # pragma: no 
     M = np.empty((k, k))
     y = np.empty(k)
     for p in range(n):
-        for i in range(k):
-            for j in range(i + 1):
-                s = 0.0
-                for m in range(rank):
-                    s += U[p, i, m] * U[p, j, m]
-                M[i, j] = (1.0 if i == j else 0.0) - s
+        if k == 6:
+            _gram6(U, p, rank, M)
+        else:
+            for i in range(k):
+                for j in range(i + 1):
+                    t = 1.0 if i == j else 0.0
+                    for m in range(rank):
+                        t -= U[p, i, m] * U[p, j, m]
+                    M[i, j] = t
         # M = L L^T in place (lower triangle)
         for j in range(k):
             s = M[j, j]

@@ -50,8 +50,13 @@ from kincal import _accumulate
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.jacobian import identification_jacobian
-from kincal.kinematics import forward_kinematics, link_frames
+from kincal.jacobian import identification_jacobian, parameter_columns
+from kincal.kinematics import (
+    forward_kinematics,
+    kernel_arguments,
+    link_frames,
+    run_jacobian_kernel,
+)
 from kincal.model import Robot
 from kincal.observability import (
     CONDITION_WARNING,
@@ -98,9 +103,11 @@ CORRELATION_WARNING = 0.95
 
 # ----------------------------------------------------------------------------------------
 # the weighted problem
-#: poses per chunk of the streamed accumulation (about 5 MB of Jacobian rows for 24 parameters)
-CHUNK_POSES = 4096
-#: the streamed factor comes from the normal equations (one BLAS ``syrk`` per chunk, half the
+#: poses per chunk of the streamed accumulation: the chunk's Jacobian and weighted rows (about
+#: 300 kB each for 24 parameters) stay in the core's L2 cache between the kernels that write
+#: them and the BLAS product that accumulates them
+CHUNK_POSES = 256
+#: the streamed factor comes from the normal equations (one BLAS product per chunk, half the
 #: work of a QR) only while the column-normalised factor's condition number stays at or below
 #: this: they lose ``eps * cond^2`` relative (2e-10 here) in the smallest singular value and the
 #: step, where a QR loses ``eps * cond``. Beyond it (a poorly conditioned or rank-deficient
@@ -109,6 +116,9 @@ CHUNK_POSES = 4096
 NORMAL_EQUATIONS_MAX_CONDITION = 1e3
 #: today's dense path (the full ``6 m x P`` Jacobian) instead of the streamed one: for tests
 _DENSE = False
+#: linearisations (and pose errors) kept per problem, most recent first: a solver that
+#: evaluates a trial point and then returns to a better one finds the latter's still there
+_KEEP_POINTS = 3
 
 
 class _Problem:
@@ -149,8 +159,13 @@ class _Problem:
         self.row_w = np.ones(N) if row_weights is None else np.asarray(row_weights, dtype=float)
         self.streamed = not _DENSE
         self.n_residuals = self.rows * N
-        self._last: tuple[bytes, tuple[Array, Array]] | None = None
-        self._errors: tuple[bytes, Array] | None = None
+        # validated once: the chunks are C-contiguous views the kernels take as they are
+        self.q = robot.check_joints(data.q)
+        self.T = np.ascontiguousarray(data.T, dtype=np.float64)
+        self.sw = np.sqrt(self.row_w)
+        self.cols = parameter_columns(robot)
+        self._last: list[tuple[bytes, tuple[Array, Array]]] = []
+        self._errors: list[tuple[bytes, Array]] = []
 
     def model(self, x: Array) -> Robot:
         p = self.full0.copy()
@@ -160,20 +175,26 @@ class _Problem:
     def _chunks(self) -> range:
         return range(0, len(self.data), CHUNK_POSES)
 
+    def _keep_errors(self, key: bytes, e: Array) -> None:
+        self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_POINTS]
+
     def errors(self, x: Array) -> Array:
         """Unweighted pose errors (N, 6) [m, rad]."""
         if not self.streamed:
             return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
         key = x.tobytes()
-        if self._errors is not None and self._errors[0] == key:
-            return self._errors[1].copy()
+        for k, e in self._errors:
+            if k == key:
+                return e.copy()
         robot = self.model(x)
-        q, T = self.data.q, self.data.T
-        out = np.empty((len(self.data), 6))
+        N = len(self.data)
+        out = np.empty((N, 6))
+        Tk = np.empty((min(CHUNK_POSES, N), 4, 4))
         for a in self._chunks():
-            b = min(a + CHUNK_POSES, len(self.data))
-            _accumulate.pose_errors(T[a:b], forward_kinematics(robot, q[a:b]), out[a:b])
-        self._errors = (key, out)
+            b = min(a + CHUNK_POSES, N)
+            Tb = forward_kinematics(robot, self.q[a:b], out=Tk[: b - a])
+            _accumulate.pose_errors(self.T[a:b], Tb, out[a:b])
+        self._keep_errors(key, out)
         return out.copy()
 
     def residuals(self, x: Array) -> Array:
@@ -204,36 +225,61 @@ class _Problem:
     def linearise(self, x: Array) -> tuple[Array, Array]:
         """``(f, J)`` at ``x``: the full problem (dense) or its small equivalent (streamed)."""
         key = x.tobytes()
-        if self._last is not None and self._last[0] == key:
-            return self._last[1]
+        for k, out in self._last:
+            if k == key:
+                return out
         out = self._small(x) if self.streamed else self.residuals_and_jacobian(x)
-        self._last = (key, out)
+        self._last = [(key, out), *self._last][:_KEEP_POINTS]
         return out
 
-    def row_blocks(self, x: Array) -> Iterator[tuple[int, int, Array]]:
+    def cost_at(self, x: Array) -> float:
+        """Eq. 19 at a trial point ``x``. Streamed: by the linearisation there (the same pass
+        over the poses gives the cost and, if the point is taken, the next step's factor);
+        dense: from the residuals alone."""
+        if self.streamed:
+            f = self.linearise(x)[0]
+        else:
+            f = self.residuals(x)
+        return float(f @ f) if np.all(np.isfinite(f)) else float("inf")
+
+    def row_blocks(self, x: Array, *, reuse: bool = False) -> Iterator[tuple[int, int, Array]]:
         """``(a, b, A)`` per chunk of poses ``a:b``: ``A`` (rows (b - a), P + 1) holds the
-        weighted residual-Jacobian rows (first P columns) and the residuals (last column)."""
+        weighted residual-Jacobian rows (first P columns) and the residuals (last column).
+
+        With ``reuse`` every chunk is written into the same buffer (valid until the next
+        chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
+        """
         robot = self.model(x)
-        q, T, P = self.data.q, self.data.T, int(self.mask.sum())
-        sw = np.sqrt(self.row_w)
-        e = np.empty((len(self.data), 6))
+        q, T, sw, P, N = self.q, self.T, self.sw, self.cols.size, len(self.data)
+        rigid = not robot.has_masses
+        pr = kernel_arguments(robot)
+        e = np.empty((N, 6))
+        c = min(CHUNK_POSES, N)
+        Tk = np.empty((c, 4, 4))
+        buf = np.empty((self.rows * c, P + 1)) if reuse else None
         for a in self._chunks():
-            b = min(a + CHUNK_POSES, len(self.data))
-            A = np.empty((self.rows * (b - a), P + 1))
+            b = min(a + CHUNK_POSES, N)
+            A = (
+                np.empty((self.rows * (b - a), P + 1))
+                if buf is None
+                else buf[: self.rows * (b - a)]
+            )
+            J = (run_jacobian_kernel(q[a:b], pr, self.cols) if rigid
+                 else identification_jacobian(robot, q[a:b]))  # fmt: skip
             _accumulate.weighted_rows(
-                T[a:b], forward_kinematics(robot, q[a:b]), identification_jacobian(robot, q[a:b]),
+                T[a:b], forward_kinematics(robot, q[a:b], out=Tk[: b - a]), J,
                 self.w, sw[a:b], self.rows, A, 0, e[a:b],
             )  # fmt: skip
             yield a, b, A
-        self._errors = (x.tobytes(), e)  # the pose errors at x come free with the rows
+        self._keep_errors(x.tobytes(), e)  # the pose errors at x come free with the rows
 
     def _small(self, x: Array) -> tuple[Array, Array]:
         """The streamed ``(f, J)``: normal equations with a conditioning guard, else QR."""
         P = int(self.mask.sum())
         G = np.zeros((P + 1, P + 1), order="F")
-        for _, _, A in self.row_blocks(x):
-            # G += A^T A (upper triangle; A.T is Fortran-ordered, no copy)
-            G = blas.dsyrk(1.0, A.T, beta=1.0, c=G, trans=0, overwrite_c=1)
+        for _, _, A in self.row_blocks(x, reuse=True):
+            # G += A^T A (A.T is Fortran-ordered, no copy; the chunk is still in cache)
+            G = blas.dgemm(1.0, A.T, A.T, beta=1.0, c=G, trans_b=1, overwrite_c=1)
         # a NaN or inf anywhere in a column reaches its diagonal entry (a sum of squares)
         if not np.all(np.isfinite(np.diag(G))):
             return np.full(P + 1, np.nan), np.full((P + 1, P), np.nan)
@@ -252,7 +298,7 @@ class _Problem:
         """The streamed ``(f, J)`` by a tall-skinny QR of ``[J r]`` merged chunk by chunk."""
         P = int(self.mask.sum())
         Ra = np.zeros((P + 1, P + 1))
-        for _, _, A in self.row_blocks(x):
+        for _, _, A in self.row_blocks(x, reuse=True):
             # stack the running factor over the chunk's rows and factor again: R stays small
             S = np.empty((P + 1 + A.shape[0], P + 1), order="F")
             S[: P + 1] = Ra
@@ -533,6 +579,12 @@ def _lowers(prob: _Problem, x: Array, cost: float) -> bool:
     return bool(np.all(np.isfinite(r)) and float(r @ r) <= cost * (1.0 + 1e-9))
 
 
+def _lowers_full_step(prob: _Problem, x: Array, cost: float) -> bool:
+    """:func:`_lowers` for a full Gauss-Newton step: on the streamed path by the linearisation
+    at ``x`` (one pass gives the cost and, the step taken, the next iteration's factor)."""
+    return prob.cost_at(x) <= cost * (1.0 + 1e-9)
+
+
 def _damped_step(
     prob: _Problem, x: Array, r: Array, J: Array, scale: Array, cost: float
 ) -> Array | None:
@@ -560,6 +612,11 @@ def _solve_ols(
     most :data:`MAX_DAMPING_TRIES` times); where none helps, the fit stops as
     ``not_converged``. Where every full step lowers the cost (a start near the solution) the
     steps are the plain minimum-norm Gauss-Newton ones.
+
+    Converged when the step is below ``xtol`` (relative, in column-scaled units): the point
+    returned is the one where that step was computed, whose linearisation is at hand (the
+    step itself, below ``xtol``, is not taken: a step at that point would need one more pass
+    over the poses for a change below rounding of the result).
     """
     x = x0.copy()
     status = "max_iterations"
@@ -570,9 +627,9 @@ def _solve_ols(
             return x, "numerical_failure", it
         dx = _gn_step(r, J, scale, prob.n_residuals)
         if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm((x + dx) * scale)):
-            return x + dx, "converged", it
+            return x, "converged", it
         cost = float(r @ r)
-        if not _lowers(prob, x + dx, cost):
+        if not _lowers_full_step(prob, x + dx, cost):
             damped = _damped_step(prob, x, r, J, scale, cost)
             if damped is None:
                 return x, "not_converged", it
@@ -657,11 +714,13 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     _, R = prob.linearise(x)
     _, s, Vt = np.linalg.svd(R, full_matrices=False)
     keep = s > s[0] * 1e-12
-    W = Vt[keep].T / s[keep]
     P = R.shape[1]
+    # U_k = [J_k r_k] [V S^-1; 0]: the product on the whole contiguous chunk (no copy of J_k)
+    W = np.zeros((P + 1, int(keep.sum())))
+    W[:P] = Vt[keep].T / s[keep]
     d = np.empty(N)
-    for a, b, A in prob.row_blocks(x):
-        Ub = (A[:, :P] @ W).reshape(b - a, k, -1)
+    for a, b, A in prob.row_blocks(x, reuse=True):
+        Ub = (A @ W).reshape(b - a, k, -1)
         rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
         if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
             d[a:b] = _deleted_block(rb, Ub)
