@@ -543,6 +543,49 @@ def jacobian_kernel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma:
     return chk
 
 
+@_JIT
+def jacobian_pose_kernel(q, P, cols, out, T):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`jacobian_kernel` that also writes the tool poses ``T`` (N, 4, 4) from the flange
+    frames it has computed (the expressions of :func:`fk_kernel`'s last step: the same poses
+    bit for bit), for the streamed identification, which needs both per chunk of poses."""
+    N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
+    S = np.empty((n, JBLOCK + PAD))
+    C = np.empty((n, JBLOCK + PAD))
+    Z = np.empty((n, JBLOCK + PAD))
+    F = np.empty((n + 1, 12, JBLOCK + PAD))
+    o = P_TAIL * n + P_TT
+    t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+    t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+    t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+    chk = 0.0
+    for k0 in range(0, N, JBLOCK):
+        m = min(JBLOCK, N - k0)
+        chk += _jacobian_block(q, k0, m, P, kinds, index, S, C, Z, F, out)
+        for j in range(m):
+            k = k0 + j
+            r00, r01, r02 = F[n, 0, j], F[n, 1, j], F[n, 2, j]
+            r10, r11, r12 = F[n, 4, j], F[n, 5, j], F[n, 6, j]
+            r20, r21, r22 = F[n, 8, j], F[n, 9, j], F[n, 10, j]
+            T[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+            T[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+            T[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+            T[k, 0, 3] = F[n, 3, j] + r00 * t03 + r01 * t13 + r02 * t23
+            T[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+            T[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+            T[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+            T[k, 1, 3] = F[n, 7, j] + r10 * t03 + r11 * t13 + r12 * t23
+            T[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+            T[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+            T[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+            T[k, 2, 3] = F[n, 11, j] + r20 * t03 + r21 * t13 + r22 * t23
+            T[k, 3, 0] = 0.0
+            T[k, 3, 1] = 0.0
+            T[k, 3, 2] = 0.0
+            T[k, 3, 3] = 1.0
+    return chk
+
+
 @_PARALLEL
 def jacobian_kernel_parallel(q, P, cols, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`jacobian_kernel` on numba's threads, one task per CHUNK poses."""

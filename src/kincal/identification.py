@@ -46,17 +46,12 @@ from scipy import linalg, optimize, stats
 from scipy.linalg import blas, lapack
 from scipy.spatial.transform import Rotation
 
-from kincal import _accumulate
+from kincal import _accumulate, _kernels
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.jacobian import identification_jacobian, parameter_columns
-from kincal.kinematics import (
-    forward_kinematics,
-    kernel_arguments,
-    link_frames,
-    run_jacobian_kernel,
-)
+from kincal.kinematics import forward_kinematics, kernel_arguments, link_frames
 from kincal.model import Robot
 from kincal.observability import (
     CONDITION_WARNING,
@@ -242,6 +237,19 @@ class _Problem:
             f = self.residuals(x)
         return float(f @ f) if np.all(np.isfinite(f)) else float("inf")
 
+    def _chunk_model(
+        self, robot: Robot, a: int, b: int, Tk: Array, Jk: Array
+    ) -> tuple[Array, Array]:
+        """Tool poses and identification Jacobian of the poses ``a:b`` (into ``Tk``, ``Jk`` for
+        a rigid arm: one kernel computes both from the same link frames)."""
+        q = self.q[a:b]
+        if robot.has_masses:
+            return forward_kinematics(robot, q, out=Tk[: b - a]), identification_jacobian(robot, q)
+        T, J = Tk[: b - a], Jk[: b - a]
+        if _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, self.cols, J, T) != 0:
+            raise ValueError("q: every value must be finite")
+        return T, J
+
     def row_blocks(self, x: Array, *, reuse: bool = False) -> Iterator[tuple[int, int, Array]]:
         """``(a, b, A)`` per chunk of poses ``a:b``: ``A`` (rows (b - a), P + 1) holds the
         weighted residual-Jacobian rows (first P columns) and the residuals (last column).
@@ -250,12 +258,10 @@ class _Problem:
         chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
         """
         robot = self.model(x)
-        q, T, sw, P, N = self.q, self.T, self.sw, self.cols.size, len(self.data)
-        rigid = not robot.has_masses
-        pr = kernel_arguments(robot)
+        P, N = self.cols.size, len(self.data)
         e = np.empty((N, 6))
         c = min(CHUNK_POSES, N)
-        Tk = np.empty((c, 4, 4))
+        Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
         buf = np.empty((self.rows * c, P + 1)) if reuse else None
         for a in self._chunks():
             b = min(a + CHUNK_POSES, N)
@@ -264,22 +270,27 @@ class _Problem:
                 if buf is None
                 else buf[: self.rows * (b - a)]
             )
-            J = (run_jacobian_kernel(q[a:b], pr, self.cols) if rigid
-                 else identification_jacobian(robot, q[a:b]))  # fmt: skip
+            Tb, J = self._chunk_model(robot, a, b, Tk, Jk)
             _accumulate.weighted_rows(
-                T[a:b], forward_kinematics(robot, q[a:b], out=Tk[: b - a]), J,
-                self.w, sw[a:b], self.rows, A, 0, e[a:b],
-            )  # fmt: skip
+                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e[a:b]
+            )
             yield a, b, A
         self._keep_errors(x.tobytes(), e)  # the pose errors at x come free with the rows
+
+    def _gram(self, x: Array) -> Array:
+        """``[J r]^T [J r]`` (P + 1, P + 1, Fortran order) of all poses, chunk by chunk: one
+        BLAS product per chunk while its rows are in cache."""
+        P = self.cols.size
+        G = np.zeros((P + 1, P + 1), order="F")
+        for _, _, A in self.row_blocks(x, reuse=True):
+            # G += A^T A (A.T is Fortran-ordered, no copy)
+            G = blas.dgemm(1.0, A.T, A.T, beta=1.0, c=G, trans_b=1, overwrite_c=1)
+        return G
 
     def _small(self, x: Array) -> tuple[Array, Array]:
         """The streamed ``(f, J)``: normal equations with a conditioning guard, else QR."""
         P = int(self.mask.sum())
-        G = np.zeros((P + 1, P + 1), order="F")
-        for _, _, A in self.row_blocks(x, reuse=True):
-            # G += A^T A (A.T is Fortran-ordered, no copy; the chunk is still in cache)
-            G = blas.dgemm(1.0, A.T, A.T, beta=1.0, c=G, trans_b=1, overwrite_c=1)
+        G = self._gram(x)
         # a NaN or inf anywhere in a column reaches its diagonal entry (a sum of squares)
         if not np.all(np.isfinite(np.diag(G))):
             return np.full(P + 1, np.nan), np.full((P + 1, P), np.nan)
@@ -650,7 +661,7 @@ def _solve_opt1(
     lo, hi = bounds
     if np.any(x0 < lo) or np.any(x0 > hi):
         raise ValueError("opt1: the starting values lie outside the bounds")
-    evaluate = _cached(prob, scale)
+    evaluate = _cached(prob, scale, x0)
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="trf",
         bounds=(lo * scale, hi * scale), xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
@@ -662,14 +673,16 @@ def _solve_opt1(
     return res.x / scale, status, int(res.nfev)
 
 
-def _cached(prob: _Problem, scale: Array) -> Callable[[Array], tuple[Array, Array]]:
-    """Residuals and Jacobian in scaled variables, evaluated once per point."""
+def _cached(prob: _Problem, scale: Array, x0: Array) -> Callable[[Array], tuple[Array, Array]]:
+    """Residuals and Jacobian in scaled variables, evaluated once per point; the start
+    ``x0 * scale`` maps back to ``x0`` itself (its linearisation is the start analysis's)."""
     cache: dict[str, Any] = {}
+    z0 = (x0 * scale).tobytes()
 
     def evaluate(z: Array) -> tuple[Array, Array]:
         key = z.tobytes()
         if cache.get("key") != key:
-            r, J = prob.linearise(z / scale)
+            r, J = prob.linearise(x0 if key == z0 else z / scale)
             cache.update(key=key, r=r, J=J / scale)
         return cache["r"], cache["J"]
 
@@ -680,7 +693,7 @@ def _solve_opt2(
     prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float
 ) -> tuple[Array, str, int]:
     """Levenberg-Marquardt (MINPACK): the role of the paper's ``lsqnonlin``."""
-    evaluate = _cached(prob, scale)
+    evaluate = _cached(prob, scale, x0)
     m = prob.rows * len(prob.data)
     if m < x0.size:
         raise ValueError(
