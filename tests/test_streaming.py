@@ -14,15 +14,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import perturbed_aria, random_joints, random_robot
-from kincal import _accumulate, identification
+from kincal import _accumulate, _kernels, identification
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError
 from kincal.identification import CalibrationResult, identify
-from kincal.kinematics import forward_kinematics
+from kincal.jacobian import identification_jacobian, parameter_columns
+from kincal.kinematics import forward_kinematics, kernel_arguments
 from kincal.model import FRAME_PARAMETERS, Robot
 from kincal.robots import aria
 from kincal.simulation import ManufacturingErrors, perturb_parameters
-from kincal.spatial import exp_so3, log_so3, pose_error
+from kincal.spatial import exp_so3, log_so3, pose_error, right_jacobian_inv_so3
 
 SIGMA_POS = 1e-4
 SIGMA_ROT = float(np.deg2rad(0.05))
@@ -296,3 +297,52 @@ def test_weighted_rows_equal_the_dense_residuals_and_jacobian(has_orientation: b
     np.testing.assert_allclose(A[:, -1], r, rtol=0, atol=1e-13 * np.max(np.abs(r)))
     ref = pose_error(ds.T, forward_kinematics(aria(), q))
     np.testing.assert_allclose(prob.errors(x), ref, rtol=0, atol=1e-13)
+
+
+def test_jacobian_pose_kernel_equals_fk_and_jacobian() -> None:
+    """The fused kernel of the streamed pass writes the tool poses of ``fk_kernel`` and the
+    Jacobian of ``identification_jacobian`` bit for bit (random robot, prismatic joint,
+    base and tool frames, a batch that is not a multiple of the kernel's block)."""
+    rng = np.random.default_rng(21)
+    robot = random_robot(rng, prismatic=True)
+    robot = robot.with_base(np.r_[0.3, -0.2, 0.1, rng.uniform(-1, 1, 3)]).with_tool(
+        np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3)])  # fmt: skip
+    robot = robot.with_identify(robot.parameter_names)
+    q = random_joints(robot, rng, 77)
+    cols = parameter_columns(robot)
+    J = np.empty((77, 6, cols.size))
+    T = np.empty((77, 4, 4))
+    assert _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, cols, J, T) == 0.0
+    np.testing.assert_array_equal(T, forward_kinematics(robot, q))
+    np.testing.assert_array_equal(J, identification_jacobian(robot, q))
+
+
+def test_series_switches_of_the_residual_kernels() -> None:
+    """At the kernels' series switches (rotation angle 2 asin(0.05) = 0.1 rad for the log map,
+    0.01 rad for ``Jr^-1``) and next to them, the pose error equals scipy's rotation vector
+    and the weighted rotation rows equal ``spatial.right_jacobian_inv_so3`` to 1e-13."""
+    rng = np.random.default_rng(22)
+    switch = 2 * np.arcsin(_accumulate.ASIN_SERIES_BELOW)
+    angles = np.concatenate([
+        switch * (1 + np.array([-1e-6, -1e-12, 0.0, 1e-12, 1e-6])),
+        _accumulate.JR_SERIES_BELOW * (1 + np.array([-1e-6, -1e-12, 0.0, 1e-12, 1e-6])),
+        [1e-5, 1e-3, 0.05, 0.099, 0.101, 0.5],
+    ])  # fmt: skip
+    axes = rng.normal(size=(angles.size, 3))
+    phi = axes / np.linalg.norm(axes, axis=1)[:, None] * angles[:, None]
+    R = exp_so3(phi)
+    n = angles.size
+    Tm = np.tile(np.eye(4), (n, 1, 1))
+    Tm[:, :3, :3] = R
+    Tk = np.tile(np.eye(4), (n, 1, 1))
+    e = np.empty((n, 6))
+    _accumulate.pose_errors(Tm, Tk, e)
+    np.testing.assert_allclose(e[:, 3:], Rotation.from_matrix(R).as_rotvec(), rtol=0, atol=1e-13)
+    # rows with J = identity columns: the rotation rows are -Jr^-1(e) (unit weights)
+    J = np.zeros((n, 6, 6))
+    J[:, np.arange(6), np.arange(6)] = 1.0
+    A = np.empty((6 * n, 7))
+    _accumulate.weighted_rows(Tm, Tk, J, np.ones(6), np.ones(n), 6, A, 0, np.empty((n, 6)))
+    ref = -right_jacobian_inv_so3(e[:, 3:])
+    got = A[:, :6].reshape(n, 6, 6)[:, 3:, 3:]
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
