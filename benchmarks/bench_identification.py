@@ -16,15 +16,23 @@ above that level ("above the data": the data set and the loaded libraries are no
 Where ``clear_refs`` is not writable the peak is ``ru_maxrss`` minus the resident set before
 the calls, an upper bound.
 
-Targets (issue 15): OLS at 100,000 poses < 1 s and < 300 MB above the data; at 1,000,000
-poses < 10 s; OLS time linear in the poses (exponent of a log-log fit <= 1.05 over the
-sizes of 1,000 poses and up); OPT1 and OPT2 within 2x of OLS at each size of 10,000 poses
-and up; plus the earlier ones (OLS and OPT2 < 20 ms for 10 poses). The default sizes stop at
-100,000 poses; add 1,000,000 with ``--large`` (about a minute per method).
+A reference on the same problem (same data, start and weights): the plain numpy/scipy
+fit one would write without kincal, ``scipy.optimize.least_squares(method="lm")`` (MINPACK)
+with its own finite-difference Jacobian on residuals from a numpy ``(N, 4, 4)`` matmul chain
+and ``scipy.spatial.transform.Rotation`` (checked against kincal's poses to 1e-12), run once
+per size up to :data:`REFERENCE_MAX` poses; the table gives its CPU time over kincal OLS's.
+
+Targets (issue 15), by CPU time (the machine is shared: the wall clock measures the
+neighbours; both are printed): OLS at 100,000 poses < 1 s and < 300 MB above the data; at
+1,000,000 poses < 10 s; OLS time linear in the poses (exponent of a log-log fit <= 1.05 over
+the sizes of 1,000 poses and up); OPT1 and OPT2 within 2x of OLS at each size of 10,000
+poses and up; plus the earlier ones (OLS and OPT2 < 20 ms for 10 poses). The default sizes
+are 1,000 to 100,000 poses; ``--large`` adds 1,000,000 (about 10 s per method and run).
 
     benchmarks/run.sh                                   # or
     .venv/bin/python benchmarks/bench_identification.py [--sizes 10,1000,10000,100000]
                                                         [--large] [--methods ols,opt1,opt2]
+                                                        [--no-reference]
 """
 
 from __future__ import annotations
@@ -45,10 +53,13 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
 
 from kincal.dataset import Dataset  # noqa: E402
 from kincal.fixture import aria_table2, reach  # noqa: E402
 from kincal.identification import METHODS, identify  # noqa: E402
+from kincal.kinematics import forward_kinematics  # noqa: E402
 from kincal.model import Robot  # noqa: E402
 from kincal.robots import aria  # noqa: E402
 from kincal.spatial import exp_so3  # noqa: E402
@@ -70,6 +81,9 @@ RATIO_TARGET, RATIO_FROM = 2.0, 10_000
 EXPONENT_TARGET, EXPONENT_FROM = 1.05, 1_000
 #: a child run slower than this is stopped and reported as skipped
 CHILD_LIMIT_S = 600.0
+#: the plain numpy/scipy reference runs up to this many poses (its finite differences cost
+#: 25 evaluations of a numpy FK per Jacobian)
+REFERENCE_MAX = 100_000
 
 
 def virtual_aria(rng: np.random.Generator) -> Robot:
@@ -99,6 +113,48 @@ def make_data(true: Robot, n: int, rng: np.random.Generator) -> Dataset:
     return Dataset(q=q, T=T)
 
 
+def numpy_fk(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Tool poses by a plain numpy chain of ``(N, 4, 4)`` products (paper eq. 6-8):
+    ``T_base_0 prod_i Rz(theta_i (+ q_i)) Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i) T_n_tool``."""
+    N = q.shape[0]
+    T = np.broadcast_to(robot.T_base_0, (N, 4, 4)).copy()
+    for i, (theta, d, a, alpha, beta) in enumerate(robot.links):
+        rev = bool(robot.revolute[i])
+        phi = theta + (q[:, i] if rev else 0.0)
+        dz = d + (0.0 if rev else q[:, i])
+        c, s = np.cos(phi), np.sin(phi)
+        A = np.zeros((N, 4, 4))
+        A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = c, -s, s, c
+        A[:, 2, 2] = A[:, 3, 3] = 1.0
+        A[:, 2, 3] = dz
+        ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+        K = np.array([[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, 0], [0, 0, 0, 1.0]]) @ np.array(
+            [[cb, 0, sb, 0], [0, 1, 0, 0], [-sb, 0, cb, 0], [0, 0, 0, 1.0]])  # fmt: skip
+        T = T @ A @ K
+    return T @ robot.T_n_tool  # type: ignore[no-any-return]
+
+
+def reference_fit(model: Robot, ds: Dataset) -> tuple[float, float, int]:
+    """The plain numpy/scipy fit of the same problem: MINPACK Levenberg-Marquardt with
+    finite differences on numpy residuals; returns (CPU time [s], cost, evaluations)."""
+    mask = model.identify_mask
+    w = np.array([1 / SIGMA_POS] * 3 + [1 / SIGMA_ROT] * 3)
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        p = model.parameters.copy()
+        p[mask] = x
+        Tk = numpy_fk(model.with_parameters(p), ds.q)
+        dp = ds.T[:, :3, 3] - Tk[:, :3, 3]
+        dr = Rotation.from_matrix(ds.T[:, :3, :3] @ np.swapaxes(Tk[:, :3, :3], 1, 2)).as_rotvec()
+        return (np.hstack([dp, dr]) * w).ravel()
+
+    assert np.allclose(numpy_fk(model, ds.q), forward_kinematics(model, ds.q), rtol=0, atol=1e-12)
+    c0 = time.process_time()
+    res = least_squares(residuals, model.parameters[mask], method="lm", x_scale="jac",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12)  # fmt: skip
+    return time.process_time() - c0, float(res.fun @ res.fun), int(res.nfev)
+
+
 def _status_kb(field: str) -> float | None:
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
@@ -118,11 +174,15 @@ def _reset_peak() -> bool:
 
 
 def child(n: int, method: str, seed: int, repeats: int) -> dict[str, object]:
-    """One (size, method) measurement in this process: median time, peak RSS above the data."""
+    """One (size, method) measurement in this process: median time, peak RSS above the data
+    (method ``"reference"``: the plain numpy/scipy fit, once)."""
     rng = np.random.default_rng(seed)
     true = virtual_aria(rng)
     model = aria()
     ds = make_data(true, n, rng)
+    if method == "reference":
+        cpu, cost, nfev = reference_fit(model, ds)
+        return {"cpu_s": cpu, "cost": cost, "nfev": nfev}
     identify(model, make_data(true, 100, np.random.default_rng(seed + 1)), method)  # warm-up
     base_kb = _status_kb("VmRSS") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     exact = _reset_peak()
@@ -166,11 +226,16 @@ def fitted_exponent(sizes: list[int], times: list[float]) -> float:
     return float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
 
 
+def _fmt(t: float) -> str:
+    return f"{t * 1e3:.1f} ms" if t < 1 else f"{t:.2f} s"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--sizes", default="10,1000,10000,100000", help="comma-separated pose counts")
     ap.add_argument("--large", action="store_true", help="add 1,000,000 poses")
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--no-reference", action="store_true", help="skip the numpy/scipy LM")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=0, help="timed runs per size (default 9..1)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -186,34 +251,34 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--sizes: at least 10 poses (the Table 2 slots)")
 
     print(f"identify(aria(), data, method): {len(aria().identified_names)} parameters, single "
-          "thread, median wall time (and CPU time of the process) after a warm-up; peak RSS "
-          "above the data")  # fmt: skip
-    print(f"{'poses':>8} {'method':>6} {'time':>10} {'cpu':>10} {'runs':>4} {'iter':>5} "
-          f"{'peak MB':>8} {'status':<15} {'target':>16}  result")  # fmt: skip
+          "thread, median CPU time (and wall time) after a warm-up; peak RSS above the data; "
+          "verdicts by CPU time (shared machine)")  # fmt: skip
+    print(f"{'poses':>8} {'method':>6} {'cpu':>10} {'wall':>10} {'runs':>4} {'iter':>5} "
+          f"{'peak MB':>8} {'status':<15} {'target':>22}  result")  # fmt: skip
     failed = False
     results: dict[tuple[int, str], dict[str, object]] = {}
     for n in sizes:
         for m in methods:
             out = run_child(n, m, args.seed, args.repeats)
             if out is None:
-                print(f"{n:>8} {m.upper():>6} {'-':>10} {'':>4} {'':>5} {'':>8} {'skipped':<15}")
+                print(f"{n:>8} {m.upper():>6} {'-':>10} {'':>10} {'':>4} {'':>5} {'':>8} "
+                      f"{'skipped':<15}")  # fmt: skip
                 failed = True
                 continue
             results[(n, m)] = out
-            dt, peak = float(out["time_s"]), float(out["peak_mb"])  # type: ignore[arg-type]
+            cpu, wall = float(out["cpu_s"]), float(out["time_s"])  # type: ignore[arg-type]
+            peak = float(out["peak_mb"])  # type: ignore[arg-type]
             checks, tgt = [], []
             if (m, n) in TARGETS:
-                checks.append(dt < TARGETS[(m, n)])
+                checks.append(cpu < TARGETS[(m, n)])
                 tgt.append(f"<{TARGETS[(m, n)]:g} s")
             if (m, n) in MEMORY_TARGETS:
                 checks.append(peak < MEMORY_TARGETS[(m, n)])
                 tgt.append(f"<{MEMORY_TARGETS[(m, n)]:g} MB")
             if m != "ols" and n >= RATIO_FROM and (n, "ols") in results:
-                # by CPU time: on a shared machine the wall clock measures the neighbours
-                ols_cpu = float(results[(n, "ols")]["cpu_s"])  # type: ignore[arg-type]
-                ratio = float(out["cpu_s"]) / ols_cpu  # type: ignore[arg-type]
+                ratio = cpu / float(results[(n, "ols")]["cpu_s"])  # type: ignore[arg-type]
                 checks.append(ratio <= RATIO_TARGET)
-                tgt.append(f"{ratio:.2f}x OLS cpu")
+                tgt.append(f"{ratio:.2f}x OLS")
             if out["status"] != "converged":
                 verdict = "FAIL (not converged)"
                 failed = True
@@ -224,26 +289,52 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 verdict = "FAIL"
                 failed = True
-            shown = f"{dt * 1e3:.1f} ms" if dt < 1 else f"{dt:.2f} s"
-            c = float(out["cpu_s"])  # type: ignore[arg-type]
-            shown += f" {c * 1e3:.1f} ms" if c < 1 else f" {c:.2f} s"
-            print(f"{n:>8} {m.upper():>6} {shown:>21} {out['runs']:>4} {out['iterations']:>5} "
-                  f"{peak:>8.1f} {out['status']:<15} {' '.join(tgt) or '-':>16}  {verdict}",
-                  flush=True)  # fmt: skip
+            print(f"{n:>8} {m.upper():>6} {_fmt(cpu):>10} {_fmt(wall):>10} {out['runs']:>4} "
+                  f"{out['iterations']:>5} {peak:>8.1f} {out['status']:<15} "
+                  f"{' '.join(tgt) or '-':>22}  {verdict}", flush=True)  # fmt: skip
+        if not args.no_reference and n <= REFERENCE_MAX and (n, "ols") in results:
+            ref = run_child(n, "reference", args.seed, 1)
+            if ref is not None:
+                results[(n, "reference")] = ref
+                ols = results[(n, "ols")]
+                ratio = float(ref["cpu_s"]) / float(ols["cpu_s"])  # type: ignore[arg-type]
+                rel = abs(float(ref["cost"]) - float(ols["cost"])) / float(ols["cost"])  # type: ignore[arg-type]
+                print(f"{n:>8} {'ref':>6} {_fmt(float(ref['cpu_s'])):>10} {'':>10} {1:>4} "  # type: ignore[arg-type]
+                      f"{ref['nfev']:>5} {'':>8} {'numpy/scipy LM':<15} "
+                      f"{f'{ratio:.1f}x kincal OLS':>22}  cost within {rel:.1e}", flush=True)  # fmt: skip
+
+    print()
+    print("summary (CPU time)")
     for m in methods:
-        pts = [(n, float(results[(n, m)]["time_s"])) for n in sizes  # type: ignore[arg-type]
+        pts = [(n, float(results[(n, m)]["cpu_s"])) for n in sizes  # type: ignore[arg-type]
                if n >= EXPONENT_FROM and (n, m) in results]  # fmt: skip
         if len(pts) >= 2:
             e = fitted_exponent([p[0] for p in pts], [p[1] for p in pts])
             ok = e <= EXPONENT_TARGET if m == "ols" else True
             failed |= not ok
-            note = f"target <= {EXPONENT_TARGET}: {'PASS' if ok else 'FAIL'}" if m == "ols" else ""
-            print(f"{m.upper()} time ~ poses^{e:.3f} over {pts[0][0]}..{pts[-1][0]} poses {note}")
-        pts_c = [(n, float(results[(n, m)]["cpu_s"])) for n, _ in pts]  # type: ignore[arg-type]
-        e_c = fitted_exponent([p[0] for p in pts_c], [p[1] for p in pts_c])
-        print(
-            f"{m.upper()} CPU time ~ poses^{e_c:.3f} (the wall clock is shared on a loaded machine)"
-        )
+            note = (
+                f": target <= {EXPONENT_TARGET}: {'PASS' if ok else 'FAIL'}" if m == "ols" else ""
+            )
+            print(
+                f"  {m.upper()} CPU time ~ poses^{e:.3f} over {pts[0][0]}..{pts[-1][0]} poses{note}"
+            )
+    for n in sizes:
+        if (n, "ols") not in results or n < 100_000:
+            continue
+        print(f"  peak RSS above the data at {n} poses: "
+              + ", ".join(f"{m.upper()} {float(results[(n, m)]['peak_mb']):.1f} MB"  # type: ignore[arg-type]
+                          for m in methods if (n, m) in results))  # fmt: skip
+    for n in sizes:
+        if (n, "ols") not in results:
+            continue
+        ols = float(results[(n, "ols")]["cpu_s"])  # type: ignore[arg-type]
+        parts = [f"{m.upper()}/OLS {float(results[(n, m)]['cpu_s']) / ols:.2f}"  # type: ignore[arg-type]
+                 for m in methods if m != "ols" and (n, m) in results]  # fmt: skip
+        if (n, "reference") in results:
+            ref = float(results[(n, "reference")]["cpu_s"])  # type: ignore[arg-type]
+            parts.append(f"numpy/scipy LM / OLS {ref / ols:.1f}")
+        if parts:
+            print(f"  {n:>8} poses: " + ", ".join(parts))
     return 1 if failed else 0
 
 
