@@ -42,9 +42,8 @@ from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import linalg, optimize, stats
+from scipy import linalg, special
 from scipy.linalg import blas, lapack
-from scipy.spatial.transform import Rotation
 
 from kincal import _accumulate, _kernels
 from kincal._checks import choice, integer, number
@@ -400,6 +399,8 @@ def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Ro
             tool[:3] = np.linalg.lstsq(A, b, rcond=None)[0]
         if tool_r:
             Rrel = np.swapaxes(F[:, :3, :3], 1, 2) @ dataset.T[:, :3, :3]
+            from scipy.spatial.transform import Rotation  # only here: its import is slow
+
             tool[3:] = rpy_zyx_from_matrix(Rotation.from_matrix(Rrel).mean().as_matrix())
         r = r.with_tool(tool)
         if not base_all:
@@ -662,6 +663,8 @@ def _solve_opt1(
     if np.any(x0 < lo) or np.any(x0 > hi):
         raise ValueError("opt1: the starting values lie outside the bounds")
     evaluate = _cached(prob, scale, x0)
+    from scipy import optimize  # OPT1 / OPT2 only: scipy.optimize takes ~0.5 s to import
+
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="trf",
         bounds=(lo * scale, hi * scale), xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
@@ -700,6 +703,8 @@ def _solve_opt2(
             f"opt2 (Levenberg-Marquardt) needs at least as many residuals ({m}) as parameters "
             f"({x0.size})"
         )
+    from scipy import optimize  # OPT1 / OPT2 only: scipy.optimize takes ~0.5 s to import
+
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="lm",
         xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
@@ -789,8 +794,10 @@ def _outlier_rows(
         live = weights > 0
         if live.sum() * k <= x.size:
             break
-        scale = max(1.0, float(np.median(d[live]) / stats.chi2.median(k)))
-        threshold = stats.chi2.isf(alpha / N, k) * scale
+        # chi-square quantiles by scipy.special (what scipy.stats.chi2's median and isf call,
+        # without importing scipy.stats)
+        scale = max(1.0, float(np.median(d[live]) / special.chdtri(k, 0.5)))
+        threshold = float(special.chdtri(k, alpha / N)) * scale
         worst = int(np.argmax(np.where(live, d, -np.inf)))
         if d[worst] <= threshold:
             break

@@ -47,7 +47,7 @@ from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy import special
 
 from kincal.dataset import Dataset
 from kincal.errors import KincalError
@@ -316,7 +316,7 @@ def assess_fit(
     dof, vf = result.dof, result.variance_factor
     limit = MAX_NOISE_RATIO**2
     if dof > 0:
-        limit = max(limit, float(stats.chi2.isf(1e-3, dof)) / dof)
+        limit = max(limit, float(special.chdtri(dof, 1e-3)) / dof)  # chi2.isf, no scipy.stats
     rms_ratio = math.sqrt(vf) if np.isfinite(vf) else math.inf
     fit_ok = bool(np.isfinite(vf) and vf <= limit)
     checks.append(FitCheck(
