@@ -1,16 +1,19 @@
 """Compiled (numba) kernels of the streamed identification: pose errors and weighted rows.
 
-Private: :mod:`kincal.identification` calls them on chunks of poses, after the public
-:func:`kincal.kinematics.forward_kinematics` and :func:`kincal.jacobian.identification_jacobian`
-of the same chunk, to build the weighted residual rows and residual-Jacobian rows of the chunk
-(paper eq. 15-16, 19) without materialising the ``6 m x P`` matrix of all poses.
+Private: :mod:`kincal.identification` calls them on chunks of poses, after the tool poses and
+the identification Jacobian of the same chunk (``kincal._kernels.jacobian_pose_kernel``, or the
+public functions for a robot with masses), to build the weighted residual rows and
+residual-Jacobian rows of the chunk (paper eq. 15-16, 19) without materialising the ``6 m x P``
+matrix of all poses.
 
 The pose error is ``(p_meas - p_model, log(R_meas R_model^T))`` (:func:`kincal.spatial.
 pose_error`); the log map goes through the unit quaternion by Shepperd's method, as
-``scipy.spatial.transform.Rotation`` does, and equals it to rounding (tests: 1e-13). The
-residual Jacobian of the rotation rows is ``-Jr^-1(dphi) J_rot`` (the inverse right Jacobian
-of SO(3), :func:`kincal.spatial.right_jacobian_inv_so3`). Caches next to this file
-(``cache=True``).
+``scipy.spatial.transform.Rotation`` does, and equals it to rounding (tests: 1e-13); up to
+0.1 rad (calibration residuals) its angle factor comes from a series, as does the coefficient
+of ``Jr^-1`` below 0.01 rad, so the common path has no trigonometric call. The residual
+Jacobian of the rotation rows is ``-Jr^-1(dphi) J_rot`` (the inverse right Jacobian of SO(3),
+:func:`kincal.spatial.right_jacobian_inv_so3`). Every pose is read by scalar indexing (an
+array view per pose costs a reference count). Caches next to this file (``cache=True``).
 """
 
 from __future__ import annotations

@@ -20,8 +20,9 @@ Before solving, the column-scaled Jacobian at the start is analysed
 identifiable, unless ``drop_unidentifiable=True``.
 
 The ``6 m x P`` Jacobian of all poses is never built (issue 15): each linearisation streams the
-poses in chunks of :data:`CHUNK_POSES` (forward kinematics and the identification Jacobian of
-the chunk, then one compiled pass for the log-map residuals and the weighted rows) into a small
+poses in chunks of :data:`CHUNK_POSES` (one kernel for the chunk's tool poses and
+identification Jacobian, one for the log-map residuals and the weighted rows, one BLAS product
+while they are in cache) into a small
 factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal equations while the
 column-normalised condition number is at most :data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a
 tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
@@ -29,7 +30,8 @@ tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] 
 OLS keeps its minimum-norm step (cut-off as ``lstsq`` of the full matrix), OPT1 its bounded
 trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank analysis uses
 ``R``; the outlier statistics take the diagonal hat blocks ``J_k V S^-1`` from its SVD in a
-second pass. The dense path is kept (``_Problem.streamed = False``) for what the streamed
+second pass. OLS evaluates a full step by the linearisation at the new point (the cost comes
+with the next factor), so a Gauss-Newton iteration is one pass over the poses. The dense path is kept (``_Problem.streamed = False``) for what the streamed
 accumulation does not cover and as the tests' reference.
 """
 
