@@ -112,9 +112,11 @@ CHUNK_POSES = 256
 NORMAL_EQUATIONS_MAX_CONDITION = 1e3
 #: today's dense path (the full ``6 m x P`` Jacobian) instead of the streamed one: for tests
 _DENSE = False
-#: linearisations (and pose errors) kept per problem, most recent first: a solver that
-#: evaluates a trial point and then returns to a better one finds the latter's still there
+#: linearisations kept per problem, most recent first: a solver that evaluates a trial point
+#: and then returns to a better one finds the latter's still there (each is (P + 1)^2 floats)
 _KEEP_POINTS = 3
+#: pose errors kept per problem (each is N x 6 floats: 48 MB for a million poses)
+_KEEP_ERRORS = 1
 
 
 class _Problem:
@@ -172,7 +174,7 @@ class _Problem:
         return range(0, len(self.data), CHUNK_POSES)
 
     def _keep_errors(self, key: bytes, e: Array) -> None:
-        self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_POINTS]
+        self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_ERRORS]
 
     def errors(self, x: Array) -> Array:
         """Unweighted pose errors (N, 6) [m, rad]."""
