@@ -554,3 +554,31 @@ def jacobian_kernel_parallel(
 ) -> float:
     """:func:`jacobian_kernel` on numba's threads."""
     return float(chain_kernel_parallel(q, P, cols, MODE_JACOBIAN, _flat(out)))
+
+
+@_JIT
+def _jacobian_pose_chain(q, P, cols, out, T):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The two passes once per block, then the Jacobian columns into the flat ``out`` and the
+    tool poses into the flat ``T`` (the FK mode's own :func:`_tool_block`)."""
+    N, n = q.shape
+    kinds, index = _column_kinds(n, cols)
+    S = np.empty((n, BLOCK + PAD))
+    C = np.empty((n, BLOCK + PAD))
+    Z = np.empty((n, BLOCK + PAD))
+    F = np.empty((n + 1, 12, BLOCK + PAD))
+    chk = 0.0
+    for k0 in range(0, N, BLOCK):
+        m = min(BLOCK, N - k0)
+        chk += _frames_block(q, k0, m, P, S, C, Z, F)
+        _jacobian_block(k0, m, n, P, kinds, index, F, out)
+        _tool_block(k0, m, n, P, F[n], T)
+    return chk
+
+
+def jacobian_pose_kernel(
+    q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray, T: np.ndarray
+) -> float:
+    """:func:`jacobian_kernel` that also writes the tool poses ``T`` (N, 4, 4) from the flange
+    frames it has computed (the same poses as :func:`fk_kernel`, bit for bit), for the
+    streamed identification, which needs both per chunk of poses."""
+    return float(_jacobian_pose_chain(q, P, cols, _flat(out), _flat(T)))

@@ -20,8 +20,9 @@ Before solving, the column-scaled Jacobian at the start is analysed
 identifiable, unless ``drop_unidentifiable=True``.
 
 The ``6 m x P`` Jacobian of all poses is never built (issue 15): each linearisation streams the
-poses in chunks of :data:`CHUNK_POSES` (forward kinematics and the identification Jacobian of
-the chunk, then one compiled pass for the log-map residuals and the weighted rows) into a small
+poses in chunks of :data:`CHUNK_POSES` (one kernel for the chunk's tool poses and
+identification Jacobian, one for the log-map residuals and the weighted rows, one BLAS product
+while they are in cache) into a small
 factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal equations while the
 column-normalised condition number is at most :data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a
 tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
@@ -29,7 +30,8 @@ tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] 
 OLS keeps its minimum-norm step (cut-off as ``lstsq`` of the full matrix), OPT1 its bounded
 trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank analysis uses
 ``R``; the outlier statistics take the diagonal hat blocks ``J_k V S^-1`` from its SVD in a
-second pass. The dense path is kept (``_Problem.streamed = False``) for what the streamed
+second pass. OLS evaluates a full step by the linearisation at the new point (the cost comes
+with the next factor), so a Gauss-Newton iteration is one pass over the poses. The dense path is kept (``_Problem.streamed = False``) for what the streamed
 accumulation does not cover and as the tests' reference.
 """
 
@@ -42,16 +44,15 @@ from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import linalg, optimize, stats
+from scipy import linalg, special
 from scipy.linalg import blas, lapack
-from scipy.spatial.transform import Rotation
 
-from kincal import _accumulate
+from kincal import _accumulate, _kernels
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
-from kincal.jacobian import identification_jacobian
-from kincal.kinematics import forward_kinematics, link_frames
+from kincal.jacobian import identification_jacobian, parameter_columns
+from kincal.kinematics import forward_kinematics, kernel_arguments, link_frames
 from kincal.model import Robot
 from kincal.observability import (
     CONDITION_WARNING,
@@ -98,9 +99,11 @@ CORRELATION_WARNING = 0.95
 
 # ----------------------------------------------------------------------------------------
 # the weighted problem
-#: poses per chunk of the streamed accumulation (about 5 MB of Jacobian rows for 24 parameters)
-CHUNK_POSES = 4096
-#: the streamed factor comes from the normal equations (one BLAS ``syrk`` per chunk, half the
+#: poses per chunk of the streamed accumulation: the chunk's Jacobian and weighted rows (about
+#: 300 kB each for 24 parameters) stay in the core's L2 cache between the kernels that write
+#: them and the BLAS product that accumulates them
+CHUNK_POSES = 256
+#: the streamed factor comes from the normal equations (one BLAS product per chunk, half the
 #: work of a QR) only while the column-normalised factor's condition number stays at or below
 #: this: they lose ``eps * cond^2`` relative (2e-10 here) in the smallest singular value and the
 #: step, where a QR loses ``eps * cond``. Beyond it (a poorly conditioned or rank-deficient
@@ -109,6 +112,11 @@ CHUNK_POSES = 4096
 NORMAL_EQUATIONS_MAX_CONDITION = 1e3
 #: today's dense path (the full ``6 m x P`` Jacobian) instead of the streamed one: for tests
 _DENSE = False
+#: linearisations kept per problem, most recent first: a solver that evaluates a trial point
+#: and then returns to a better one finds the latter's still there (each is (P + 1)^2 floats)
+_KEEP_POINTS = 3
+#: pose errors kept per problem (each is N x 6 floats: 48 MB for a million poses)
+_KEEP_ERRORS = 1
 
 
 class _Problem:
@@ -149,8 +157,13 @@ class _Problem:
         self.row_w = np.ones(N) if row_weights is None else np.asarray(row_weights, dtype=float)
         self.streamed = not _DENSE
         self.n_residuals = self.rows * N
-        self._last: tuple[bytes, tuple[Array, Array]] | None = None
-        self._errors: tuple[bytes, Array] | None = None
+        # validated once: the chunks are C-contiguous views the kernels take as they are
+        self.q = robot.check_joints(data.q)
+        self.T = np.ascontiguousarray(data.T, dtype=np.float64)
+        self.sw = np.sqrt(self.row_w)
+        self.cols = parameter_columns(robot)
+        self._last: list[tuple[bytes, tuple[Array, Array]]] = []
+        self._errors: list[tuple[bytes, Array]] = []
 
     def model(self, x: Array) -> Robot:
         p = self.full0.copy()
@@ -160,20 +173,26 @@ class _Problem:
     def _chunks(self) -> range:
         return range(0, len(self.data), CHUNK_POSES)
 
+    def _keep_errors(self, key: bytes, e: Array) -> None:
+        self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_ERRORS]
+
     def errors(self, x: Array) -> Array:
         """Unweighted pose errors (N, 6) [m, rad]."""
         if not self.streamed:
             return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
         key = x.tobytes()
-        if self._errors is not None and self._errors[0] == key:
-            return self._errors[1].copy()
+        for k, e in self._errors:
+            if k == key:
+                return e.copy()
         robot = self.model(x)
-        q, T = self.data.q, self.data.T
-        out = np.empty((len(self.data), 6))
+        N = len(self.data)
+        out = np.empty((N, 6))
+        Tk = np.empty((min(CHUNK_POSES, N), 4, 4))
         for a in self._chunks():
-            b = min(a + CHUNK_POSES, len(self.data))
-            _accumulate.pose_errors(T[a:b], forward_kinematics(robot, q[a:b]), out[a:b])
-        self._errors = (key, out)
+            b = min(a + CHUNK_POSES, N)
+            Tb = forward_kinematics(robot, self.q[a:b], out=Tk[: b - a])
+            _accumulate.pose_errors(self.T[a:b], Tb, out[a:b])
+        self._keep_errors(key, out)
         return out.copy()
 
     def residuals(self, x: Array) -> Array:
@@ -204,36 +223,77 @@ class _Problem:
     def linearise(self, x: Array) -> tuple[Array, Array]:
         """``(f, J)`` at ``x``: the full problem (dense) or its small equivalent (streamed)."""
         key = x.tobytes()
-        if self._last is not None and self._last[0] == key:
-            return self._last[1]
+        for k, out in self._last:
+            if k == key:
+                return out
         out = self._small(x) if self.streamed else self.residuals_and_jacobian(x)
-        self._last = (key, out)
+        self._last = [(key, out), *self._last][:_KEEP_POINTS]
         return out
 
-    def row_blocks(self, x: Array) -> Iterator[tuple[int, int, Array]]:
+    def cost_at(self, x: Array) -> float:
+        """Eq. 19 at a trial point ``x``. Streamed: by the linearisation there (the same pass
+        over the poses gives the cost and, if the point is taken, the next step's factor);
+        dense: from the residuals alone."""
+        if self.streamed:
+            f = self.linearise(x)[0]
+        else:
+            f = self.residuals(x)
+        return float(f @ f) if np.all(np.isfinite(f)) else float("inf")
+
+    def _chunk_model(
+        self, robot: Robot, a: int, b: int, Tk: Array, Jk: Array
+    ) -> tuple[Array, Array]:
+        """Tool poses and identification Jacobian of the poses ``a:b`` (into ``Tk``, ``Jk`` for
+        a rigid arm: one kernel computes both from the same link frames)."""
+        q = self.q[a:b]
+        if robot.has_masses:
+            return forward_kinematics(robot, q, out=Tk[: b - a]), identification_jacobian(robot, q)
+        T, J = Tk[: b - a], Jk[: b - a]
+        if _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, self.cols, J, T) != 0:
+            raise ValueError("q: every value must be finite")
+        return T, J
+
+    def row_blocks(self, x: Array, *, reuse: bool = False) -> Iterator[tuple[int, int, Array]]:
         """``(a, b, A)`` per chunk of poses ``a:b``: ``A`` (rows (b - a), P + 1) holds the
-        weighted residual-Jacobian rows (first P columns) and the residuals (last column)."""
+        weighted residual-Jacobian rows (first P columns) and the residuals (last column).
+
+        With ``reuse`` every chunk is written into the same buffer (valid until the next
+        chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
+        """
         robot = self.model(x)
-        q, T, P = self.data.q, self.data.T, int(self.mask.sum())
-        sw = np.sqrt(self.row_w)
-        e = np.empty((len(self.data), 6))
+        P, N = self.cols.size, len(self.data)
+        e = np.empty((N, 6))
+        c = min(CHUNK_POSES, N)
+        Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
+        buf = np.empty((self.rows * c, P + 1)) if reuse else None
         for a in self._chunks():
-            b = min(a + CHUNK_POSES, len(self.data))
-            A = np.empty((self.rows * (b - a), P + 1))
+            b = min(a + CHUNK_POSES, N)
+            A = (
+                np.empty((self.rows * (b - a), P + 1))
+                if buf is None
+                else buf[: self.rows * (b - a)]
+            )
+            Tb, J = self._chunk_model(robot, a, b, Tk, Jk)
             _accumulate.weighted_rows(
-                T[a:b], forward_kinematics(robot, q[a:b]), identification_jacobian(robot, q[a:b]),
-                self.w, sw[a:b], self.rows, A, 0, e[a:b],
-            )  # fmt: skip
+                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e[a:b]
+            )
             yield a, b, A
-        self._errors = (x.tobytes(), e)  # the pose errors at x come free with the rows
+        self._keep_errors(x.tobytes(), e)  # the pose errors at x come free with the rows
+
+    def _gram(self, x: Array) -> Array:
+        """``[J r]^T [J r]`` (P + 1, P + 1, Fortran order) of all poses, chunk by chunk: one
+        BLAS product per chunk while its rows are in cache."""
+        P = self.cols.size
+        G = np.zeros((P + 1, P + 1), order="F")
+        for _, _, A in self.row_blocks(x, reuse=True):
+            # G += A^T A (A.T is Fortran-ordered, no copy)
+            G = blas.dgemm(1.0, A.T, A.T, beta=1.0, c=G, trans_b=1, overwrite_c=1)
+        return G
 
     def _small(self, x: Array) -> tuple[Array, Array]:
         """The streamed ``(f, J)``: normal equations with a conditioning guard, else QR."""
         P = int(self.mask.sum())
-        G = np.zeros((P + 1, P + 1), order="F")
-        for _, _, A in self.row_blocks(x):
-            # G += A^T A (upper triangle; A.T is Fortran-ordered, no copy)
-            G = blas.dsyrk(1.0, A.T, beta=1.0, c=G, trans=0, overwrite_c=1)
+        G = self._gram(x)
         # a NaN or inf anywhere in a column reaches its diagonal entry (a sum of squares)
         if not np.all(np.isfinite(np.diag(G))):
             return np.full(P + 1, np.nan), np.full((P + 1, P), np.nan)
@@ -252,7 +312,7 @@ class _Problem:
         """The streamed ``(f, J)`` by a tall-skinny QR of ``[J r]`` merged chunk by chunk."""
         P = int(self.mask.sum())
         Ra = np.zeros((P + 1, P + 1))
-        for _, _, A in self.row_blocks(x):
+        for _, _, A in self.row_blocks(x, reuse=True):
             # stack the running factor over the chunk's rows and factor again: R stays small
             S = np.empty((P + 1 + A.shape[0], P + 1), order="F")
             S[: P + 1] = Ra
@@ -343,6 +403,8 @@ def initial_frames(robot: Robot, dataset: Dataset, *, iterations: int = 8) -> Ro
             tool[:3] = np.linalg.lstsq(A, b, rcond=None)[0]
         if tool_r:
             Rrel = np.swapaxes(F[:, :3, :3], 1, 2) @ dataset.T[:, :3, :3]
+            from scipy.spatial.transform import Rotation  # only here: its import is slow
+
             tool[3:] = rpy_zyx_from_matrix(Rotation.from_matrix(Rrel).mean().as_matrix())
         r = r.with_tool(tool)
         if not base_all:
@@ -535,6 +597,12 @@ def _lowers(prob: _Problem, x: Array, cost: float) -> bool:
     return bool(np.all(np.isfinite(r)) and float(r @ r) <= cost * (1.0 + 1e-9))
 
 
+def _lowers_full_step(prob: _Problem, x: Array, cost: float) -> bool:
+    """:func:`_lowers` for a full Gauss-Newton step: on the streamed path by the linearisation
+    at ``x`` (one pass gives the cost and, the step taken, the next iteration's factor)."""
+    return prob.cost_at(x) <= cost * (1.0 + 1e-9)
+
+
 def _damped_step(
     prob: _Problem, x: Array, r: Array, J: Array, scale: Array, cost: float
 ) -> Array | None:
@@ -562,6 +630,11 @@ def _solve_ols(
     most :data:`MAX_DAMPING_TRIES` times); where none helps, the fit stops as
     ``not_converged``. Where every full step lowers the cost (a start near the solution) the
     steps are the plain minimum-norm Gauss-Newton ones.
+
+    Converged when the step is below ``xtol`` (relative, in column-scaled units): the point
+    returned is the one where that step was computed, whose linearisation is at hand (the
+    step itself, below ``xtol``, is not taken: a step at that point would need one more pass
+    over the poses for a change below rounding of the result).
     """
     x = x0.copy()
     status = "max_iterations"
@@ -572,9 +645,9 @@ def _solve_ols(
             return x, "numerical_failure", it
         dx = _gn_step(r, J, scale, prob.n_residuals)
         if np.linalg.norm(dx * scale) <= xtol * (1.0 + np.linalg.norm((x + dx) * scale)):
-            return x + dx, "converged", it
+            return x, "converged", it
         cost = float(r @ r)
-        if not _lowers(prob, x + dx, cost):
+        if not _lowers_full_step(prob, x + dx, cost):
             damped = _damped_step(prob, x, r, J, scale, cost)
             if damped is None:
                 return x, "not_converged", it
@@ -595,7 +668,9 @@ def _solve_opt1(
     lo, hi = bounds
     if np.any(x0 < lo) or np.any(x0 > hi):
         raise ValueError("opt1: the starting values lie outside the bounds")
-    evaluate = _cached(prob, scale)
+    evaluate = _cached(prob, scale, x0)
+    from scipy import optimize  # OPT1 / OPT2 only: scipy.optimize takes ~0.5 s to import
+
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="trf",
         bounds=(lo * scale, hi * scale), xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
@@ -607,14 +682,16 @@ def _solve_opt1(
     return res.x / scale, status, int(res.nfev)
 
 
-def _cached(prob: _Problem, scale: Array) -> Callable[[Array], tuple[Array, Array]]:
-    """Residuals and Jacobian in scaled variables, evaluated once per point."""
+def _cached(prob: _Problem, scale: Array, x0: Array) -> Callable[[Array], tuple[Array, Array]]:
+    """Residuals and Jacobian in scaled variables, evaluated once per point; the start
+    ``x0 * scale`` maps back to ``x0`` itself (its linearisation is the start analysis's)."""
     cache: dict[str, Any] = {}
+    z0 = (x0 * scale).tobytes()
 
     def evaluate(z: Array) -> tuple[Array, Array]:
         key = z.tobytes()
         if cache.get("key") != key:
-            r, J = prob.linearise(z / scale)
+            r, J = prob.linearise(x0 if key == z0 else z / scale)
             cache.update(key=key, r=r, J=J / scale)
         return cache["r"], cache["J"]
 
@@ -625,13 +702,15 @@ def _solve_opt2(
     prob: _Problem, x0: Array, scale: Array, max_iter: int, xtol: float
 ) -> tuple[Array, str, int]:
     """Levenberg-Marquardt (MINPACK): the role of the paper's ``lsqnonlin``."""
-    evaluate = _cached(prob, scale)
+    evaluate = _cached(prob, scale, x0)
     m = prob.rows * len(prob.data)
     if m < x0.size:
         raise ValueError(
             f"opt2 (Levenberg-Marquardt) needs at least as many residuals ({m}) as parameters "
             f"({x0.size})"
         )
+    from scipy import optimize  # OPT1 / OPT2 only: scipy.optimize takes ~0.5 s to import
+
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], method="lm",
         xtol=xtol, ftol=1e-15, gtol=1e-15, max_nfev=max_iter,
@@ -659,11 +738,13 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     _, R = prob.linearise(x)
     _, s, Vt = np.linalg.svd(R, full_matrices=False)
     keep = s > s[0] * 1e-12
-    W = Vt[keep].T / s[keep]
     P = R.shape[1]
+    # U_k = [J_k r_k] [V S^-1; 0]: the product on the whole contiguous chunk (no copy of J_k)
+    W = np.zeros((P + 1, int(keep.sum())))
+    W[:P] = Vt[keep].T / s[keep]
     d = np.empty(N)
-    for a, b, A in prob.row_blocks(x):
-        Ub = (A[:, :P] @ W).reshape(b - a, k, -1)
+    for a, b, A in prob.row_blocks(x, reuse=True):
+        Ub = (A @ W).reshape(b - a, k, -1)
         rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
         if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
             d[a:b] = _deleted_block(rb, Ub)
@@ -719,8 +800,10 @@ def _outlier_rows(
         live = weights > 0
         if live.sum() * k <= x.size:
             break
-        scale = max(1.0, float(np.median(d[live]) / stats.chi2.median(k)))
-        threshold = stats.chi2.isf(alpha / N, k) * scale
+        # chi-square quantiles by scipy.special (what scipy.stats.chi2's median and isf call,
+        # without importing scipy.stats)
+        scale = max(1.0, float(np.median(d[live]) / special.chdtri(k, 0.5)))
+        threshold = float(special.chdtri(k, alpha / N)) * scale
         worst = int(np.argmax(np.where(live, d, -np.inf)))
         if d[worst] <= threshold:
             break
