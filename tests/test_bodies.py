@@ -337,7 +337,8 @@ def test_cli_calibrate_and_validate_on_a_body_csv(tmp_path: Path) -> None:
     """``kincal calibrate`` on a CSV with two bodies (missing poses, noise) identifies the
     robot and body 2's offset: exit 0, calibration.json and model.yaml record the offset
     (metadata.calibration.bodies); ``kincal validate`` uses it (exit 0, errors at the noise
-    level) and refuses a model without it (exit 2); --robust is refused for body data."""
+    level) and refuses a model without it (exit 2); --robust is refused for body data; kincal report
+    refuses body data (exit 2, no file)."""
     rng = np.random.default_rng(81)
     nom = nominal(base=False)
     true = virtual(rng, nom)
@@ -380,6 +381,11 @@ def test_cli_calibrate_and_validate_on_a_body_csv(tmp_path: Path) -> None:
         res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", str(model_path),
                                        "--robust", "--out-dir", str(tmp_path / "r")])  # fmt: skip
         assert res.exit_code == 2 and "several bodies per row" in res.output
+        # the report refuses body data plainly (exit 2, nothing written) rather than guessing
+        html = tmp_path / "report.html"
+        res = CliRunner().invoke(app, ["report", str(out), "--out", str(html)])
+        assert res.exit_code == 2 and "several bodies per row" in res.output, res.output
+        assert not html.exists()
 
 
 # ----------------------------------------------------------------------------------------

@@ -527,6 +527,13 @@ def _is_length(robot: Robot, name: str) -> bool:
     return name.startswith("marker") or bool(robot.is_length[robot.index(name)])
 
 
+#: several full-pose bodies per row are calibrated and validated, not yet reported
+_NO_BODIES = (
+    "kincal report does not report data of several bodies per row (b2_x_m ..) yet; "
+    "kincal validate checks such a calibration on held-out data"
+)
+
+
 def _is_angle(robot: Robot, name: str) -> bool:
     """An angle parameter (not a length, not a marker offset, not a compliance ``c_i``)."""
     return not name.startswith("marker") and bool(robot.is_angle[robot.index(name)])
@@ -620,6 +627,8 @@ def calibration_report(
     ds, data_file = _calibration_data(record, nominal, data, str(cal_json))
     markers: MarkerSummary | None = None
     offsets: tuple[Array, Array] | None = None
+    if ds.bodies is not None:
+        raise InputError(_NO_BODIES, file=str(cal_json))
     if ds.markers is not None:
         if "markers" not in res:
             raise InputError("the calibration data have marker columns but the record has no "
@@ -638,6 +647,8 @@ def calibration_report(
         hd = read_csv(p, calibrated)
         if hd.sha256 == ds.sha256:
             raise InputError("is the calibration data itself, not held-out data", file=str(p))
+        if hd.bodies is not None:
+            raise InputError(_NO_BODIES, file=str(p))
         if hd.markers is not None:
             if offsets is None or hd.n_markers != ds.n_markers:
                 raise InputError(
