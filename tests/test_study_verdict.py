@@ -322,3 +322,15 @@ def test_tolerance_sentence_is_stated_and_fails_when_nothing_meets() -> None:
     assert _flag(v, "Fixture tolerance") == ""
     none = dataclasses.replace(t, found=False, sentence="the Table 2 fixture cannot meet it")
     assert _flag(_verdict(tolerance=none), "fixture tolerance") == "FAIL"
+
+
+def test_tolerance_not_computed_says_why() -> None:
+    """When the study asked for the fixture tolerance and could not compute it (the Table 2
+    slots do not suit the robot), the report says so with the reason instead of leaving the
+    sentence out; study.json carries the note; without a note nothing is said."""
+    note = "the Table 2 fixture does not suit ARM: slot 3 is out of reach"
+    v = _verdict(tolerance_note=note)
+    assert _find(v, "Fixture tolerance not computed") == f"Fixture tolerance not computed: {note}."
+    assert v.to_json()["tolerance_note"] == note
+    assert "tolerance_note" not in _verdict().to_json()
+    assert not any("Fixture tolerance" in t for t in _verdict().text)

@@ -886,6 +886,8 @@ class StudyResult:
     montecarlo : MonteCarloOutcome or None
     tolerance : ToleranceStudy or None
         The Table 2 fixture's slot tolerance (:func:`~kincal.fixture.tolerance.required_tolerance`).
+    tolerance_note : str
+        Why the tolerance was not computed when it was asked for ("" otherwise).
     """
 
     config: StudyConfig
@@ -896,6 +898,7 @@ class StudyResult:
     experiment: ExperimentOutcome | None
     montecarlo: MonteCarloOutcome | None
     tolerance: ToleranceStudy | None = None
+    tolerance_note: str = ""
 
     @property
     def main_scenario(self) -> str:
@@ -1062,9 +1065,10 @@ def _scenario(
     )
 
 
-def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy | None:
-    """The Table 2 fixture's required slot tolerance on the study's virtual robots' errors
-    (None when the Table 2 slots do not suit the nominal robot: unreachable, unidentifiable)."""
+def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy | str:
+    """The Table 2 fixture's required slot tolerance on the study's virtual robots' errors, or
+    why it was not computed (the Table 2 slots do not suit the nominal robot: unreachable,
+    unidentifiable)."""
     sim = cfg.simulation
     try:
         _, st = required_tolerance(
@@ -1079,8 +1083,8 @@ def _tolerance(nominal: Robot, cfg: StudyConfig) -> ToleranceStudy | None:
             angle_error=sim.manufacturing.angle,
             joint_noise=sim.joint_noise_std if cfg.nongeometric else 0.0,
         )
-    except InputError:
-        return None
+    except InputError as exc:
+        return f"the Table 2 fixture does not suit {nominal.name}: {exc}"
     return st
 
 
@@ -1156,7 +1160,8 @@ def run_study(
     )
     n_scen = len(cfg.scenarios)
     scenarios = {so.scenario: so for so in results[:n_scen]}
-    tolerance = results[n_scen] if with_tol else None
+    tol = results[n_scen] if with_tol else None
+    tolerance = None if isinstance(tol, str) else tol
     n_first = n_scen + int(with_tol)
     experiment = results[n_first] if cfg.experiment.enabled else None
     mc_results = results[n_first + int(cfg.experiment.enabled) :]
@@ -1170,4 +1175,5 @@ def run_study(
         experiment=experiment,
         montecarlo=montecarlo,
         tolerance=tolerance,
+        tolerance_note=tol if isinstance(tol, str) else "",
     )

@@ -261,6 +261,8 @@ class Verdict:
     experiment : ExperimentVerdict or None
     compliance : ComplianceVerdict or None
     tolerance : ToleranceVerdict or None
+    tolerance_note : str
+        Why the fixture tolerance was not computed when the study asked for it ("" otherwise).
     """
 
     scenario: str
@@ -274,6 +276,7 @@ class Verdict:
     experiment: ExperimentVerdict | None
     compliance: ComplianceVerdict | None = None
     tolerance: ToleranceVerdict | None = None
+    tolerance_note: str = ""
 
     @property
     def requirement_position_mm(self) -> float:
@@ -340,6 +343,7 @@ class Verdict:
             },
             "compliance": None if self.compliance is None else self.compliance.to_json(),
             "tolerance": None if self.tolerance is None else self.tolerance.to_json(),
+            **({"tolerance_note": self.tolerance_note} if self.tolerance_note else {}),
             "text": list(self.text),
         }
 
@@ -585,6 +589,7 @@ def verdict(result: StudyResult, summaries: Summaries) -> Verdict:
         experiment=_experiment(result),
         compliance=_compliance(result),
         tolerance=_tolerance(result),
+        tolerance_note=result.tolerance_note,
     )
 
 
@@ -856,7 +861,7 @@ def _compliance_sentences(v: Verdict) -> list[str]:
 def _tolerance_sentence(v: Verdict) -> list[str]:
     t = v.tolerance
     if t is None:
-        return []
+        return [f"Fixture tolerance not computed: {v.tolerance_note}."] if v.tolerance_note else []
     check = (
         ""
         if t.linear_vs_exact is None
