@@ -200,7 +200,8 @@ def test_monte_carlo_noise_free_recovers_the_geometry_at_the_fixture() -> None:
 
 
 def test_monte_carlo_with_default_noise_meets_the_requirement_in_the_region() -> None:
-    """Table 2, K = 200 ARIAs, fixture noise 0.05 mm / 0.01 deg and encoder noise: the median
+    """Table 2, K = 200 ARIAs, the default noise (kincal.units: 0.1 mm / 0.05 deg, encoder
+    1e-5 rad, as ``kincal design evaluate``): the median
     error on held-out poses of the working region is below 1 mm and 0.66 deg (sec. 2.4) for
     each method; the whole workspace is worse (ratio printed)."""
     ev = evaluate_design(aria_table2(), aria(), robots=200, seed=8, methods=("ols", "opt1", "opt2"))
