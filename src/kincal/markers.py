@@ -43,7 +43,7 @@ from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, stats
+from scipy import special
 
 from kincal._checks import choice, integer, number
 from kincal.dataset import Dataset
@@ -440,6 +440,8 @@ def _solve_scipy(
     kwargs: dict[str, Any] = {"method": "lm"}
     if bounds is not None:
         kwargs = {"method": "trf", "bounds": (bounds[0] * scale, bounds[1] * scale)}
+    from scipy import optimize  # OPT1 / OPT2 only: scipy.optimize takes ~0.5 s to import
+
     res = optimize.least_squares(
         lambda z: evaluate(z)[0], x0 * scale, jac=lambda z: evaluate(z)[1], xtol=xtol,
         ftol=1e-15, gtol=1e-15, max_nfev=max_iter, **kwargs,
@@ -973,8 +975,10 @@ def marker_outliers(
                 break
             d = np.full(N, -np.inf)
             d[rows] = _row_statistics(refit, sub)[0]
-        scale = max(1.0, float(np.median(d[live] / stats.chi2.median(k_all[live]))))
-        threshold = stats.chi2.isf(alpha / N, k_all) * scale
+        # chi-square quantiles by scipy.special (what scipy.stats.chi2's median and isf call,
+        # without importing scipy.stats: 1.8 s of every kincal calibrate)
+        scale = max(1.0, float(np.median(d[live] / special.chdtri(k_all[live], 0.5))))
+        threshold = special.chdtri(k_all, alpha / N) * scale
         if not step:
             threshold_all = threshold
         ratio = np.where(live, d / threshold, -np.inf)
