@@ -10,6 +10,7 @@ is its docstring's whole first sentence; ``kincal --help`` imports neither scipy
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -225,3 +226,33 @@ def test_help_imports_neither_scipy_nor_numba() -> None:
                          env={"PYTHONPATH": env_path, "PATH": "/usr/bin:/bin"}, check=True)  # fmt: skip
     assert "Commands:" in res.stdout
     assert json.loads(res.stderr.strip().splitlines()[-1]) == []
+
+
+def test_calibrate_imports_neither_scipy_stats_nor_matplotlib(tmp_path: Path) -> None:
+    """``kincal calibrate`` of a small clean dataset (a fresh interpreter, exit 0) loads neither
+    ``scipy.stats`` (1.8 s of import; the chi-square quantiles come from ``scipy.special``) nor
+    matplotlib: its fixed cost is the start-up of issue 15."""
+    import numpy as np
+
+    from kincal.dataset import Dataset, write_csv
+    from kincal.robots import aria
+    from kincal.simulation import perturb_parameters
+
+    robot = aria()
+    rng = np.random.default_rng(3)
+    lo, hi = np.maximum(robot.limits[:, 0], -np.pi), np.minimum(robot.limits[:, 1], np.pi)
+    data = tmp_path / "d.csv"
+    write_csv(data, Dataset.simulate(perturb_parameters(robot, rng=1), rng.uniform(lo, hi, (12, 6))),
+              robot)  # fmt: skip
+    code = (
+        "import json, sys\n"
+        "from kincal.cli import main\n"
+        f"sys.argv = ['kincal', 'calibrate', {str(data)!r}, '--robot', 'aria', '--out-dir', "
+        f"{str(tmp_path / 'out')!r}]\n"
+        "try:\n    main()\nexcept SystemExit as exc:\n    code = exc.code\n"
+        "heavy = ('scipy.stats', 'matplotlib')\n"
+        "sys.stderr.write(json.dumps([code, sorted(m for m in heavy if m in sys.modules)]))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "src")}, check=True)  # fmt: skip
+    assert json.loads(res.stderr.strip().splitlines()[-1]) == [0, []], res.stdout
