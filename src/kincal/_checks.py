@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kincal.errors import InputError
 
-__all__ = ["choice", "float_array", "integer", "number", "shape_text"]
+__all__ = ["choice", "float_array", "integer", "number", "out_array", "shape_text"]
 
 Array = NDArray[np.float64]
 Shape = tuple[int | EllipsisType | None, ...]
@@ -157,3 +157,26 @@ def _range_text(low: float | None, high: float | None, strict: bool, unit: str) 
         parts.append(f"{hi} {high:g}")
     text = "a finite number" + (" " + " and ".join(parts) if parts else "")
     return text + (f" [{unit}]" if unit else "")
+
+
+def out_array(out: Array | None, shape: tuple[int, ...]) -> Array:
+    """An output buffer of ``shape``: ``out`` itself when it is a writeable C-contiguous float64
+    array of that shape (a kernel writes through it), a fresh one when ``out`` is None.
+
+    Raises
+    ------
+    ValueError
+        Any other ``out`` (a programming error of the caller, not bad input).
+    """
+    if out is None:
+        return np.empty(shape)
+    if (
+        not isinstance(out, np.ndarray)
+        or out.shape != shape
+        or out.dtype != np.float64
+        or not out.flags.c_contiguous
+        or not out.flags.writeable
+    ):
+        got = getattr(out, "shape", type(out).__name__)
+        raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
+    return out

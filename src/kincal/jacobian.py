@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._checks import out_array
 from kincal.compliance import (
     deflected_joints,
     gravity_torques,
@@ -81,23 +82,10 @@ def identification_jacobian(
         J = _compliant_jacobian(robot, qa, cols)
         if out is None:
             return J
-        out = _check_out(out, J.shape)
+        out = out_array(out, J.shape)
         out[...] = J
         return out
     return _rigid_jacobian(robot, qa, cols, out)
-
-
-def _check_out(out: Array, shape: tuple[int, ...]) -> Array:
-    if (
-        not isinstance(out, np.ndarray)
-        or out.shape != shape
-        or out.dtype != np.float64
-        or not out.flags.c_contiguous
-        or not out.flags.writeable
-    ):
-        got = getattr(out, "shape", type(out).__name__)
-        raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
-    return out
 
 
 def _rigid_jacobian(

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kincal import _kernels
+from kincal._checks import out_array
 from kincal.compliance import deflected_joints, parameter_frames, torque_derivatives
 from kincal.model import Robot
 from kincal.spatial import pose_error, rot_x, rot_y
@@ -174,21 +175,6 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
     )
 
 
-def _check_out(out: Array | None, shape: tuple[int, ...]) -> Array:
-    if out is None:
-        return np.empty(shape)
-    if (
-        not isinstance(out, np.ndarray)
-        or out.shape != shape
-        or out.dtype != np.float64
-        or not out.flags.c_contiguous
-        or not out.flags.writeable
-    ):
-        got = getattr(out, "shape", type(out).__name__)
-        raise ValueError(f"out: expected a writeable C-contiguous float64 array {shape}, got {got}")
-    return out
-
-
 _F64 = np.dtype(np.float64)
 
 
@@ -283,7 +269,7 @@ def forward_kinematics(
     if out is None:
         out = np.empty((qa.shape[0], 4, 4))
     else:
-        out = _check_out(out, (qa.shape[0], 4, 4))
+        out = out_array(out, (qa.shape[0], 4, 4))
     if _run_fk(qa, pr.packed, out) != 0.0:
         _finite(np.nan)
     return out
@@ -324,7 +310,7 @@ def run_jacobian_kernel(
     pages (``benchmarks/bench_kinematics.py`` prints both).
     """
     shape = (q.shape[0], 6, cols.size)
-    out = np.empty(shape) if out is None else _check_out(out, shape)
+    out = out_array(out, shape)
     if _parallel(q.shape[0]):
         check = _kernels.jacobian_kernel_parallel(q, pr.packed, cols, out)
     else:
