@@ -447,6 +447,17 @@ def _copy_frames(k0, m, n, F, out):  # type: ignore[no-untyped-def]  # pragma: n
             out[b + 15] = 1.0
 
 
+@_INLINE
+def _workspace(n):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The work arrays of one block of poses for an ``n``-joint chain: sines, cosines and
+    ``Z`` of the first pass, and the link frames ``F`` (n + 1, 12) of the second."""
+    S = np.empty((n, BLOCK + PAD))
+    C = np.empty((n, BLOCK + PAD))
+    Z = np.empty((n, BLOCK + PAD))
+    F = np.empty((n + 1, 12, BLOCK + PAD))
+    return S, C, Z, F
+
+
 # what chain_kernel writes
 MODE_FK, MODE_FRAMES, MODE_JACOBIAN = 0, 1, 2
 #: the ``cols`` argument of the FK and frames modes
@@ -478,10 +489,7 @@ def chain_kernel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # prag
     """
     N, n = q.shape
     kinds, index = _column_kinds(n, cols)
-    S = np.empty((n, BLOCK + PAD))
-    C = np.empty((n, BLOCK + PAD))
-    Z = np.empty((n, BLOCK + PAD))
-    F = np.empty((n + 1, 12, BLOCK + PAD))
+    S, C, Z, F = _workspace(n)
     chk = 0.0
     for k0 in range(0, N, BLOCK):
         chk += _chain_block(q, k0, min(BLOCK, N - k0), P, mode, kinds, index, S, C, Z, F, out)
@@ -497,10 +505,7 @@ def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S = np.empty((n, BLOCK + PAD))
-        C = np.empty((n, BLOCK + PAD))
-        Z = np.empty((n, BLOCK + PAD))
-        F = np.empty((n + 1, 12, BLOCK + PAD))
+        S, C, Z, F = _workspace(n)
         end = min(N, (t + 1) * CHUNK)
         part = 0.0
         for k0 in range(t * CHUNK, end, BLOCK):
@@ -562,10 +567,7 @@ def _jacobian_pose_chain(q, P, cols, out, T):  # type: ignore[no-untyped-def]  #
     tool poses into the flat ``T`` (the FK mode's own :func:`_tool_block`)."""
     N, n = q.shape
     kinds, index = _column_kinds(n, cols)
-    S = np.empty((n, BLOCK + PAD))
-    C = np.empty((n, BLOCK + PAD))
-    Z = np.empty((n, BLOCK + PAD))
-    F = np.empty((n + 1, 12, BLOCK + PAD))
+    S, C, Z, F = _workspace(n)
     chk = 0.0
     for k0 in range(0, N, BLOCK):
         m = min(BLOCK, N - k0)
