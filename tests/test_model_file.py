@@ -833,3 +833,21 @@ def test_non_printable_character_is_an_input_error() -> None:
     """A control character (found by the fuzz test) is ``not valid YAML``, not a ReaderError."""
     with pytest.raises(InputError, match="not valid YAML"):
         loads_robot("\x1f" + ARIA_YAML.read_text())
+
+
+def test_a_urdf_given_as_model_file_says_how_to_convert_it(tmp_path: Path) -> None:
+    """A URDF passed where a model file is expected (``--robot arm.urdf``, the likeliest mix-up)
+    is an InputError naming the file and ``kincal import urdf``, not a YAML parse error; the CLI
+    exits 2."""
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text('<?xml version="1.0"?>\n<robot name="arm">\n  <link name="base"/>\n</robot>\n',
+                    encoding="utf-8")  # fmt: skip
+    with pytest.raises(InputError, match=r"is a URDF.*kincal import urdf") as info:
+        load_robot(urdf)
+    assert info.value.file == str(urdf)
+    from typer.testing import CliRunner
+
+    from kincal.cli import app
+
+    res = CliRunner().invoke(app, ["validate", str(urdf), "--robot", str(urdf)])
+    assert res.exit_code == 2 and "kincal import urdf" in res.output

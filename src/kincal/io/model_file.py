@@ -533,4 +533,10 @@ def load_robot(path: str | os.PathLike[str]) -> Robot:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text: {exc.reason} at byte {exc.start}", file=str(p)) from None
+    if "<robot" in text[:20000] and text.lstrip().startswith("<"):
+        raise InputError(
+            "is a URDF (XML), not a kincal model file; convert the chain first: kincal import "
+            f"urdf {p} --base LINK --tip LINK --out MODEL.yaml, then pass MODEL.yaml",
+            file=str(p),
+        )
     return loads_robot(text, file=str(p))
