@@ -602,7 +602,9 @@ def validate(
     ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
     iso9283: bool = typer.Option(
-        False, "--iso9283", help="ISO 9283-style AP/RP from repeated ids."
+        False,
+        "--iso9283",
+        help="ISO 9283-style AP/RP from repeated ids (marker/body data: marker 1 / body 1).",
     ),
     requirement_mm: float | None = typer.Option(
         None, "--requirement-mm", help="Position requirement on the maximum error [mm]."
@@ -648,24 +650,7 @@ def validate(
             row["orientation_error_rad"] = float(np.linalg.norm(err[k, 3:]))
         out["per_pose"].append(row)
     if iso9283:
-        from kincal.io.export import display_pose_accuracy
-        from kincal.validation import pose_accuracy_repeatability
-
-        if ds.ids is None or len(set(ds.ids)) == len(ds):
-            fail("--iso9283 needs repeated visits of the same commanded pose (rows sharing an id)")
-        # the commanded pose of an id: the model at the mean joint values of its visits
-        ids = np.array(ds.ids)
-        uniq, inverse = np.unique(ids, return_inverse=True)
-        q_cmd = np.stack([ds.q[inverse == k].mean(axis=0) for k in range(uniq.size)])
-        try:
-            apr = pose_accuracy_repeatability(forward_kinematics(model, q_cmd), ds.T, ids)
-        except (InputError, ValueError) as exc:
-            fail(str(exc))
-        out["iso9283_style"] = {
-            "note": "ISO 9283-style pose accuracy and repeatability (the standard's formulas; "
-            "not a certification)",
-            "per_pose": display_pose_accuracy(apr),
-        }
+        out["iso9283_style"] = _iso9283(model, ds)
     if as_json:
         typer.echo(json.dumps(out, indent=2))
         _exit_on_verdict(verdict)
@@ -694,13 +679,78 @@ def validate(
         for r in out["iso9283_style"]["per_pose"]:
             it.add_row(
                 str(r["pose_id"]), str(r["n"]),
-                *(f"{r[k]:.4f}" for k in ("AP_P_mm", "RP_l_mm", "AP_a_deg", "AP_b_deg", "AP_c_deg")),
+                *("-" if r[k] is None else f"{r[k]:.4f}"
+                  for k in ("AP_P_mm", "RP_l_mm", "AP_a_deg", "AP_b_deg", "AP_c_deg")),
             )  # fmt: skip
         console.print(it)
+        console.print(escape(f"ISO 9283-style statistics on {out['iso9283_style']['measured']}"),
+                      highlight=False)  # fmt: skip
     if verdict is not None:
         for line in verdict["lines"]:
             console.print(escape(line), highlight=False)
     _exit_on_verdict(verdict)
+
+
+def _iso9283(model: Robot, ds: Dataset) -> dict[str, Any]:
+    """ISO 9283-style AP/RP of ``validate --iso9283`` on what is measured.
+
+    The standard measures one point (and the orientation) of the tool. On pose data that is the
+    measured pose; on marker data marker 1, the tool point (offset 0 by definition), and on body
+    data body 1, the tool frame, each on the rows where it is measured: the other markers and
+    bodies sit at offsets the calibration estimated, so they would mix its error into the
+    accuracy. Without orientation (position columns only, or markers) the angles are None. An
+    id with fewer than two measured visits is refused (exit 2) with its lines.
+    """
+    import numpy as np
+
+    from kincal.io.export import display_pose_accuracy
+    from kincal.kinematics import forward_kinematics
+    from kincal.validation import pose_accuracy_repeatability
+
+    if ds.ids is None or len(set(ds.ids)) == len(ds):
+        fail("--iso9283 needs repeated visits of the same commanded pose (rows sharing an id)")
+    if ds.markers is not None:
+        used = np.all(np.isfinite(ds.markers[:, 0]), axis=1)
+        what, lost = "marker 1 (the tool point)", "occluded"
+    elif ds.bodies is not None:
+        used = np.all(np.isfinite(ds.bodies[:, 0]), axis=(1, 2))
+        what, lost = "body 1 (the tool frame)", "missing"
+    else:
+        used = np.ones(len(ds), dtype=bool)
+        what = "the measured pose" if ds.has_orientation else "the measured position"
+        lost = ""
+    ids = np.array(ds.ids)
+    uniq, inverse = np.unique(ids, return_inverse=True)
+    for k in range(uniq.size):
+        rows = np.flatnonzero(inverse == k)
+        if used[rows].sum() < 2:
+            at = [ds.lines[r] for r in rows] if ds.lines else rows.tolist()
+            where = f"{'lines' if ds.lines else 'rows'} {', '.join(map(str, at))}"
+            fail(f"--iso9283 on {what}: id {str(uniq[k])!r} has {int(used[rows].sum())} visit(s) "
+                 f"where it is measured ({where}; {lost} in the others), RP needs at least 2; "
+                 "drop the id or repeat the visits")  # fmt: skip
+    # the commanded pose of an id: the model at the mean joint values of all its visits
+    q_cmd = np.stack([ds.q[inverse == k].mean(axis=0) for k in range(uniq.size)])
+    try:
+        apr = pose_accuracy_repeatability(forward_kinematics(model, q_cmd), ds.T[used],
+                                          ids[used])  # fmt: skip
+    except (InputError, ValueError) as exc:
+        fail(str(exc))
+    per_pose = display_pose_accuracy(apr)
+    if not ds.has_orientation:  # the rotation of T is a placeholder (identity)
+        for r in per_pose:
+            r.update(dict.fromkeys(("AP_a_deg", "AP_b_deg", "AP_c_deg",
+                                    "RP_a_deg", "RP_b_deg", "RP_c_deg")))  # fmt: skip
+    measured = what + (f", on the {int(used.sum())} of {len(ds)} rows where it is measured"
+                       if ds.markers is not None or ds.bodies is not None else "")  # fmt: skip
+    return {
+        "note": "ISO 9283-style pose accuracy and repeatability (the standard's formulas; "
+        "not a certification)",
+        "measured": measured,
+        "rows_used": int(used.sum()),
+        "left_out": [ds.row_label(int(r)) for r in np.flatnonzero(~used)],
+        "per_pose": per_pose,
+    }
 
 
 def _marker_errors(model: Robot, ds: Dataset) -> np.ndarray:
