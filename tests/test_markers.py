@@ -278,6 +278,41 @@ def test_tool_rotation_is_named_redundant_and_dropped_on_request() -> None:
     np.testing.assert_allclose(fit.result.robot.parameters[kept], true.parameters[kept], atol=1e-9)
 
 
+@pytest.mark.parametrize("spec", ["default", "default+tool_rx"])
+def test_rank_check_names_robot_parameters_not_offsets(spec: str) -> None:
+    """Points carry the turn of the end-effector body only through the marker offsets, so with
+    the full-pose ``default`` mask (``theta6``, ``alpha6``, ..., and here ``tool_rx``) some
+    robot parameters are aliased with the offsets. The rank check keeps the offsets (unknown,
+    with no nominal value to fall back on) and names the robot's parameters, ``tool_rx`` with the
+    reason; before, it named ``marker3_y, marker3_z``, which nobody can drop (and
+    ``drop_unidentifiable`` refused). With ``drop_unidentifiable`` the named parameters are
+    fixed at nominal, and on a truth where they are nominal every other parameter and offset
+    is recovered to 1e-9."""
+    rng = np.random.default_rng(67)
+    r = aria()
+    nom = r.with_identify(identify_mask_from_spec(spec, r))
+    true = virtual(rng, nom).with_tool(r.tool)
+    q = random_joints(nom, rng, 40)
+    ds = Dataset.from_markers(q, marker_points(true, q, OFFSETS))
+    with pytest.raises(IdentifiabilityError) as info:
+        identify_markers(nom, ds, sigma_pos=SIGMA)
+    lost = info.value.identifiability.unidentifiable
+    assert lost and not any(n.startswith("marker") for n in lost), lost
+    assert ("tool_rx" in lost) == (spec == "default+tool_rx")
+    if spec == "default+tool_rx":
+        assert "rotation of the tool is redundant with the marker offsets" in str(info.value)
+    assert "only turn the end-effector body about the tool point" in str(info.value)
+    # a truth the data can tell from nominal (the named parameters nominal): dropping them
+    # recovers every kept parameter and every offset
+    true = true.with_parameters({n: nom.parameter(n) for n in lost})
+    ds = Dataset.from_markers(q, marker_points(true, q, OFFSETS))
+    fit = identify_markers(nom, ds, sigma_pos=SIGMA, drop_unidentifiable=True)
+    assert set(fit.result.dropped) == set(lost) and fit.success
+    np.testing.assert_allclose(fit.offsets, OFFSETS, atol=1e-9)
+    kept = fit.result.robot.identify_mask
+    np.testing.assert_allclose(fit.result.robot.parameters[kept], true.parameters[kept], atol=1e-9)
+
+
 def test_three_markers_reduce_standard_errors_vs_one() -> None:
     """Information only adds: with the same 40 poses, 3 markers give a formal standard error no
     larger than marker 1 alone for every robot parameter (the offsets of markers 2 and 3 are

@@ -58,7 +58,7 @@ from kincal.identification import (
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, link_frames
 from kincal.model import Robot
-from kincal.observability import RANK_RTOL, analyze_columns, keep_order
+from kincal.observability import RANK_RTOL, Identifiability, analyze_columns, keep_order
 from kincal.registration import register_points
 from kincal.spatial import (
     exp_so3,
@@ -639,14 +639,45 @@ def _check(
 
 
 def _order(robot: Robot, K: int, n_offset: int = 3) -> NDArray[np.intp]:
-    """Robot parameters in their keep order, then the offsets, then (points) the tool rotation
-    (for points it is redundant with the offsets: that is what gives way)."""
+    """Which parameters are kept when some are redundant: the offsets of markers or bodies
+    2..K first, then the robot's identified parameters in their keep order
+    (:func:`kincal.observability.keep_order`), then (points) the tool rotation.
+
+    The offsets are unknown (no nominal value to fix them at, and
+    :func:`identify_markers` never drops one), as an unknown measurement frame is kept first on
+    the pose path. With points the turn of the end-effector body about the tool point is carried
+    by the offsets, so a robot parameter that only turns it (``tool_rx .. tool_rz``, and on the
+    full-pose default mask combinations of ``theta6``, ``alpha6``, ...) is the one lost, named,
+    and fixed at nominal by ``drop_unidentifiable``.
+    """
     P = int(robot.identify_mask.sum())
     names = robot.identified_names
-    rot = [i for i in keep_order(robot) if n_offset == 3 and names[i] in ("tool_rx", "tool_ry",
-                                                                           "tool_rz")]  # fmt: skip
+    rot = [i for i in keep_order(robot) if n_offset == 3 and names[i] in _TOOL_ROTATION]
     first = [i for i in keep_order(robot) if i not in rot]
-    return np.array([*first, *range(P, P + n_offset * (K - 1)), *rot], dtype=np.intp)
+    return np.array([*range(P, P + n_offset * (K - 1)), *first, *rot], dtype=np.intp)
+
+
+_TOOL_ROTATION = ("tool_rx", "tool_ry", "tool_rz")
+
+
+def _rank_message(ident: Identifiability, points: bool) -> str:
+    """The rank check's message, with the reason when on points a robot parameter is lost to
+    the marker offsets (it only turns the end-effector body about the tool point)."""
+    text = ident.message()
+    if not points:
+        return text
+    turn = [n for n in ident.unidentifiable if not n.startswith("marker") and all(
+        p == n or p.startswith("marker") for p in ident.null_vectors.get(n, {}))]  # fmt: skip
+    rot = [n for n in ident.unidentifiable if n in _TOOL_ROTATION]
+    if rot:
+        text += (". With marker data (points) the rotation of the tool is redundant with the "
+                 "marker offsets (a rotation about the tool point moves every offset alike): "
+                 f"remove {', '.join(rot)} from the parameters to identify")  # fmt: skip
+    if [n for n in turn if n not in rot]:
+        text += (f". {', '.join(n for n in turn if n not in rot)}: on these data only turn the "
+                 "end-effector body about the tool point, which with points the marker offsets "
+                 "carry")  # fmt: skip
+    return text
 
 
 def identify_markers(
@@ -722,7 +753,7 @@ def identify_markers(
     if ident0.deficient:
         bad = ident0.unidentifiable
         if not drop_unidentifiable or any(b.startswith(("marker", "body")) for b in bad):
-            raise IdentifiabilityError(ident0.message(), identifiability=ident0)
+            raise IdentifiabilityError(_rank_message(ident0, not poses), identifiability=ident0)
         dropped = bad
         start = start.with_identify([n for n in start.identified_names if n not in dropped])
         start = start.with_parameters(
@@ -780,7 +811,7 @@ def identify_markers(
                  if abs(corr[i, j]) > CORRELATION_WARNING)  # fmt: skip
     message = STATUS_MESSAGES[status].format(max_iter=max_iter)
     if status == "rank_deficient":
-        message += ident.message()
+        message += _rank_message(ident, not poses)
     warns: list[str] = []
     if at_bound.any():
         warns.append("held at an OPT1 bound: " + ", ".join(n for n, b in zip(names, at_bound,
