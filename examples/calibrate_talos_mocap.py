@@ -200,18 +200,19 @@ def flipped_rows(robot: Robot, data: Dataset, noise: Noise) -> tuple[np.ndarray,
 def kfold(
     robot: Robot, data: Dataset, spec: str, noise: Noise, k: int = K_FOLDS, seed: int = SEED
 ) -> dict[str, Any]:
-    """Row-wise k-fold: held-out RMS position [mm] and orientation [deg] over all rows."""
+    """Row-wise k-fold: held-out RMS position [mm] and orientation [deg] over all rows, each
+    fold's status, and each fold's fit (``fits``, for ``talos_compliance.py``'s compliances)."""
     folds = np.array_split(np.random.default_rng(seed).permutation(len(data)), k)
     err = np.zeros((len(data), 6))
-    statuses = []
+    fits = []
     for test in folds:
         train = np.setdiff1d(np.arange(len(data)), test)
         res = fit(robot, data.subset(train), spec, noise)
-        statuses.append(res.status)
+        fits.append(res)
         sub = data.subset(test)
         err[test] = pose_error(sub.T, forward_kinematics(res.robot, sub.q))
     pos, ang = _rms_mm_deg(err)
-    return {"pos_mm": pos, "rot_deg": ang, "statuses": statuses}
+    return {"pos_mm": pos, "rot_deg": ang, "statuses": [r.status for r in fits], "fits": fits}
 
 
 def calibrate_session(session: str, tmp: Path) -> dict[str, Any]:

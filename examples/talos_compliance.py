@@ -11,9 +11,12 @@ For each parameter set of that example (frames only; + joint offsets; the defaul
 5-fold held-out RMS error is computed three ways: (1) geometry only, as there; (2) + the
 compliance of the torso joints the gravity loads (``torso_1`` turns about the vertical and
 carries no gravity torque, so this is ``c2``, ``torso_2``); (3) + the compliance of every loaded
-joint (``c2 .. c9``). The folds are the same for the three.
+joint (``c2 .. c9``). The folds and the fit are the base example's (its ``kfold``), the same
+for the three.
 
-Measured (this script, 2026-12-16; 5-fold held-out RMS position [mm] / angle [deg]):
+Measured (this script, 2026-12-16, and again 2026-12-24 with the same figures: the fits are
+OLS, so OPT1's bound ``c >= 0`` does not enter; 5-fold held-out RMS position [mm] / angle [deg],
+every fold converged):
 
 =========  ===========  ===========  ===========  ===========  ===========  ===========
 session    1354 geom.   + torso c    + all c      1418 geom.   + torso c    + all c
@@ -34,9 +37,10 @@ compliance of every loaded joint lowers 1354's error (1.36 -> 0.93 mm) but with 
 other arm, or joint-side readings that already include the deflection) and raises 1418's
 (2.29 -> 2.48 mm). On these data compliance is not a reliable improvement.
 
-Run: ``python examples/talos_compliance.py`` (prints the table; a test runs it when the data
-are there). The numbers are what they are: the script reports them, it does not assert that
-compliance helps.
+Run: ``python examples/talos_compliance.py`` (prints the table, about 6 s of CPU;
+``tests/test_talos_compliance_example.py`` runs it when the data are there and checks this
+table and the compliance claims above against what it measures). The numbers are what they
+are: the script reports them, it does not assert that compliance helps.
 """
 
 from __future__ import annotations
@@ -50,18 +54,13 @@ import numpy as np
 
 from kincal.compliance import loaded_joints
 from kincal.dataset import Dataset
-from kincal.identification import identify
 from kincal.io.urdf import import_urdf
-from kincal.kinematics import forward_kinematics
-from kincal.model import Robot, identify_mask_from_spec
-from kincal.spatial import pose_error
+from kincal.model import Robot
 
 _BASE = runpy.run_path(str(Path(__file__).resolve().with_name("calibrate_talos_mocap.py")),
                        run_name="talos_base")  # fmt: skip
 URDF: Path = _BASE["URDF"]
 SESSIONS: dict[str, tuple[str, Path]] = _BASE["SESSIONS"]
-K_FOLDS: int = _BASE["K_FOLDS"]
-SEED: int = _BASE["SEED"]
 
 
 def talos_arm_with_masses(side: str) -> Robot:
@@ -76,25 +75,14 @@ def compliance_terms(robot: Robot, joints: list[int]) -> str:
     return "".join(f"+c{i}" for i in joints if loaded[i - 1])
 
 
-def kfold(robot: Robot, data: Dataset, spec: str, noise: Any, k: int = K_FOLDS) -> dict[str, Any]:
-    """Row-wise k-fold (the base example's folds): held-out RMS position [mm], angle [deg]."""
-    folds = np.array_split(np.random.default_rng(SEED).permutation(len(data)), k)
-    err = np.zeros((len(data), 6))
-    statuses: list[str] = []
-    c_values: list[list[float]] = []
-    model = robot.with_identify(identify_mask_from_spec(spec, robot))
-    for test in folds:
-        train = np.setdiff1d(np.arange(len(data)), test)
-        res = identify(model, data.subset(train), "ols", sigma_pos=noise.sigma_pos,
-                       sigma_rot=noise.sigma_rot)  # fmt: skip
-        statuses.append(res.status)
-        c_values.append([float(v) for n, v in zip(res.names, res.x, strict=True)
-                         if n.startswith("c")])  # fmt: skip
-        sub = data.subset(test)
-        err[test] = pose_error(sub.T, forward_kinematics(res.robot, sub.q))
-    pos = float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1))) * 1e3)
-    ang = float(np.degrees(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))))
-    return {"pos_mm": pos, "rot_deg": ang, "statuses": statuses, "c": c_values}
+def kfold(robot: Robot, data: Dataset, spec: str, noise: Any) -> dict[str, Any]:
+    """The base example's k-fold (same folds, same OLS fit): held-out RMS position [mm] and
+    angle [deg], each fold's status, and each fold's compliances ``c`` [rad/(N m)]."""
+    cv = _BASE["kfold"](robot, data, spec, noise)
+    fits = cv.pop("fits")
+    cv["c"] = [[float(v) for n, v in zip(r.names, r.x, strict=True) if n.startswith("c")]
+               for r in fits]  # fmt: skip
+    return dict(cv)
 
 
 def session_table(session: str, tmp: Path) -> dict[str, Any]:
