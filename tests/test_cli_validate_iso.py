@@ -190,3 +190,17 @@ def test_iso9283_on_position_only_poses_has_no_angles(tmp_path: Path) -> None:
     for r in out["iso9283_style"]["per_pose"]:
         assert abs(r["AP_P_mm"] - 0.3) < 1e-9
         assert all(r[k] is None for k in ANGLES)
+
+
+def test_iso9283_names_an_id_visited_once(tmp_path: Path) -> None:
+    """On pose data an id visited once among repeated ones is refused (exit 2) naming the id
+    and its line."""
+    robot = aria()
+    q, ids = _visits(robot)
+    ids[7:10] = ["slot2b"] * 3
+    ids[10] = "once"
+    data = tmp_path / "poses.csv"
+    write_csv(data, Dataset.simulate(robot, q, ids=ids), robot)
+    code, _, err = _iso(data, Path("aria"))
+    assert code == 2
+    assert "id 'once' has 1 visit(s) where it is measured (lines 12)" in err, err

@@ -726,9 +726,10 @@ def _iso9283(model: Robot, ds: Dataset) -> dict[str, Any]:
         if used[rows].sum() < 2:
             at = [ds.lines[r] for r in rows] if ds.lines else rows.tolist()
             where = f"{'lines' if ds.lines else 'rows'} {', '.join(map(str, at))}"
+            why = f"; {lost} in the others" if lost and used[rows].sum() < rows.size else ""
             fail(f"--iso9283 on {what}: id {str(uniq[k])!r} has {int(used[rows].sum())} visit(s) "
-                 f"where it is measured ({where}; {lost} in the others), RP needs at least 2; "
-                 "drop the id or repeat the visits")  # fmt: skip
+                 f"where it is measured ({where}{why}), RP needs at least 2; drop the id or "
+                 "repeat the visits")  # fmt: skip
     # the commanded pose of an id: the model at the mean joint values of all its visits
     q_cmd = np.stack([ds.q[inverse == k].mean(axis=0) for k in range(uniq.size)])
     try:
