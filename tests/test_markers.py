@@ -279,7 +279,7 @@ def test_tool_rotation_is_named_redundant_and_dropped_on_request() -> None:
 
 
 @pytest.mark.parametrize("spec", ["default", "default+tool_rx"])
-def test_rank_check_names_robot_parameters_not_offsets(spec: str) -> None:
+def test_rank_check_names_robot_parameters_not_offsets(spec: str, tmp_path: Path) -> None:
     """Points carry the turn of the end-effector body only through the marker offsets, so with
     the full-pose ``default`` mask (``theta6``, ``alpha6``, ..., and here ``tool_rx``) some
     robot parameters are aliased with the offsets. The rank check keeps the offsets (unknown,
@@ -302,6 +302,14 @@ def test_rank_check_names_robot_parameters_not_offsets(spec: str) -> None:
     if spec == "default+tool_rx":
         assert "rotation of the tool is redundant with the marker offsets" in str(info.value)
     assert "only turn the end-effector body about the tool point" in str(info.value)
+    # kincal calibrate --identify SPEC says the same (exit 4, the robot's names, no offset)
+    data = tmp_path / "markers.csv"
+    write_csv(data, ds, nom)
+    res = CliRunner().invoke(app, ["calibrate", str(data), "--robot", "aria", "--identify", spec,
+                                   "--out-dir", str(tmp_path / "cal")])  # fmt: skip
+    assert res.exit_code == 4, res.output
+    assert all(f"{n} is not identifiable" in res.output for n in lost), res.output
+    assert "marker3_y is not identifiable" not in res.output
     # a truth the data can tell from nominal (the named parameters nominal): dropping them
     # recovers every kept parameter and every offset
     true = true.with_parameters({n: nom.parameter(n) for n in lost})
