@@ -13,10 +13,11 @@ if [ ! -x "$venv/bin/python" ]; then
     fi
 fi
 stamp="$venv/.kincal-installed"
-want="$(cat "$root/pyproject.toml" | sha256sum | cut -c1-16) ${KINCAL_GROUPS:-}"
+want="$(cat "$root/pyproject.toml" "$root/constraints.txt" | sha256sum | cut -c1-16) ${KINCAL_GROUPS:-}"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     "$venv/bin/python" -m pip install --quiet --upgrade "pip>=25.1"
-    args=(-e "$root[bag,urdf,dask]")
+    # constraints.txt pins every package to the versions the suite and docs/study.md were made with
+    args=(-c "$root/constraints.txt" -e "$root[bag,urdf,dask]")
     for g in ${KINCAL_GROUPS:-}; do args+=(--group "$root/pyproject.toml:$g"); done
     "$venv/bin/python" -m pip install --quiet "${args[@]}"
     echo "$want" > "$stamp"
