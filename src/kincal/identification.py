@@ -176,29 +176,46 @@ class _Problem:
     def _keep_errors(self, key: bytes, e: Array) -> None:
         self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_ERRORS]
 
-    def errors(self, x: Array) -> Array:
-        """Unweighted pose errors (N, 6) [m, rad]."""
-        if not self.streamed:
-            return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+    def _errors_buffer(self) -> Array:
+        """An (N, 6) array for the pose errors of a new pass: the oldest kept one, dropped from
+        the cache first (it is about to be overwritten), once the cache is full; else a new
+        one. A new array of a million poses (48 MB) would be fresh pages to fault and zero
+        on every pass."""
+        if len(self._errors) >= _KEEP_ERRORS:
+            return self._errors.pop()[1]
+        return np.empty((len(self.data), 6))
+
+    def _pose_errors(self, x: Array) -> Array:
+        """:meth:`errors` without the copy: the kept array itself, read only, valid until the
+        next pass over the poses (streamed path)."""
         key = x.tobytes()
         for k, e in self._errors:
             if k == key:
-                return e.copy()
+                return e
         robot = self.model(x)
         N = len(self.data)
-        out = np.empty((N, 6))
+        out = self._errors_buffer()
         Tk = np.empty((min(CHUNK_POSES, N), 4, 4))
         for a in self._chunks():
             b = min(a + CHUNK_POSES, N)
             Tb = forward_kinematics(robot, self.q[a:b], out=Tk[: b - a])
             _accumulate.pose_errors(self.T[a:b], Tb, out[a:b])
         self._keep_errors(key, out)
-        return out.copy()
+        return out
+
+    def errors(self, x: Array) -> Array:
+        """Unweighted pose errors (N, 6) [m, rad]."""
+        if not self.streamed:
+            return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+        return self._pose_errors(x).copy()
 
     def residuals(self, x: Array) -> Array:
-        e = self.errors(x)[:, : self.rows]
-        r: Array = (e * self.w * np.sqrt(self.row_w)[:, None]).ravel()
-        return r
+        """Weighted residuals (M,), pose-major (one temporary of M floats, the result)."""
+        e = self._pose_errors(x) if self.streamed else self.errors(x)
+        r = np.multiply(e[:, : self.rows], self.w)
+        r *= self.sw[:, None]
+        out: Array = r.reshape(-1)
+        return out
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
         """The full residuals (M,) and residual Jacobian (M, P) (the dense path).
@@ -241,15 +258,16 @@ class _Problem:
         return float(f @ f) if np.all(np.isfinite(f)) else float("inf")
 
     def _chunk_model(
-        self, robot: Robot, a: int, b: int, Tk: Array, Jk: Array
+        self, robot: Robot, packed: Array | None, a: int, b: int, Tk: Array, Jk: Array
     ) -> tuple[Array, Array]:
         """Tool poses and identification Jacobian of the poses ``a:b`` (into ``Tk``, ``Jk`` for
-        a rigid arm: one kernel computes both from the same link frames)."""
+        a rigid arm, whose kernel constants are ``packed``: one kernel computes both from the
+        same link frames)."""
         q = self.q[a:b]
-        if robot.has_masses:
+        if packed is None:
             return forward_kinematics(robot, q, out=Tk[: b - a]), identification_jacobian(robot, q)
         T, J = Tk[: b - a], Jk[: b - a]
-        if _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, self.cols, J, T) != 0:
+        if _kernels.jacobian_pose_kernel(q, packed, self.cols, J, T) != 0:
             raise ValueError("q: every value must be finite")
         return T, J
 
@@ -261,8 +279,10 @@ class _Problem:
         chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
         """
         robot = self.model(x)
+        # looked up once per pass, not per chunk (None: a robot with masses, no fused kernel)
+        packed = None if robot.has_masses else kernel_arguments(robot).packed
         P, N = self.cols.size, len(self.data)
-        e = np.empty((N, 6))
+        e = self._errors_buffer()
         c = min(CHUNK_POSES, N)
         Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
         buf = np.empty((self.rows * c, P + 1)) if reuse else None
@@ -273,7 +293,7 @@ class _Problem:
                 if buf is None
                 else buf[: self.rows * (b - a)]
             )
-            Tb, J = self._chunk_model(robot, a, b, Tk, Jk)
+            Tb, J = self._chunk_model(robot, packed, a, b, Tk, Jk)
             _accumulate.weighted_rows(
                 self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e[a:b]
             )
