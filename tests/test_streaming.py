@@ -346,3 +346,45 @@ def test_series_switches_of_the_residual_kernels() -> None:
     ref = -right_jacobian_inv_so3(e[:, 3:])
     got = A[:, :6].reshape(n, 6, 6)[:, 3:, 3:]
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
+
+
+def test_split_rows_equal_the_whole_rows_and_lengths_leave_the_orientation() -> None:
+    """The split normal equations of :meth:`_Problem._gram` rest on two facts, checked on a
+    random robot with a prismatic joint and base and tool frames, every parameter identified:
+    the kernel's rotation rows of every length column are exact zeros (a length translates
+    the chain after it), and ``split_weighted_rows`` writes the rows of ``weighted_rows`` bit
+    for bit (position rows whole, rotation rows in the other columns); the Gram then equals
+    that of the whole rows to rounding."""
+    rng = np.random.default_rng(23)
+    robot = random_robot(rng, prismatic=True)
+    robot = robot.with_base(np.r_[0.3, -0.2, 0.1, rng.uniform(-1, 1, 3)]).with_tool(
+        np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3)])  # fmt: skip
+    robot = robot.with_identify(robot.parameter_names)
+    n = 53
+    q = random_joints(robot, rng, n)
+    J = identification_jacobian(robot, q)
+    length = robot.is_length[robot.identify_mask]
+    assert length.sum() >= 6
+    np.testing.assert_array_equal(J[:, 3:, length], 0.0)
+    true = perturb_parameters(robot, ManufacturingErrors(), rng)
+    ds = noisy(Dataset.simulate(true, q), rng)
+    prob = identification._Problem(robot, ds, SIGMA_POS, SIGMA_ROT, rng.uniform(0.0, 2.0, n))
+    assert prob.rot_cols is not None
+    np.testing.assert_array_equal(prob.rot_cols, np.flatnonzero(~length))
+    T = forward_kinematics(robot, q)
+    P = J.shape[2]
+    A, e = np.empty((6 * n, P + 1)), np.empty((n, 6))
+    _accumulate.weighted_rows(ds.T, T, J, prob.w, prob.sw, 6, A, 0, e)
+    Ap, Ar = np.empty((3 * n, P + 1)), np.empty((3 * n, prob.rot_cols.size + 1))
+    e2 = np.empty((n, 6))
+    _accumulate.split_weighted_rows(ds.T, T, J, prob.w, prob.sw, prob.rot_cols, Ap, Ar, e2)
+    rows = A.reshape(n, 6, P + 1)
+    np.testing.assert_array_equal(Ap, rows[:, :3].reshape(-1, P + 1))
+    np.testing.assert_array_equal(Ar, rows[:, 3:][..., np.append(prob.rot_cols, P)].reshape(
+        3 * n, -1))  # fmt: skip
+    np.testing.assert_array_equal(rows[:, 3:, :P][..., length], 0.0)
+    np.testing.assert_array_equal(e2, e)
+    x = robot.parameters[robot.identify_mask]
+    np.testing.assert_allclose(
+        prob._gram(x), A.T @ A, rtol=1e-13, atol=1e-13 * np.abs(A.T @ A).max()
+    )

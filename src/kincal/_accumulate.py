@@ -6,6 +6,12 @@ public functions for a robot with masses), to build the weighted residual rows a
 residual-Jacobian rows of the chunk (paper eq. 15-16, 19) without materialising the ``6 m x P``
 matrix of all poses.
 
+:func:`split_weighted_rows` writes the same rows as two blocks, the position rows and the
+rotation rows of only the columns where the rotation rows can be non-zero (a length parameter
+translates the chain after it, so its rotation rows are exact zeros): the normal equations of
+the two blocks sum to those of all the rows with a third fewer products (paper's ARIA: 11 of
+24 columns are lengths).
+
 The pose error is ``(p_meas - p_model, log(R_meas R_model^T))`` (:func:`kincal.spatial.
 pose_error`); the log map goes through the unit quaternion by Shepperd's method, as
 ``scipy.spatial.transform.Rotation`` does, and equals it to rounding (tests: 1e-13); up to
@@ -23,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["deleted_residuals", "pose_errors", "weighted_rows"]
+__all__ = ["deleted_residuals", "pose_errors", "split_weighted_rows", "weighted_rows"]
 
 _JIT = numba.njit(cache=True, nogil=True, fastmath={"contract"})
 _INLINE = numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
@@ -194,6 +200,53 @@ def weighted_rows(T_meas, T_model, J, w, sw, rows, A, offset, e):  # type: ignor
             A[b + 3, P] = -px * w3
             A[b + 4, P] = -py * w4
             A[b + 5, P] = -pz * w5
+
+
+@_JIT
+def split_weighted_rows(T_meas, T_model, J, w, sw, rot_cols, Ap, Ar, e):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`weighted_rows` of a chunk of poses with six rows each, as two blocks.
+
+    ``Ap`` (3 n, P + 1) receives the position rows ``3 k + i`` and their residuals (last
+    column), as ``A[6 k + i]`` of :func:`weighted_rows`; ``Ar`` (3 n, len(rot_cols) + 1) the
+    rotation rows ``A[6 k + 3 + i]`` in the columns ``rot_cols`` only, then the residual. The
+    caller vouches that the other columns of the rotation rows are zero (length parameters).
+    """
+    P = J.shape[2]
+    Pr = rot_cols.size
+    for k in range(T_meas.shape[0]):
+        ex, ey, ez, px, py, pz = _error(T_meas, T_model, k)
+        e[k, 0], e[k, 1], e[k, 2], e[k, 3], e[k, 4], e[k, 5] = ex, ey, ez, px, py, pz
+        b = 3 * k
+        s = sw[k]
+        w0, w1, w2 = w[0] * s, w[1] * s, w[2] * s
+        for j in range(P):
+            Ap[b, j] = -J[k, 0, j] * w0
+            Ap[b + 1, j] = -J[k, 1, j] * w1
+            Ap[b + 2, j] = -J[k, 2, j] * w2
+        Ap[b, P] = ex * w0
+        Ap[b + 1, P] = ey * w1
+        Ap[b + 2, P] = ez * w2
+        th2, c = _jr_inv_coefficient(px, py, pz)
+        # the rotation rows of weighted_rows, term for term (the same rounding)
+        w3, w4, w5 = -w[3] * s, -w[4] * s, -w[5] * s
+        m00 = (1.0 + c * (px * px - th2)) * w3
+        m01 = (-0.5 * pz + c * px * py) * w3
+        m02 = (0.5 * py + c * px * pz) * w3
+        m10 = (0.5 * pz + c * px * py) * w4
+        m11 = (1.0 + c * (py * py - th2)) * w4
+        m12 = (-0.5 * px + c * py * pz) * w4
+        m20 = (-0.5 * py + c * px * pz) * w5
+        m21 = (0.5 * px + c * py * pz) * w5
+        m22 = (1.0 + c * (pz * pz - th2)) * w5
+        for i in range(Pr):
+            j = rot_cols[i]
+            u, v, t = J[k, 3, j], J[k, 4, j], J[k, 5, j]
+            Ar[b, i] = m00 * u + m01 * v + m02 * t
+            Ar[b + 1, i] = m10 * u + m11 * v + m12 * t
+            Ar[b + 2, i] = m20 * u + m21 * v + m22 * t
+        Ar[b, Pr] = -px * w3
+        Ar[b + 1, Pr] = -py * w4
+        Ar[b + 2, Pr] = -pz * w5
 
 
 @_INLINE

@@ -162,6 +162,16 @@ class _Problem:
         self.T = np.ascontiguousarray(data.T, dtype=np.float64)
         self.sw = np.sqrt(self.row_w)
         self.cols = parameter_columns(robot)
+        # the columns whose rotation rows can be non-zero, for the split normal equations of
+        # a rigid arm with orientation data (:meth:`_gram`): a length parameter translates the
+        # chain after it and leaves the orientation alone (the kernel writes exact zeros;
+        # tests/test_streaming.py checks). None: all rows whole (position-only data, or an arm
+        # with masses, whose deflection turns with the lengths).
+        self.rot_cols = (
+            np.flatnonzero(~robot.is_length[self.mask])
+            if self.rows == 6 and not robot.has_masses
+            else None
+        )
         self._last: list[tuple[bytes, tuple[Array, Array]]] = []
         self._errors: list[tuple[bytes, Array]] = []
 
@@ -278,6 +288,22 @@ class _Problem:
         With ``reuse`` every chunk is written into the same buffer (valid until the next
         chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
         """
+        P, N = self.cols.size, len(self.data)
+        buf = np.empty((self.rows * min(CHUNK_POSES, N), P + 1)) if reuse else None
+        for a, b, Tb, J, e in self._chunk_models(x):
+            A = (
+                np.empty((self.rows * (b - a), P + 1))
+                if buf is None
+                else buf[: self.rows * (b - a)]
+            )
+            _accumulate.weighted_rows(self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e)
+            yield a, b, A
+
+    def _chunk_models(self, x: Array) -> Iterator[tuple[int, int, Array, Array, Array]]:
+        """``(a, b, T, J, e)`` per chunk of poses ``a:b``: the tool poses and identification
+        Jacobian at ``x`` (buffers reused from chunk to chunk) and the chunk's rows of the
+        pose-error array, for the caller to fill; once every chunk is read, the errors are
+        kept (:meth:`errors`: they come free with the rows)."""
         robot = self.model(x)
         # looked up once per pass, not per chunk (None: a robot with masses, no fused kernel)
         packed = None if robot.has_masses else kernel_arguments(robot).packed
@@ -285,33 +311,44 @@ class _Problem:
         e = self._errors_buffer()
         c = min(CHUNK_POSES, N)
         Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
-        buf = np.empty((self.rows * c, P + 1)) if reuse else None
         for a in self._chunks():
             b = min(a + CHUNK_POSES, N)
-            A = (
-                np.empty((self.rows * (b - a), P + 1))
-                if buf is None
-                else buf[: self.rows * (b - a)]
-            )
             Tb, J = self._chunk_model(robot, packed, a, b, Tk, Jk)
-            _accumulate.weighted_rows(
-                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e[a:b]
-            )
-            yield a, b, A
-        self._keep_errors(x.tobytes(), e)  # the pose errors at x come free with the rows
+            yield a, b, Tb, J, e[a:b]
+        self._keep_errors(x.tobytes(), e)
 
     def _gram(self, x: Array) -> Array:
-        """``[J r]^T [J r]`` (P + 1, P + 1) of all poses, chunk by chunk: one BLAS product per
+        """``[J r]^T [J r]`` (P + 1, P + 1) of all poses, chunk by chunk: BLAS products per
         chunk while its rows are in cache.
 
         ``A.T @ A`` of one array is a symmetric rank-k update (numpy's ``matmul`` calls
-        ``dsyrk`` when both operands are the same memory, half the work of the ``dgemm`` it
-        replaces: 20 % less time per pass over the poses at 24 parameters)."""
+        ``dsyrk`` when both operands are the same memory: half the work of a ``dgemm``). With
+        :attr:`rot_cols` the position rows and the rotation rows are two blocks, the latter
+        without the length columns, whose rotation rows are zero: the sum of the two Grams
+        is the same matrix (to rounding) for a third fewer products at ARIA's 24 parameters
+        (1290 instead of 1950 per pose)."""
         P = self.cols.size
         G = np.zeros((P + 1, P + 1))
         part = np.empty((P + 1, P + 1))
-        for _, _, A in self.row_blocks(x, reuse=True):
-            G += np.matmul(A.T, A, out=part)
+        if self.rot_cols is None:
+            for _, _, A in self.row_blocks(x, reuse=True):
+                G += np.matmul(A.T, A, out=part)
+            return G
+        # six rows per pose: the position rows whole, the rotation rows in the columns that
+        # are not lengths (the others are zero), each block's Gram apart
+        cr = np.append(self.rot_cols, P)
+        Gr = np.zeros((cr.size, cr.size))
+        part_r = np.empty_like(Gr)
+        c = 3 * min(CHUNK_POSES, len(self.data))
+        Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
+        for a, b, Tb, J, e in self._chunk_models(x):
+            m = 3 * (b - a)
+            _accumulate.split_weighted_rows(
+                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rot_cols, Ap[:m], Ar[:m], e
+            )
+            G += np.matmul(Ap[:m].T, Ap[:m], out=part)
+            Gr += np.matmul(Ar[:m].T, Ar[:m], out=part_r)
+        G[np.ix_(cr, cr)] += Gr
         return G
 
     def _small(self, x: Array) -> tuple[Array, Array]:
