@@ -388,3 +388,22 @@ def test_split_rows_equal_the_whole_rows_and_lengths_leave_the_orientation() -> 
     np.testing.assert_allclose(
         prob._gram(x), A.T @ A, rtol=1e-13, atol=1e-13 * np.abs(A.T @ A).max()
     )
+
+
+def test_deleted_residuals_of_split_blocks_equal_the_whole() -> None:
+    """``deleted_residuals_split`` on the position and rotation blocks gives what
+    ``deleted_residuals`` gives on the six rows together, bit for bit, and both return False
+    for a pose of leverage 1 (``I - U_k U_k^T`` singular), for the caller's pseudo-inverse."""
+    rng = np.random.default_rng(24)
+    n, rank = 40, 9
+    U = np.linalg.qr(rng.normal(size=(6 * n, rank)))[0].reshape(n, 6, rank)
+    r = rng.normal(size=(n, 6))
+    d, d2 = np.empty(n), np.empty(n)
+    assert _accumulate.deleted_residuals(r, U, d)
+    Up, Ur = np.ascontiguousarray(U[:, :3]), np.ascontiguousarray(U[:, 3:])
+    assert _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+    np.testing.assert_array_equal(d2, d)
+    assert np.all(d >= np.sum(r**2, axis=1) * (1 - 1e-12))  # (I - H)^-1 >= I
+    Up[5], Ur[5] = 0.0, 0.0
+    Ur[5, 0, 0] = 1.0  # a unit row of U: pose 5 alone fixes a direction (leverage 1)
+    assert not _accumulate.deleted_residuals_split(r, Up, Ur, d2)

@@ -29,7 +29,13 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["deleted_residuals", "pose_errors", "split_weighted_rows", "weighted_rows"]
+__all__ = [
+    "deleted_residuals",
+    "deleted_residuals_split",
+    "pose_errors",
+    "split_weighted_rows",
+    "weighted_rows",
+]
 
 _JIT = numba.njit(cache=True, nogil=True, fastmath={"contract"})
 _INLINE = numba.njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
@@ -250,15 +256,16 @@ def split_weighted_rows(T_meas, T_model, J, w, sw, rot_cols, Ap, Ar, e):  # type
 
 
 @_INLINE
-def _gram6(U, p, rank, M):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Lower triangle of ``M = I - U_p U_p^T`` for six rows: the 21 sums in registers, side by
-    side (one long chain of dependent additions each would wait on the adder's latency)."""
+def _gram6(U, V, o, p, rank, M):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Lower triangle of ``M = I - U_p U_p^T`` for six rows, the first three ``U[p, 0:3]``,
+    the others ``V[p, o:o + 3]``: the 21 sums in registers, side by side (one long chain of
+    dependent additions each would wait on the adder's latency)."""
     s00 = s10 = s11 = s20 = s21 = s22 = 0.0
     s30 = s31 = s32 = s33 = s40 = s41 = s42 = s43 = s44 = 0.0
     s50 = s51 = s52 = s53 = s54 = s55 = 0.0
     for m in range(rank):
         u0, u1, u2 = U[p, 0, m], U[p, 1, m], U[p, 2, m]
-        u3, u4, u5 = U[p, 3, m], U[p, 4, m], U[p, 5, m]
+        u3, u4, u5 = V[p, o, m], V[p, o + 1, m], V[p, o + 2, m]
         s00 += u0 * u0
         s10 += u1 * u0
         s11 += u1 * u1
@@ -296,12 +303,27 @@ def deleted_residuals(r, U, out):  # type: ignore[no-untyped-def]  # pragma: no 
     By Cholesky factorisation of ``I - U_k U_k^T``; returns False, with ``out`` incomplete, when
     one is not positive definite (a pose of leverage 1), for the caller's pseudo-inverse.
     """
-    n, k, rank = U.shape
+    return _deleted(r, U, U, 3, out)
+
+
+@_JIT
+def deleted_residuals_split(r, Up, Ur, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`deleted_residuals` of six rows per pose given as two blocks, the position rows
+    ``Up`` (n, 3, rank) and the rotation rows ``Ur`` (n, 3, rank) (the products of the two
+    blocks of :func:`split_weighted_rows`); ``r`` (n, 6)."""
+    return _deleted(r, Up, Ur, 0, out)
+
+
+@_INLINE
+def _deleted(r, U, V, o, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`deleted_residuals`; six rows: the first three in ``U``, the others in ``V`` from
+    row ``o`` on."""
+    n, k, rank = r.shape[0], r.shape[1], U.shape[2]
     M = np.empty((k, k))
     y = np.empty(k)
     for p in range(n):
         if k == 6:
-            _gram6(U, p, rank, M)
+            _gram6(U, V, o, p, rank, M)
         else:
             for i in range(k):
                 for j in range(i + 1):

@@ -804,11 +804,32 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     W = np.zeros((P + 1, int(keep.sum())))
     W[:P] = Vt[keep].T / s[keep]
     d = np.empty(N)
-    for a, b, A in prob.row_blocks(x, reuse=True):
-        Ub = (A @ W).reshape(b - a, k, -1)
-        rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
-        if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
-            d[a:b] = _deleted_block(rb, Ub)
+    if prob.rot_cols is None:
+        for a, b, A in prob.row_blocks(x, reuse=True):
+            Ub = (A @ W).reshape(b - a, k, -1)
+            rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
+            if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
+                d[a:b] = _deleted_block(rb, Ub)
+        return d
+    # the two blocks of the split rows (:meth:`_Problem._gram`): the rotation rows' product
+    # skips the length columns, zero there
+    cr = np.append(prob.rot_cols, P)
+    Wr = np.ascontiguousarray(W[cr])
+    c = 3 * min(CHUNK_POSES, N)
+    Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
+    Up, Ur = np.empty((c, W.shape[1])), np.empty((c, W.shape[1]))
+    rb = np.empty((c // 3, 6))
+    for a, b, Tb, J, e in prob._chunk_models(x):
+        n, m = b - a, 3 * (b - a)
+        _accumulate.split_weighted_rows(
+            prob.T[a:b], Tb, J, prob.w, prob.sw[a:b], prob.rot_cols, Ap[:m], Ar[:m], e
+        )
+        up = np.matmul(Ap[:m], W, out=Up[:m]).reshape(n, 3, -1)
+        ur = np.matmul(Ar[:m], Wr, out=Ur[:m]).reshape(n, 3, -1)
+        rb[:n, :3] = Ap[:m, P].reshape(n, 3)
+        rb[:n, 3:] = Ar[:m, -1].reshape(n, 3)
+        if not _accumulate.deleted_residuals_split(rb[:n], up, ur, d[a:b]):  # leverage 1
+            d[a:b] = _deleted_block(rb[:n], np.concatenate([up, ur], axis=1))
     return d
 
 
