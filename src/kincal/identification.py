@@ -846,7 +846,10 @@ def _deleted_block(rb: Array, Ub: Array) -> Array:
 
 def _gross(prob: _Problem, x: Array, rows: NDArray[np.intp]) -> NDArray[np.bool_]:
     """Which of ``rows`` have a residual beyond :data:`GROSS_FACTOR` times the median one."""
-    u = np.linalg.norm(prob.residuals(x).reshape(len(prob.data), prob.rows), axis=1)
+    if not rows.size:  # nothing named: no pass over the residuals
+        return np.zeros(0, dtype=bool)
+    r = prob.residuals(x).reshape(len(prob.data), prob.rows)
+    u = np.sqrt(np.einsum("ki,ki->k", r, r))
     gross: NDArray[np.bool_] = u[rows] > GROSS_FACTOR * float(np.median(u))
     return gross
 
