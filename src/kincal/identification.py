@@ -21,8 +21,9 @@ identifiable, unless ``drop_unidentifiable=True``.
 
 The ``6 m x P`` Jacobian of all poses is never built (issue 15): each linearisation streams the
 poses in chunks of :data:`CHUNK_POSES` (one kernel for the chunk's tool poses and
-identification Jacobian, one for the log-map residuals and the weighted rows, one BLAS product
-while they are in cache) into a small
+identification Jacobian, one for the log-map residuals and the weighted rows, symmetric BLAS
+products while they are in cache; the rotation rows without the length columns, where they are
+zero) into a small
 factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal equations while the
 column-normalised condition number is at most :data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a
 tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
@@ -31,7 +32,9 @@ OLS keeps its minimum-norm step (cut-off as ``lstsq`` of the full matrix), OPT1 
 trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank analysis uses
 ``R``; the outlier statistics take the diagonal hat blocks ``J_k V S^-1`` from its SVD in a
 second pass. OLS evaluates a full step by the linearisation at the new point (the cost comes
-with the next factor), so a Gauss-Newton iteration is one pass over the poses. The dense path is kept (``_Problem.streamed = False``) for what the streamed
+with the next factor), so a Gauss-Newton iteration is one pass over the poses, and the point
+returned is the last one linearised (the analysis at the solution needs no pass of its own);
+the outlier statistics are one more pass. The dense path is kept (``_Problem.streamed = False``) for what the streamed
 accumulation does not cover and as the tests' reference.
 """
 
@@ -101,7 +104,8 @@ CORRELATION_WARNING = 0.95
 # the weighted problem
 #: poses per chunk of the streamed accumulation: the chunk's Jacobian and weighted rows (about
 #: 300 kB each for 24 parameters) stay in the core's L2 cache between the kernels that write
-#: them and the BLAS product that accumulates them
+#: them and the BLAS products that accumulate them (512 and 1,024 measured within 3 % of it on
+#: a 1 MB L2)
 CHUNK_POSES = 256
 #: the streamed factor comes from the normal equations (one BLAS product per chunk, half the
 #: work of a QR) only while the column-normalised factor's condition number stays at or below
