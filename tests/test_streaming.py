@@ -407,3 +407,20 @@ def test_deleted_residuals_of_split_blocks_equal_the_whole() -> None:
     Up[5], Ur[5] = 0.0, 0.0
     Ur[5, 0, 0] = 1.0  # a unit row of U: pose 5 alone fixes a direction (leverage 1)
     assert not _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+
+
+def test_outlier_fallback_of_the_split_pass(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the kernel reports a pose of leverage 1, the split outlier pass hands the chunk
+    to the dense block solve with the two row blocks put back together in pose order: forced
+    here (the kernel made to refuse every chunk), it gives the kernel's statistics to 1e-9."""
+    rng = np.random.default_rng(25)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 30)), rng)
+    x = true.parameters[aria().identify_mask]
+    monkeypatch.setattr(identification, "CHUNK_POSES", 7)
+    prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
+    assert prob.rot_cols is not None
+    d = identification._deleted_residuals(prob, x)
+    monkeypatch.setattr(_accumulate, "deleted_residuals_split", lambda *args: False)
+    prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
+    np.testing.assert_allclose(identification._deleted_residuals(prob, x), d, rtol=1e-9)
