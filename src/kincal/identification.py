@@ -23,10 +23,9 @@ The ``6 m x P`` Jacobian of all poses is never built (issue 15): each linearisat
 poses in chunks of :data:`CHUNK_POSES` (one kernel for the chunk's tool poses and
 identification Jacobian, one for the log-map residuals and the weighted rows, symmetric BLAS
 products while they are in cache; the rotation rows without the length columns, where they are
-zero) into a small
-factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal equations while the
-column-normalised condition number is at most :data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a
-tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
+zero) into a small factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal
+equations while the column-normalised condition number is at most
+:data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
 |r_perp|]``, the same least-squares problem (same gradient, Gauss-Newton model and cost), so
 OLS keeps its minimum-norm step (cut-off as ``lstsq`` of the full matrix), OPT1 its bounded
 trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank analysis uses
@@ -34,8 +33,8 @@ trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank ana
 second pass. OLS evaluates a full step by the linearisation at the new point (the cost comes
 with the next factor), so a Gauss-Newton iteration is one pass over the poses, and the point
 returned is the last one linearised (the analysis at the solution needs no pass of its own);
-the outlier statistics are one more pass. The dense path is kept (``_Problem.streamed = False``) for what the streamed
-accumulation does not cover and as the tests' reference.
+the outlier statistics are one more pass. The dense path is kept (``_Problem.streamed =
+False``) for what the streamed accumulation does not cover and as the tests' reference.
 """
 
 from __future__ import annotations
