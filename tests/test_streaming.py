@@ -346,3 +346,81 @@ def test_series_switches_of_the_residual_kernels() -> None:
     ref = -right_jacobian_inv_so3(e[:, 3:])
     got = A[:, :6].reshape(n, 6, 6)[:, 3:, 3:]
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
+
+
+def test_split_rows_equal_the_whole_rows_and_lengths_leave_the_orientation() -> None:
+    """The split normal equations of :meth:`_Problem._gram` rest on two facts, checked on a
+    random robot with a prismatic joint and base and tool frames, every parameter identified:
+    the kernel's rotation rows of every length column are exact zeros (a length translates
+    the chain after it), and ``split_weighted_rows`` writes the rows of ``weighted_rows`` bit
+    for bit (position rows whole, rotation rows in the other columns); the Gram then equals
+    that of the whole rows to rounding."""
+    rng = np.random.default_rng(23)
+    robot = random_robot(rng, prismatic=True)
+    robot = robot.with_base(np.r_[0.3, -0.2, 0.1, rng.uniform(-1, 1, 3)]).with_tool(
+        np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3)])  # fmt: skip
+    robot = robot.with_identify(robot.parameter_names)
+    n = 53
+    q = random_joints(robot, rng, n)
+    J = identification_jacobian(robot, q)
+    length = robot.is_length[robot.identify_mask]
+    assert length.sum() >= 6
+    np.testing.assert_array_equal(J[:, 3:, length], 0.0)
+    true = perturb_parameters(robot, ManufacturingErrors(), rng)
+    ds = noisy(Dataset.simulate(true, q), rng)
+    prob = identification._Problem(robot, ds, SIGMA_POS, SIGMA_ROT, rng.uniform(0.0, 2.0, n))
+    assert prob.rot_cols is not None
+    np.testing.assert_array_equal(prob.rot_cols, np.flatnonzero(~length))
+    T = forward_kinematics(robot, q)
+    P = J.shape[2]
+    A, e = np.empty((6 * n, P + 1)), np.empty((n, 6))
+    _accumulate.weighted_rows(ds.T, T, J, prob.w, prob.sw, 6, A, 0, e)
+    Ap, Ar = np.empty((3 * n, P + 1)), np.empty((3 * n, prob.rot_cols.size + 1))
+    e2 = np.empty((n, 6))
+    _accumulate.split_weighted_rows(ds.T, T, J, prob.w, prob.sw, prob.rot_cols, Ap, Ar, e2)
+    rows = A.reshape(n, 6, P + 1)
+    np.testing.assert_array_equal(Ap, rows[:, :3].reshape(-1, P + 1))
+    np.testing.assert_array_equal(Ar, rows[:, 3:][..., np.append(prob.rot_cols, P)].reshape(
+        3 * n, -1))  # fmt: skip
+    np.testing.assert_array_equal(rows[:, 3:, :P][..., length], 0.0)
+    np.testing.assert_array_equal(e2, e)
+    x = robot.parameters[robot.identify_mask]
+    np.testing.assert_allclose(
+        prob._gram(x), A.T @ A, rtol=1e-13, atol=1e-13 * np.abs(A.T @ A).max()
+    )
+
+
+def test_deleted_residuals_of_split_blocks_equal_the_whole() -> None:
+    """``deleted_residuals_split`` on the position and rotation blocks gives what
+    ``deleted_residuals`` gives on the six rows together, bit for bit, and both return False
+    for a pose of leverage 1 (``I - U_k U_k^T`` singular), for the caller's pseudo-inverse."""
+    rng = np.random.default_rng(24)
+    n, rank = 40, 9
+    U = np.linalg.qr(rng.normal(size=(6 * n, rank)))[0].reshape(n, 6, rank)
+    r = rng.normal(size=(n, 6))
+    d, d2 = np.empty(n), np.empty(n)
+    assert _accumulate.deleted_residuals(r, U, d)
+    Up, Ur = np.ascontiguousarray(U[:, :3]), np.ascontiguousarray(U[:, 3:])
+    assert _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+    np.testing.assert_array_equal(d2, d)
+    assert np.all(d >= np.sum(r**2, axis=1) * (1 - 1e-12))  # (I - H)^-1 >= I
+    Up[5], Ur[5] = 0.0, 0.0
+    Ur[5, 0, 0] = 1.0  # a unit row of U: pose 5 alone fixes a direction (leverage 1)
+    assert not _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+
+
+def test_outlier_fallback_of_the_split_pass(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the kernel reports a pose of leverage 1, the split outlier pass hands the chunk
+    to the dense block solve with the two row blocks put back together in pose order: forced
+    here (the kernel made to refuse every chunk), it gives the kernel's statistics to 1e-9."""
+    rng = np.random.default_rng(25)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 30)), rng)
+    x = true.parameters[aria().identify_mask]
+    monkeypatch.setattr(identification, "CHUNK_POSES", 7)
+    prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
+    assert prob.rot_cols is not None
+    d = identification._deleted_residuals(prob, x)
+    monkeypatch.setattr(_accumulate, "deleted_residuals_split", lambda *args: False)
+    prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
+    np.testing.assert_allclose(identification._deleted_residuals(prob, x), d, rtol=1e-9)

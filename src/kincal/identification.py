@@ -21,18 +21,20 @@ identifiable, unless ``drop_unidentifiable=True``.
 
 The ``6 m x P`` Jacobian of all poses is never built (issue 15): each linearisation streams the
 poses in chunks of :data:`CHUNK_POSES` (one kernel for the chunk's tool poses and
-identification Jacobian, one for the log-map residuals and the weighted rows, one BLAS product
-while they are in cache) into a small
-factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal equations while the
-column-normalised condition number is at most :data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a
-tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
+identification Jacobian, one for the log-map residuals and the weighted rows, symmetric BLAS
+products while they are in cache; the rotation rows without the length columns, where they are
+zero) into a small factor ``R`` (P x P, ``J^T J = R^T R``) with ``Q^T r``: by the normal
+equations while the column-normalised condition number is at most
+:data:`NORMAL_EQUATIONS_MAX_CONDITION`, else by a tall-skinny QR merged chunk by chunk. The solvers see the small system ``[R; 0] dx ~ -[Q^T r;
 |r_perp|]``, the same least-squares problem (same gradient, Gauss-Newton model and cost), so
 OLS keeps its minimum-norm step (cut-off as ``lstsq`` of the full matrix), OPT1 its bounded
 trust region and OPT2 MINPACK's Levenberg-Marquardt, on P + 1 rows. The rank analysis uses
 ``R``; the outlier statistics take the diagonal hat blocks ``J_k V S^-1`` from its SVD in a
 second pass. OLS evaluates a full step by the linearisation at the new point (the cost comes
-with the next factor), so a Gauss-Newton iteration is one pass over the poses. The dense path is kept (``_Problem.streamed = False``) for what the streamed
-accumulation does not cover and as the tests' reference.
+with the next factor), so a Gauss-Newton iteration is one pass over the poses, and the point
+returned is the last one linearised (the analysis at the solution needs no pass of its own);
+the outlier statistics are one more pass. The dense path is kept (``_Problem.streamed =
+False``) for what the streamed accumulation does not cover and as the tests' reference.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from typing import Any, Literal, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg, special
-from scipy.linalg import blas, lapack
+from scipy.linalg import lapack
 
 from kincal import _accumulate, _kernels
 from kincal._checks import choice, integer, number
@@ -101,7 +103,8 @@ CORRELATION_WARNING = 0.95
 # the weighted problem
 #: poses per chunk of the streamed accumulation: the chunk's Jacobian and weighted rows (about
 #: 300 kB each for 24 parameters) stay in the core's L2 cache between the kernels that write
-#: them and the BLAS product that accumulates them
+#: them and the BLAS products that accumulate them (512 and 1,024 measured within 3 % of it on
+#: a 1 MB L2)
 CHUNK_POSES = 256
 #: the streamed factor comes from the normal equations (one BLAS product per chunk, half the
 #: work of a QR) only while the column-normalised factor's condition number stays at or below
@@ -162,6 +165,16 @@ class _Problem:
         self.T = np.ascontiguousarray(data.T, dtype=np.float64)
         self.sw = np.sqrt(self.row_w)
         self.cols = parameter_columns(robot)
+        # the columns whose rotation rows can be non-zero, for the split normal equations of
+        # a rigid arm with orientation data (:meth:`_gram`): a length parameter translates the
+        # chain after it and leaves the orientation alone (the kernel writes exact zeros;
+        # tests/test_streaming.py checks). None: all rows whole (position-only data, or an arm
+        # with masses, whose deflection turns with the lengths).
+        self.rot_cols = (
+            np.flatnonzero(~robot.is_length[self.mask])
+            if self.rows == 6 and not robot.has_masses
+            else None
+        )
         self._last: list[tuple[bytes, tuple[Array, Array]]] = []
         self._errors: list[tuple[bytes, Array]] = []
 
@@ -176,29 +189,46 @@ class _Problem:
     def _keep_errors(self, key: bytes, e: Array) -> None:
         self._errors = [(key, e), *[c for c in self._errors if c[0] != key]][:_KEEP_ERRORS]
 
-    def errors(self, x: Array) -> Array:
-        """Unweighted pose errors (N, 6) [m, rad]."""
-        if not self.streamed:
-            return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+    def _errors_buffer(self) -> Array:
+        """An (N, 6) array for the pose errors of a new pass: the oldest kept one, dropped from
+        the cache first (it is about to be overwritten), once the cache is full; else a new
+        one. A new array of a million poses (48 MB) would be fresh pages to fault and zero
+        on every pass."""
+        if len(self._errors) >= _KEEP_ERRORS:
+            return self._errors.pop()[1]
+        return np.empty((len(self.data), 6))
+
+    def _pose_errors(self, x: Array) -> Array:
+        """:meth:`errors` without the copy: the kept array itself, read only, valid until the
+        next pass over the poses (streamed path)."""
         key = x.tobytes()
         for k, e in self._errors:
             if k == key:
-                return e.copy()
+                return e
         robot = self.model(x)
         N = len(self.data)
-        out = np.empty((N, 6))
+        out = self._errors_buffer()
         Tk = np.empty((min(CHUNK_POSES, N), 4, 4))
         for a in self._chunks():
             b = min(a + CHUNK_POSES, N)
             Tb = forward_kinematics(robot, self.q[a:b], out=Tk[: b - a])
             _accumulate.pose_errors(self.T[a:b], Tb, out[a:b])
         self._keep_errors(key, out)
-        return out.copy()
+        return out
+
+    def errors(self, x: Array) -> Array:
+        """Unweighted pose errors (N, 6) [m, rad]."""
+        if not self.streamed:
+            return pose_error(self.data.T, forward_kinematics(self.model(x), self.data.q))
+        return self._pose_errors(x).copy()
 
     def residuals(self, x: Array) -> Array:
-        e = self.errors(x)[:, : self.rows]
-        r: Array = (e * self.w * np.sqrt(self.row_w)[:, None]).ravel()
-        return r
+        """Weighted residuals (M,), pose-major (one temporary of M floats, the result)."""
+        e = self._pose_errors(x) if self.streamed else self.errors(x)
+        r = np.multiply(e[:, : self.rows], self.w)
+        r *= self.sw[:, None]
+        out: Array = r.reshape(-1)
+        return out
 
     def residuals_and_jacobian(self, x: Array) -> tuple[Array, Array]:
         """The full residuals (M,) and residual Jacobian (M, P) (the dense path).
@@ -241,15 +271,16 @@ class _Problem:
         return float(f @ f) if np.all(np.isfinite(f)) else float("inf")
 
     def _chunk_model(
-        self, robot: Robot, a: int, b: int, Tk: Array, Jk: Array
+        self, robot: Robot, packed: Array | None, a: int, b: int, Tk: Array, Jk: Array
     ) -> tuple[Array, Array]:
         """Tool poses and identification Jacobian of the poses ``a:b`` (into ``Tk``, ``Jk`` for
-        a rigid arm: one kernel computes both from the same link frames)."""
+        a rigid arm, whose kernel constants are ``packed``: one kernel computes both from the
+        same link frames)."""
         q = self.q[a:b]
-        if robot.has_masses:
+        if packed is None:
             return forward_kinematics(robot, q, out=Tk[: b - a]), identification_jacobian(robot, q)
         T, J = Tk[: b - a], Jk[: b - a]
-        if _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, self.cols, J, T) != 0:
+        if _kernels.jacobian_pose_kernel(q, packed, self.cols, J, T) != 0:
             raise ValueError("q: every value must be finite")
         return T, J
 
@@ -260,34 +291,67 @@ class _Problem:
         With ``reuse`` every chunk is written into the same buffer (valid until the next
         chunk); the pose errors at ``x`` are kept (:meth:`errors`) once all chunks are read.
         """
-        robot = self.model(x)
         P, N = self.cols.size, len(self.data)
-        e = np.empty((N, 6))
-        c = min(CHUNK_POSES, N)
-        Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
-        buf = np.empty((self.rows * c, P + 1)) if reuse else None
-        for a in self._chunks():
-            b = min(a + CHUNK_POSES, N)
+        buf = np.empty((self.rows * min(CHUNK_POSES, N), P + 1)) if reuse else None
+        for a, b, Tb, J, e in self._chunk_models(x):
             A = (
                 np.empty((self.rows * (b - a), P + 1))
                 if buf is None
                 else buf[: self.rows * (b - a)]
             )
-            Tb, J = self._chunk_model(robot, a, b, Tk, Jk)
-            _accumulate.weighted_rows(
-                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e[a:b]
-            )
+            _accumulate.weighted_rows(self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e)
             yield a, b, A
-        self._keep_errors(x.tobytes(), e)  # the pose errors at x come free with the rows
+
+    def _chunk_models(self, x: Array) -> Iterator[tuple[int, int, Array, Array, Array]]:
+        """``(a, b, T, J, e)`` per chunk of poses ``a:b``: the tool poses and identification
+        Jacobian at ``x`` (buffers reused from chunk to chunk) and the chunk's rows of the
+        pose-error array, for the caller to fill; once every chunk is read, the errors are
+        kept (:meth:`errors`: they come free with the rows)."""
+        robot = self.model(x)
+        # looked up once per pass, not per chunk (None: a robot with masses, no fused kernel)
+        packed = None if robot.has_masses else kernel_arguments(robot).packed
+        P, N = self.cols.size, len(self.data)
+        e = self._errors_buffer()
+        c = min(CHUNK_POSES, N)
+        Tk, Jk = np.empty((c, 4, 4)), np.empty((c, 6, P))
+        for a in self._chunks():
+            b = min(a + CHUNK_POSES, N)
+            Tb, J = self._chunk_model(robot, packed, a, b, Tk, Jk)
+            yield a, b, Tb, J, e[a:b]
+        self._keep_errors(x.tobytes(), e)
 
     def _gram(self, x: Array) -> Array:
-        """``[J r]^T [J r]`` (P + 1, P + 1, Fortran order) of all poses, chunk by chunk: one
-        BLAS product per chunk while its rows are in cache."""
+        """``[J r]^T [J r]`` (P + 1, P + 1) of all poses, chunk by chunk: BLAS products per
+        chunk while its rows are in cache.
+
+        ``A.T @ A`` of one array is a symmetric rank-k update (numpy's ``matmul`` calls
+        ``dsyrk`` when both operands are the same memory: half the work of a ``dgemm``). With
+        :attr:`rot_cols` the position rows and the rotation rows are two blocks, the latter
+        without the length columns, whose rotation rows are zero: the sum of the two Grams
+        is the same matrix (to rounding) for a third fewer products at ARIA's 24 parameters
+        (1290 instead of 1950 per pose)."""
         P = self.cols.size
-        G = np.zeros((P + 1, P + 1), order="F")
-        for _, _, A in self.row_blocks(x, reuse=True):
-            # G += A^T A (A.T is Fortran-ordered, no copy)
-            G = blas.dgemm(1.0, A.T, A.T, beta=1.0, c=G, trans_b=1, overwrite_c=1)
+        G = np.zeros((P + 1, P + 1))
+        part = np.empty((P + 1, P + 1))
+        if self.rot_cols is None:
+            for _, _, A in self.row_blocks(x, reuse=True):
+                G += np.matmul(A.T, A, out=part)
+            return G
+        # six rows per pose: the position rows whole, the rotation rows in the columns that
+        # are not lengths (the others are zero), each block's Gram apart
+        cr = np.append(self.rot_cols, P)
+        Gr = np.zeros((cr.size, cr.size))
+        part_r = np.empty_like(Gr)
+        c = 3 * min(CHUNK_POSES, len(self.data))
+        Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
+        for a, b, Tb, J, e in self._chunk_models(x):
+            m = 3 * (b - a)
+            _accumulate.split_weighted_rows(
+                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rot_cols, Ap[:m], Ar[:m], e
+            )
+            G += np.matmul(Ap[:m].T, Ap[:m], out=part)
+            Gr += np.matmul(Ar[:m].T, Ar[:m], out=part_r)
+        G[np.ix_(cr, cr)] += Gr
         return G
 
     def _small(self, x: Array) -> tuple[Array, Array]:
@@ -743,11 +807,32 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
     W = np.zeros((P + 1, int(keep.sum())))
     W[:P] = Vt[keep].T / s[keep]
     d = np.empty(N)
-    for a, b, A in prob.row_blocks(x, reuse=True):
-        Ub = (A @ W).reshape(b - a, k, -1)
-        rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
-        if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
-            d[a:b] = _deleted_block(rb, Ub)
+    if prob.rot_cols is None:
+        for a, b, A in prob.row_blocks(x, reuse=True):
+            Ub = (A @ W).reshape(b - a, k, -1)
+            rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
+            if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
+                d[a:b] = _deleted_block(rb, Ub)
+        return d
+    # the two blocks of the split rows (:meth:`_Problem._gram`): the rotation rows' product
+    # skips the length columns, zero there
+    cr = np.append(prob.rot_cols, P)
+    Wr = np.ascontiguousarray(W[cr])
+    c = 3 * min(CHUNK_POSES, N)
+    Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
+    Up, Ur = np.empty((c, W.shape[1])), np.empty((c, W.shape[1]))
+    rb = np.empty((c // 3, 6))
+    for a, b, Tb, J, e in prob._chunk_models(x):
+        n, m = b - a, 3 * (b - a)
+        _accumulate.split_weighted_rows(
+            prob.T[a:b], Tb, J, prob.w, prob.sw[a:b], prob.rot_cols, Ap[:m], Ar[:m], e
+        )
+        up = np.matmul(Ap[:m], W, out=Up[:m]).reshape(n, 3, -1)
+        ur = np.matmul(Ar[:m], Wr, out=Ur[:m]).reshape(n, 3, -1)
+        rb[:n, :3] = Ap[:m, P].reshape(n, 3)
+        rb[:n, 3:] = Ar[:m, -1].reshape(n, 3)
+        if not _accumulate.deleted_residuals_split(rb[:n], up, ur, d[a:b]):  # leverage 1
+            d[a:b] = _deleted_block(rb[:n], np.concatenate([up, ur], axis=1))
     return d
 
 
@@ -764,7 +849,10 @@ def _deleted_block(rb: Array, Ub: Array) -> Array:
 
 def _gross(prob: _Problem, x: Array, rows: NDArray[np.intp]) -> NDArray[np.bool_]:
     """Which of ``rows`` have a residual beyond :data:`GROSS_FACTOR` times the median one."""
-    u = np.linalg.norm(prob.residuals(x).reshape(len(prob.data), prob.rows), axis=1)
+    if not rows.size:  # nothing named: no pass over the residuals
+        return np.zeros(0, dtype=bool)
+    r = prob.residuals(x).reshape(len(prob.data), prob.rows)
+    u = np.sqrt(np.einsum("ki,ki->k", r, r))
     gross: NDArray[np.bool_] = u[rows] > GROSS_FACTOR * float(np.median(u))
     return gross
 
