@@ -441,7 +441,7 @@ def analyze_columns(
     )  # fmt: skip
 
 
-def keep_order(robot: Robot) -> NDArray[np.intp]:
+def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]:
     """Order in which identified parameters are kept when some are redundant.
 
     Base and tool frames first (an unknown measurement frame is better estimated than frozen
@@ -449,11 +449,24 @@ def keep_order(robot: Robot) -> NDArray[np.intp]:
     e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
     order inside each group; the compliances ``c_i`` of a robot with masses come last. The
     dropped parameters stay at their nominal values.
+
+    ``structure`` (default ``robot``) is the model whose default mask ranks the parameters:
+    the nominal model of which ``robot`` is a calibrated or perturbed copy (a warm start).
+    The default mask is a property of the arm's design, not of a copy's values: a copy's
+    manufacturing errors make its nearly parallel axes fail the parallel test (1e-4 rad), so
+    its own default mask would prefer ``d2`` to ``beta2`` (ARIA), and computing it costs a
+    complex-step Jacobian for every new set of values.
     """
+    ref = robot if structure is None else structure
+    if ref.n_joints != robot.n_joints or tuple(ref.joint_types) != tuple(robot.joint_types):
+        raise ValueError(
+            f"structure: expected a model of the same {robot.n_joints} joints "
+            f"{list(robot.joint_types)}, got {list(ref.joint_types)}"
+        )
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
-    default = default_identify_mask(robot.links, robot.joint_types)
+    default = default_identify_mask(ref.links, ref.joint_types)
     # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
     # constant torque) or another c_i, the geometric parameter is kept
     in_default = default[np.minimum(full, default.size - 1)] & (full < default.size)
