@@ -856,13 +856,14 @@ def _start(
     sigma_pos: float,
     sigma_rot: float,
     drop_unidentifiable: bool,
+    structure: Robot | None = None,
 ) -> _Start:
     """Closed-form frames, identifiability at the start, unidentifiable parameters dropped."""
     start = initial_frames(robot, dataset)
     prob = _Problem(start, dataset, sigma_pos, sigma_rot)
     x_start = start.parameters[start.identify_mask]
     _, J0 = prob.linearise(x_start)
-    ident = analyze_columns(J0, prob.names, order=keep_order(start))
+    ident = analyze_columns(J0, prob.names, order=keep_order(start, structure))
     dropped: tuple[str, ...] = ()
     m_rows = prob.rows * len(dataset)
     if ident.deficient:
@@ -882,7 +883,7 @@ def _start(
         prob = _Problem(start, dataset, sigma_pos, sigma_rot)
         x_start = start.parameters[start.identify_mask]
         _, J0 = prob.linearise(x_start)
-        ident = analyze_columns(J0, prob.names, order=keep_order(start))
+        ident = analyze_columns(J0, prob.names, order=keep_order(start, structure))
     m_rows = prob.rows * len(dataset)
     if m_rows <= x_start.size:
         raise IdentifiabilityError(
@@ -1058,6 +1059,7 @@ def identify(
     detect_outliers: bool = True,
     max_iter: int = 100,
     xtol: float = 1e-13,
+    structure: Robot | None = None,
 ) -> CalibrationResult:
     """Identify the parameters in ``robot``'s identify mask from measured poses.
 
@@ -1100,6 +1102,10 @@ def identify(
         Gauss-Newton iterations (OLS) or residual evaluations (OPT1, OPT2) at most.
     xtol : float
         Relative step tolerance in column-scaled units.
+    structure : Robot, optional
+        The nominal model of which ``robot`` is a calibrated copy (a warm start): its default
+        mask ranks the parameters kept when some are redundant
+        (:func:`kincal.observability.keep_order`). Default ``robot``.
 
     Returns
     -------
@@ -1122,7 +1128,7 @@ def identify(
         raise InputError(f"the dataset has {cols}: identify it with "
                          "kincal.markers.identify_markers", key="dataset")  # fmt: skip
     t0 = time.perf_counter()
-    st = _start(robot, dataset, sigma_pos, sigma_rot, drop_unidentifiable)
+    st = _start(robot, dataset, sigma_pos, sigma_rot, drop_unidentifiable, structure)
     start, prob = st.model, st.problem
     # column scaling: z = x * scale has unit-norm Jacobian columns (metres vs radians)
     scale = np.maximum(np.linalg.norm(st.jacobian, axis=0), 1e-300)
@@ -1153,7 +1159,7 @@ def identify(
         prob = _Problem(start, dataset, sigma_pos, sigma_rot, row_w)
         out_rows = np.nonzero(row_w < 0.5)[0]
     at = _analyse_at_solution(
-        prob, x, status, iterations, method, (lo, hi), scale, keep_order(start)
+        prob, x, status, iterations, method, (lo, hi), scale, keep_order(start, structure)
     )
     if at.status == "converged" and out_rows.size > ROBUST_MAX_FRACTION * n_rows:
         at = replace(at, status="too_many_outliers")
