@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from conftest import random_joints
+from conftest import perturbed_aria, random_joints
+from kincal.dataset import Dataset
 from kincal.fixture import aria_table2, reach
+from kincal.identification import identify
+from kincal.kinematics import forward_kinematics
+from kincal.model import default_identify_mask
 from kincal.observability import (
     INDICES,
     column_scales,
     index_from_singular_values,
+    keep_order,
     observability,
     observability_index,
     pose_indices,
@@ -151,3 +158,43 @@ def test_table2_o2_on_nominal_aria() -> None:
     print(f"Table 2 O2: unscaled {unscaled:.5g}, range-scaled {scaled:.5g}")
     assert unscaled == pytest.approx(0.015839, rel=1e-3)
     assert scaled == pytest.approx(0.0011094, rel=1e-3)
+
+
+def test_keep_order_of_a_perturbed_copy_follows_the_nominal_structure() -> None:
+    """A perturbed ARIA's own default mask is not the nominal's (link 2's axes, 5 deg off
+    parallel, fail the 1e-4 rad test: ``d2`` replaces ``beta2``), so ``keep_order`` of the copy
+    alone demotes ``beta2`` to the end; with ``structure=`` the nominal ranks it, the order is
+    the nominal's, and a model of another joint structure is refused."""
+    nominal = aria()
+    copy = perturbed_aria(np.random.default_rng(7))
+    names = np.array(nominal.parameter_names)
+    own = default_identify_mask(copy.links, copy.joint_types)
+    base = default_identify_mask(nominal.links, nominal.joint_types)
+    assert set(names[base & ~own]) == {"beta2"} and set(names[own & ~base]) == {"d2"}
+    ident = nominal.identified_names
+    assert [ident[i] for i in keep_order(copy)][-1] == "beta2"
+    assert np.array_equal(keep_order(copy, nominal), keep_order(nominal))
+    assert np.array_equal(keep_order(nominal, nominal), keep_order(nominal))
+    other = dataclasses.replace(nominal, joint_types=("prismatic", *nominal.joint_types[1:]))
+    with pytest.raises(ValueError, match="structure"):
+        keep_order(copy, other)
+
+
+def test_identify_from_a_warm_start_with_the_nominal_structure_is_unchanged() -> None:
+    """On full-rank data the ranking decides nothing: identify from a warm start (a nearby
+    calibrated copy) gives bit for bit the same fit with ``structure=nominal`` as without,
+    and recovers the true parameters (noise-free data)."""
+    rng = np.random.default_rng(3)
+    nominal = aria()
+    true = perturbed_aria(rng)
+    q = random_joints(nominal, rng, 30)
+    data = Dataset(q=q, T=forward_kinematics(true, q))
+    warm = identify(nominal, data, "ols").robot
+    for method in ("ols", "opt1", "opt2"):
+        a = identify(warm, data, method)
+        b = identify(warm, data, method, structure=nominal)
+        assert a.status == b.status == "converged"
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.errors, b.errors)
+        assert a.identifiability.unidentifiable == b.identifiability.unidentifiable == ()
+        err = np.abs(b.robot.parameters - true.parameters)[nominal.identify_mask]
+        assert np.max(err) < 1e-9
