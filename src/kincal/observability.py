@@ -40,6 +40,7 @@ dataset.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -386,20 +387,26 @@ def analyze_columns(
     # the columns before it is dropped (the later, lower-priority member of a redundant group)
     kept: list[int] = []
     dropped: list[int] = []
-    Q = np.zeros((Js.shape[0], 0))
+    # the orthonormal basis so far is Q[:, :k], written in place (no copy per column)
+    Q = np.zeros((Js.shape[0], Js.shape[1]))
+    k = 0
+    tol = max(rtol * smax, 1e-12) * 10
     seq = range(Js.shape[1]) if order is None else [int(i) for i in np.asarray(order)]
     for j in seq:
         if zero[j]:
             dropped.append(j)
             continue
         col = Js[:, j]
-        res = col - Q @ (Q.T @ col)
-        res = res - Q @ (Q.T @ res)
-        if np.linalg.norm(res) <= max(rtol * smax, 1e-12) * 10:
+        Qk = Q[:, :k]
+        res = col - Qk @ (Qk.T @ col)
+        res = res - Qk @ (Qk.T @ res)
+        nres = math.sqrt(res @ res)  # = np.linalg.norm(res), bit for bit
+        if nres <= tol:
             dropped.append(j)
         else:
             kept.append(j)
-            Q = np.column_stack([Q, res / np.linalg.norm(res)])
+            Q[:, k] = res / nres
+            k += 1
     kept.sort()
     dropped.sort()
     combos: list[str] = []
