@@ -50,12 +50,13 @@ def _self_cpu() -> float:
 
 #: (module, attribute, label) of the stages timed by the breakdown run, outermost first
 _STAGES = (
-    ("kincal.study", "make_designs", "designs (eq. 18 poses + clustering)"),
+    ("kincal.study", "_design_task", "designs (eq. 18 poses, clustering: 2 tasks)"),
     ("kincal.study", "optimize_poses", "  eq. 18 pose optimisation (multistart)"),
     ("kincal.study", "cluster_design", "  workspace clustering"),
     ("kincal.fixture.clustering", "exchange_poses", "    exchange algorithm"),
     ("kincal.fixture.clustering", "check_reachability", "    reachability (IK, 10 robots)"),
     ("kincal.study", "validation_configurations", "validation poses"),
+    ("kincal.study", "_tolerance", "tolerance study (Table 2 slots)"),
     ("kincal.study", "_scenario", "scenarios (geometric, non-geometric)"),
     ("kincal.study", "_experiment", "simulated experiment"),
     ("kincal.study", "_mc_robot", "Monte Carlo robots"),

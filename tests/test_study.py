@@ -1,5 +1,6 @@
 """The simulation study of paper sec. 4 and the simulated experiment of sec. 5 (kincal.study)."""
 
+import copy
 import dataclasses
 import json
 
@@ -20,7 +21,10 @@ from kincal.study import (
     Requirement,
     StudyConfig,
     WorkingRegion,
+    _past_pose_starts,
+    _standard_design,
     canonical_dataset,
+    make_designs,
     run_study,
 )
 
@@ -85,6 +89,25 @@ def test_designs_follow_sec_41_2(geometric) -> None:
     cubes = cube_index(d.clustering.xyz_m, region.box, geometric.config.cluster_size)
     assert np.all(cubes >= 0) and len(set(cubes.tolist())) == 10
     np.testing.assert_allclose(d.arbitrary.xyz_m, ARIA_TABLE2_XYZ_M)
+
+
+def test_designs_made_at_the_same_time_are_those_made_in_turn(geometric) -> None:
+    """run_study makes the two designs in separate tasks, the clustering drawing from a copy of
+    the designs' generator advanced past eq. 18's random starts; made in turn from one
+    generator (make_designs, the order of the study before) they are the same bit for bit,
+    and the copy's state is the one the eq. 18 design leaves (this fails if
+    kincal.poses.optimize_poses draws anything else from its generator)."""
+    cfg = geometric.config
+    ss = np.random.SeedSequence(cfg.seed).spawn(7)[0]
+    rng = np.random.default_rng(ss)
+    skipped = _past_pose_starts(aria(), cfg, copy.deepcopy(rng))
+    _standard_design(aria(), cfg, rng)
+    assert rng.bit_generator.state == skipped.bit_generator.state
+    turn = make_designs(aria(), cfg, np.random.default_rng(ss))
+    d = geometric.designs
+    np.testing.assert_array_equal(turn.standard_q, d.standard_q)
+    np.testing.assert_array_equal(turn.clustering.poses, d.clustering.poses)
+    assert turn.standard_index == d.standard_index and turn.info == d.info
 
 
 def test_validation_poses_in_the_region_and_over_the_workspace(geometric) -> None:

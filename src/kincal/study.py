@@ -36,6 +36,7 @@ function of :class:`StudyConfig` (its ``seed`` included).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -54,7 +55,7 @@ from kincal.identification import identify
 from kincal.kinematics import forward_kinematics, inverse_kinematics
 from kincal.model import Robot
 from kincal.observability import observability
-from kincal.poses import optimize_poses
+from kincal.poses import optimize_poses, random_configurations
 from kincal.robots import aria
 from kincal.simulation import (
     Compliance,
@@ -397,6 +398,61 @@ def _standard_poses(robot: Robot, m: int, starts: int, rng: np.random.Generator)
     return np.asarray(optimize_poses(robot, m, starts=starts, rng=rng).q)
 
 
+def _past_pose_starts(
+    robot: Robot, config: StudyConfig, rng: np.random.Generator
+) -> np.random.Generator:
+    """A copy of ``rng`` as eq. 18's design leaves it: :func:`kincal.poses.optimize_poses`
+    draws ``pose_starts`` uniform starts of ``m`` configurations from it, and nothing else.
+
+    The clustering design draws from there, so the two designs can be made at the same time
+    (:func:`run_study`) with the numbers of one generator used by both in turn
+    (:func:`make_designs`).
+    """
+    gen: np.random.Generator = copy.deepcopy(rng)
+    for _ in range(int(config.pose_starts)):
+        random_configurations(robot, config.m, gen)
+    return gen
+
+
+def _standard_design(robot: Robot, config: StudyConfig, rng: np.random.Generator) -> Array:
+    """The standard calibration's m configurations (eq. 18), inside the soft limits."""
+    q_std = _standard_poses(robot, config.m, config.pose_starts, rng)
+    # a controller keeps commanded joints inside its soft limits, 1 mrad from the hard ones
+    lo, hi = robot.limits[:, 0] + LIMIT_MARGIN, robot.limits[:, 1] - LIMIT_MARGIN
+    return np.clip(q_std, lo, hi)
+
+
+def _clustering_design(
+    robot: Robot, config: StudyConfig, rng: np.random.Generator
+) -> FixtureDesign:
+    """The workspace clustering fixture (sec. 4.2) in the working region."""
+    return cluster_design(
+        robot,
+        config.region.box,
+        config.cluster_size,
+        config.m,
+        check_robots=10,
+        name="workspace-clustering",
+        rng=rng,
+    )
+
+
+def _designs(robot: Robot, q_std: Array, clustering: FixtureDesign) -> Designs:
+    """The three acquisition designs from the standard poses and the clustering fixture."""
+    q_cl = clustering.q_design if clustering.q_design is not None else reach(robot, clustering).q
+    arbitrary = aria_table2()
+    return Designs(
+        standard_q=q_std,
+        standard_index=_stacked_o2(robot, q_std),
+        clustering=clustering,
+        arbitrary=arbitrary,
+        info={
+            "clustering_stacked_o2": _stacked_o2(robot, q_cl),
+            "arbitrary_stacked_o2": _stacked_o2(robot, reach(robot, arbitrary).q),
+        },
+    )
+
+
 def _table2_seeds(robot: Robot) -> tuple[Array, Array]:
     des = aria_table2()
     res = reach(robot, des)
@@ -413,32 +469,11 @@ def _region_ik(robot: Robot, T: Array, rng: np.random.Generator) -> tuple[Array,
 
 
 def make_designs(robot: Robot, config: StudyConfig, rng: np.random.Generator) -> Designs:
-    """The three acquisition designs on the nominal model."""
-    q_std = _standard_poses(robot, config.m, config.pose_starts, rng)
-    # a controller keeps commanded joints inside its soft limits, 1 mrad from the hard ones
-    lo, hi = robot.limits[:, 0] + LIMIT_MARGIN, robot.limits[:, 1] - LIMIT_MARGIN
-    q_std = np.clip(q_std, lo, hi)
-    clustering = cluster_design(
-        robot,
-        config.region.box,
-        config.cluster_size,
-        config.m,
-        check_robots=10,
-        name="workspace-clustering",
-        rng=rng,
-    )
-    q_cl = clustering.q_design if clustering.q_design is not None else reach(robot, clustering).q
-    arbitrary = aria_table2()
-    return Designs(
-        standard_q=q_std,
-        standard_index=_stacked_o2(robot, q_std),
-        clustering=clustering,
-        arbitrary=arbitrary,
-        info={
-            "clustering_stacked_o2": _stacked_o2(robot, q_cl),
-            "arbitrary_stacked_o2": _stacked_o2(robot, reach(robot, arbitrary).q),
-        },
-    )
+    """The three acquisition designs on the nominal model (eq. 18 poses, then the clustering
+    fixture drawing from ``rng`` where eq. 18's random starts left it)."""
+    rng_clustering = _past_pose_starts(robot, config, rng)
+    q_std = _standard_design(robot, config, rng)
+    return _designs(robot, q_std, _clustering_design(robot, config, rng_clustering))
 
 
 def validation_configurations(
@@ -568,9 +603,14 @@ def _calibrate(
     q_val: Mapping[str, Array],
     *,
     with_nominal: bool = True,
+    truth: Mapping[str, Array] | None = None,
 ) -> dict[str, Calibration]:
-    """NOM (unless ``with_nominal`` is False) and each method identified from ``nominal``."""
-    truth = {k: vr.true_pose(q) for k, q in q_val.items()}
+    """NOM (unless ``with_nominal`` is False) and each method identified from ``nominal``.
+
+    ``truth``: ``vr.true_pose`` of each validation set, when the caller has it already (the
+    same robot calibrated from several data sets)."""
+    if truth is None:
+        truth = _truth(vr, q_val)
     out: dict[str, Calibration] = {}
     mask = nominal.identify_mask
     names = nominal.identified_names
@@ -615,6 +655,11 @@ def _calibrate(
     return out
 
 
+def _truth(vr: VirtualRobot, q_val: Mapping[str, Array]) -> dict[str, Array]:
+    """The true tool poses of each validation set."""
+    return {k: vr.true_pose(q) for k, q in q_val.items()}
+
+
 def _run_acquisitions(
     nominal: Robot,
     vr: VirtualRobot,
@@ -625,6 +670,7 @@ def _run_acquisitions(
     step: Callable[[str], None] | None = None,
 ) -> dict[str, AcquisitionOutcome]:
     out: dict[str, AcquisitionOutcome] = {}
+    truth = _truth(vr, q_val)
     for acq, ss in zip(ACQUISITIONS, seed.spawn(len(ACQUISITIONS)), strict=True):
         if step is not None:
             step(acq)
@@ -633,7 +679,9 @@ def _run_acquisitions(
             acquisition=acq,
             dataset=ds,
             requested=requested,
-            calibrations=_calibrate(nominal, vr, canonical_dataset(ds), methods, q_val),
+            calibrations=_calibrate(
+                nominal, vr, canonical_dataset(ds), methods, q_val, truth=truth
+            ),
         )
     return out
 
@@ -740,17 +788,18 @@ def _compliance_cases(
         return {}
     methods = cfg.compliance_methods
     out: dict[str, ComplianceOutcome] = {}
+    truth = _truth(vr, q_val)
     for case in cfg.compliance_cases:
         label = COMPLIANCE_LABELS[case].format(pct=100.0 * cfg.mass_error)
         if case == "rigid_floor":
             rigid = dataclasses.replace(vr, compliance=None)
             res: dict[str, AcquisitionOutcome] = {}
             children = _replayed_children(seed, len(ACQUISITIONS))
+            rigid_truth = _truth(rigid, q_val)
             for acq, ss in zip(ACQUISITIONS, children, strict=True):
                 ds, requested = _acquire(rigid, designs, acq, np.random.default_rng(ss))
-                cals = _calibrate(
-                    nominal, rigid, canonical_dataset(ds), methods, q_val, with_nominal=False
-                )
+                cals = _calibrate(nominal, rigid, canonical_dataset(ds), methods, q_val,
+                                  with_nominal=False, truth=rigid_truth)  # fmt: skip
                 res[acq] = AcquisitionOutcome(acq, ds, requested, cals)
             out[case] = ComplianceOutcome(
                 case, label, nominal, np.ones(nominal.n_joints + 1), {}, res
@@ -767,9 +816,8 @@ def _compliance_cases(
         res = {}
         for acq in ACQUISITIONS:
             ao = acqs[acq]
-            cals = _calibrate(
-                model, vr, canonical_dataset(ao.dataset), methods, q_val, with_nominal=False
-            )
+            cals = _calibrate(model, vr, canonical_dataset(ao.dataset), methods, q_val,
+                              with_nominal=False, truth=truth)  # fmt: skip
             for cal in cals.values():
                 for name in model.identified_names:
                     if model.is_compliance[model.index(name)] and name not in cal.names:
@@ -1021,21 +1069,26 @@ def _call(fn: Callable[..., Any], *args: Any) -> Any:
     return fn(*args)
 
 
-def _prepare(
-    nominal: Robot,
-    cfg: StudyConfig,
-    s_design: np.random.SeedSequence,
-    s_val: np.random.SeedSequence,
-) -> tuple[Designs, dict[str, Array]]:
-    designs = make_designs(nominal, cfg, np.random.default_rng(s_design))
-    q_val = validation_configurations(
+def _design_task(
+    nominal: Robot, cfg: StudyConfig, s_design: np.random.SeedSequence, part: str
+) -> Array | FixtureDesign:
+    """One of the two designs of :func:`make_designs`, from the designs' seed, as a task."""
+    rng = np.random.default_rng(s_design)
+    if part == "standard":
+        return _standard_design(nominal, cfg, rng)
+    return _clustering_design(nominal, cfg, _past_pose_starts(nominal, cfg, rng))
+
+
+def _validation_task(
+    nominal: Robot, cfg: StudyConfig, s_val: np.random.SeedSequence
+) -> dict[str, Array]:
+    return validation_configurations(
         nominal,
         cfg,
         np.random.default_rng(s_val),
         n_region=cfg.n_region,
         n_workspace=cfg.n_workspace,
     )
-    return designs, q_val
 
 
 def _scenario(
@@ -1124,10 +1177,19 @@ def run_study(
             progress(stage, done, n_steps)
 
     report("designing poses (eq. 18, workspace clustering)", 0)
-    [(designs, q_val)] = parallel_map(
-        _call, [(_prepare, nominal, cfg, s_design, s_val)], jobs=cfg.jobs, chunk=1
-    )
-    report("designs and validation poses ready", 1)
+    # the designs, the validation poses and the tolerance study need nothing of each other:
+    # one parallel map, the longest task (the clustering) first
+    first: list[tuple[Any, ...]] = [
+        (_design_task, nominal, cfg, s_design, "clustering"),
+        (_design_task, nominal, cfg, s_design, "standard"),
+        (_validation_task, nominal, cfg, s_val),
+    ]
+    if with_tol:
+        first.append((_tolerance, nominal, cfg))
+    clustering, q_std, q_val, *tol_out = parallel_map(_call, first, jobs=cfg.jobs, chunk=1)
+    designs = _designs(nominal, q_std, clustering)
+    first_steps = 1 + int(with_tol)
+    report("designs and validation poses ready", first_steps)
     true = perturb_parameters(nominal, cfg.simulation.manufacturing, np.random.default_rng(s_robot))
     # one parallel map over different tasks: _call(fn, *args), one task per worker call
     factors = (
@@ -1139,8 +1201,6 @@ def run_study(
         (_scenario, nominal, true, cfg, scen, designs, q_val, s, factors)
         for scen, s in zip(cfg.scenarios, s_acq.spawn(len(cfg.scenarios)), strict=True)
     ]
-    if with_tol:
-        tasks.append((_tolerance, nominal, cfg))
     if cfg.experiment.enabled:
         tasks.append((_experiment, nominal, true, cfg, designs, q_val["region"], s_exp))
     q_mc = {
@@ -1156,15 +1216,14 @@ def run_study(
         tasks,
         jobs=cfg.jobs,
         chunk=1,
-        on_done=lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", 1 + k),
+        on_done=lambda k: report(f"calibrating: {k}/{len(tasks)} tasks done", first_steps + k),
     )
     n_scen = len(cfg.scenarios)
     scenarios = {so.scenario: so for so in results[:n_scen]}
-    tol = results[n_scen] if with_tol else None
+    tol = tol_out[0] if with_tol else None
     tolerance = None if isinstance(tol, str) else tol
-    n_first = n_scen + int(with_tol)
-    experiment = results[n_first] if cfg.experiment.enabled else None
-    mc_results = results[n_first + int(cfg.experiment.enabled) :]
+    experiment = results[n_scen] if cfg.experiment.enabled else None
+    mc_results = results[n_scen + int(cfg.experiment.enabled) :]
     montecarlo = _collect_montecarlo(mc_results, cfg.columns) if mc_results else None
     return StudyResult(
         config=cfg,
