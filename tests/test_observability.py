@@ -11,10 +11,13 @@ from conftest import perturbed_aria, random_joints
 from kincal.dataset import Dataset
 from kincal.fixture import aria_table2, reach
 from kincal.identification import identify
+from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics
 from kincal.model import default_identify_mask
 from kincal.observability import (
     INDICES,
+    RANK_RTOL,
+    analyze_columns,
     column_scales,
     index_from_singular_values,
     keep_order,
@@ -198,3 +201,56 @@ def test_identify_from_a_warm_start_with_the_nominal_structure_is_unchanged() ->
         assert a.identifiability.unidentifiable == b.identifiability.unidentifiable == ()
         err = np.abs(b.robot.parameters - true.parameters)[nominal.identify_mask]
         assert np.max(err) < 1e-9
+
+
+def _greedy_reference(Js: np.ndarray, seq: list[int], tol: float) -> list[int]:
+    """The greedy pass written plainly: Gram-Schmidt twice, column by column."""
+    Q = np.zeros((Js.shape[0], 0))
+    kept = []
+    for j in seq:
+        if np.linalg.norm(Js[:, j]) == 0.0:
+            continue
+        res = Js[:, j] - Q @ (Q.T @ Js[:, j])
+        res = res - Q @ (Q.T @ res)
+        if np.linalg.norm(res) > tol:
+            kept.append(j)
+            Q = np.column_stack([Q, res / np.linalg.norm(res)])
+    return sorted(kept)
+
+
+def test_analyze_columns_keeps_what_the_plain_greedy_pass_keeps() -> None:
+    """Its QR fast path (every column kept) and its loop keep the columns the plain greedy
+    pass keeps, on Jacobians with one column a combination of three others plus a relative
+    perturbation from 1e-12 to 1e-5 (around the 1e-7 threshold: both sides occur), with and
+    without a priority order, and on ARIA's 42 columns (rank deficient)."""
+    rng = np.random.default_rng(11)
+    r = aria()
+    outcomes = set()
+    for t in range(200):
+        q = random_joints(r, rng, int(rng.integers(4, 12)))
+        J = identification_jacobian(r, q).reshape(-1, 24)
+        j = int(rng.integers(0, 24))
+        pick = rng.choice([i for i in range(24) if i != j], 3, replace=False)
+        comb = J[:, pick] @ rng.standard_normal(3)
+        eps = 10 ** rng.uniform(-12, -5)
+        J[:, j] = comb + eps * np.linalg.norm(comb) * rng.standard_normal(J.shape[0])
+        order = rng.permutation(24) if t % 2 else np.arange(24)
+        ident = analyze_columns(J, r.identified_names, order=order)
+        R = np.linalg.qr(J, mode="r") if J.shape[0] > 48 else J
+        Js = R / np.linalg.norm(R, axis=0)
+        tol = max(RANK_RTOL * np.linalg.svd(Js, compute_uv=False)[0], 1e-12) * 10
+        kept = _greedy_reference(Js, [int(i) for i in order], tol)
+        assert [n for i, n in enumerate(r.identified_names) if i not in kept] == list(
+            ident.unidentifiable
+        )
+        outcomes.add(ident.deficient)
+    assert outcomes == {True, False}
+    J = identification_jacobian(r, random_joints(r, rng, 12), "all").reshape(-1, 42)
+    ident = analyze_columns(J, r.parameter_names)
+    R = np.linalg.qr(J, mode="r")
+    norms = np.linalg.norm(R, axis=0)
+    zero = norms <= RANK_RTOL * norms.max()
+    Js = np.where(zero, 0.0, R / np.where(zero, 1.0, norms))
+    tol = max(RANK_RTOL * np.linalg.svd(Js, compute_uv=False)[0], 1e-12) * 10
+    kept = _greedy_reference(Js, list(range(42)), tol)
+    assert ident.rank == len(kept) < 42

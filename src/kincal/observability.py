@@ -365,6 +365,51 @@ def _in_order(terms: dict[str, float], names: tuple[str, ...]) -> dict[str, floa
     return dict(sorted(terms.items(), key=lambda t: names.index(t[0])))
 
 
+def _greedy_columns(
+    Js: Array, seq: Sequence[int], zero: NDArray[np.bool_], tol: float
+) -> tuple[list[int], list[int]]:
+    """Kept and dropped columns (sorted) of the greedy pass of :func:`analyze_columns`.
+
+    In priority order ``seq``, a column is dropped when its part orthogonal to the columns
+    kept before it (Gram-Schmidt, orthogonalised twice) is at most ``tol`` long; ``zero``
+    columns are dropped. The columns of ``Js`` have unit or zero length.
+
+    Fast path: when the Householder QR of the non-zero columns in that order has every
+    ``|R_kk|`` (the same orthogonal parts, to rounding: ~1e-15 against ``tol >= 1e-11``)
+    above ``2 tol``, the pass keeps them all, and so does the loop; otherwise the loop
+    decides.
+    """
+    live = [j for j in seq if not zero[j]]
+    zeros = sorted(j for j in seq if zero[j])
+    if live and len(live) <= Js.shape[0]:
+        R = np.linalg.qr(Js[:, live], mode="r")
+        if bool(np.all(np.abs(np.diag(R)) > 2.0 * tol)):
+            return sorted(live), zeros
+    kept: list[int] = []
+    dropped: list[int] = []
+    # the orthonormal basis so far is Q[:, :k], written in place (no copy per column)
+    Q = np.zeros((Js.shape[0], Js.shape[1]))
+    k = 0
+    for j in seq:
+        if zero[j]:
+            dropped.append(j)
+            continue
+        col = Js[:, j]
+        Qk = Q[:, :k]
+        res = col - Qk @ (Qk.T @ col)
+        res = res - Qk @ (Qk.T @ res)
+        nres = math.sqrt(res @ res)  # = np.linalg.norm(res), bit for bit
+        if nres <= tol:
+            dropped.append(j)
+        else:
+            kept.append(j)
+            Q[:, k] = res / nres
+            k += 1
+    kept.sort()
+    dropped.sort()
+    return kept, dropped
+
+
 def analyze_columns(
     J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL, order: ArrayLike | None = None
 ) -> Identifiability:
@@ -385,30 +430,9 @@ def analyze_columns(
     smax = s[0] if s.size and s[0] > 0 else 1.0
     # greedy rank-revealing pass in priority order: a column that adds nothing to the span of
     # the columns before it is dropped (the later, lower-priority member of a redundant group)
-    kept: list[int] = []
-    dropped: list[int] = []
-    # the orthonormal basis so far is Q[:, :k], written in place (no copy per column)
-    Q = np.zeros((Js.shape[0], Js.shape[1]))
-    k = 0
     tol = max(rtol * smax, 1e-12) * 10
     seq = range(Js.shape[1]) if order is None else [int(i) for i in np.asarray(order)]
-    for j in seq:
-        if zero[j]:
-            dropped.append(j)
-            continue
-        col = Js[:, j]
-        Qk = Q[:, :k]
-        res = col - Qk @ (Qk.T @ col)
-        res = res - Qk @ (Qk.T @ res)
-        nres = math.sqrt(res @ res)  # = np.linalg.norm(res), bit for bit
-        if nres <= tol:
-            dropped.append(j)
-        else:
-            kept.append(j)
-            Q[:, k] = res / nres
-            k += 1
-    kept.sort()
-    dropped.sort()
+    kept, dropped = _greedy_columns(Js, seq, zero, tol)
     combos: list[str] = []
     nulls: dict[str, dict[str, float]] = {}
     for d in dropped:
