@@ -38,8 +38,8 @@ from kincal.report import (
     write_report,
 )
 from kincal.report.commands import study_command
-from kincal.report.data import fig7_groups
-from kincal.report.figures import DISPLAY_DPI, MAX_WIDTH_IN, MIN_FONT_PT
+from kincal.report.data import fig7_groups, figure_names
+from kincal.report.figures import DISPLAY_DPI, MAX_WIDTH_IN, MIN_FONT_PT, png_bytes, render_figures
 from kincal.report.figures import figure as report_figure
 from kincal.report.markdown import with_results
 from kincal.robots import aria
@@ -586,3 +586,13 @@ def test_study_report_in_headless_chromium(default_report, tmp_path) -> None:
     assert got["images"] == got["decoded"] == len(default_report[2]["figures"]), got
     assert got["shown"] >= 10 and got["shrunk"] == 0, got
     assert got["minFontPx"] >= 12.0, got
+
+
+def test_figures_drawn_on_a_reused_canvas_are_the_new_figures_bytes(default_report) -> None:
+    """render_figures draws the Fig. 7 arrays of as many columns on one figure in turn (its
+    axes, lines and ticks reused): every PNG is byte for byte the one a new figure gives."""
+    result, _, _ = default_report
+    names = figure_names(result)
+    assert sum(n.startswith("fig7_") for n in names) > 2
+    fresh = [png_bytes(report_figure(result, n), 40) for n in names]
+    assert render_figures(result, names, 40) == fresh

@@ -87,9 +87,16 @@ def _short(group: tuple[str, ...]) -> str:
     return " = ".join(COLUMN_LABELS[m] for m in group)
 
 
-def figure_fig7(result: StudyResult, scenario: str, acquisition: str, kind: str) -> Any:
+def figure_fig7(
+    result: StudyResult, scenario: str, acquisition: str, kind: str, canvas: Any = None
+) -> Any:
     """One Fig. 7 array: rows X, Y, Z, norm; columns NOM and the methods (OLS, OPT1, OPT2),
-    those whose every number agrees to 1e-6 shown as one column."""
+    those whose every number agrees to 1e-6 shown as one column.
+
+    ``canvas``: a figure this function returned for an array with as many columns, drawn
+    again with these numbers (its axes, lines and ticks reused, which saves a third of the
+    drawing time; the PNG bytes are those of a new figure, tested); None: a new figure.
+    """
     data = fig7_data(result, scenario, acquisition, kind)
     cfg = result.config
     unit = "mm" if kind == "position" else "deg"
@@ -111,21 +118,38 @@ def figure_fig7(result: StudyResult, scenario: str, acquisition: str, kind: str)
     with _rc():
         # a fixed layout: the constrained layout engine doubles the time of this 16-axes figure
         w, h = 1.0 + 2.2 * len(shown), 6.4
-        fig = Figure(figsize=(w, h))
-        fig.subplots_adjust(left=0.85 / w, right=1.0 - 0.1 / w, bottom=0.5 / h, top=1.0 - 1.2 / h,
-                            wspace=0.45, hspace=0.35)  # fmt: skip
-        axs = fig.subplots(4, len(shown), squeeze=False)
+        new = canvas is None
+        if new:
+            fig = Figure(figsize=(w, h))
+            fig.subplots_adjust(left=0.85 / w, right=1.0 - 0.1 / w, bottom=0.5 / h,
+                                top=1.0 - 1.2 / h, wspace=0.45, hspace=0.35)  # fmt: skip
+            axs = fig.subplots(4, len(shown), squeeze=False)
+        else:
+            fig = canvas
+            axs = np.array(fig.axes, dtype=object).reshape(4, -1)
+            if axs.shape[1] != len(shown):
+                raise ValueError(f"canvas: has {axs.shape[1]} columns, this array {len(shown)}")
         x = np.arange(1, data.shape[2] + 1)
         for r in range(4):
             for c, (g, title) in enumerate(shown):
                 ax = axs[r, c]
                 k = cols.index(g[0])
-                ax.plot(x, data[r, k], ".", ms=3, color="C0" if g[0] == "nom" else "C2")
-                for s in (1.0,) if r == 3 else (1.0, -1.0):
-                    ax.axhline(s * lim, color="C3", ls="--", lw=0.8)
-                ax.grid(alpha=0.3)
-                ax.locator_params(axis="y", nbins=4)
-                ax.locator_params(axis="x", nbins=4)
+                color = "C0" if g[0] == "nom" else "C2"
+                bounds = (1.0,) if r == 3 else (1.0, -1.0)
+                if new:
+                    ax.plot(x, data[r, k], ".", ms=3, color=color)
+                    for sgn in bounds:
+                        ax.axhline(sgn * lim, color="C3", ls="--", lw=0.8)
+                    ax.grid(alpha=0.3)
+                    ax.locator_params(axis="y", nbins=4)
+                    ax.locator_params(axis="x", nbins=4)
+                else:
+                    ax.lines[0].set_data(x, data[r, k])
+                    ax.lines[0].set_color(color)
+                    for line, sgn in zip(ax.lines[1:], bounds, strict=True):
+                        line.set_ydata([sgn * lim, sgn * lim])
+                    ax.relim()
+                    ax.autoscale_view()
                 if r == 0:
                     ax.set_title(title)
                 if c == 0:
@@ -325,9 +349,23 @@ def figure(result: StudyResult, name: str) -> Any:
 
 
 def render_figures(result: StudyResult, names: list[str], dpi: int) -> list[bytes]:
-    """PNG bytes of the named figures (run in a worker process when ``jobs > 1``)."""
+    """PNG bytes of the named figures (run in a worker process when ``jobs > 1``); the Fig. 7
+    arrays of as many columns are drawn on one figure in turn (``figure_fig7(canvas=)``)."""
+    canvases: dict[int, Any] = {}
+    out: list[bytes] = []
     with _rc():
-        return [png_bytes(figure(result, name), dpi) for name in names]
+        for name in names:
+            if name.startswith("fig7_"):
+                _, scen, acq, kind = name.split("_")
+                n_cols = len(fig7_groups(result, scen, acq, kind)) + int(
+                    "nom" in result.config.columns
+                )
+                fig = figure_fig7(result, scen, acq, kind, canvases.get(n_cols))
+                canvases[n_cols] = fig
+            else:
+                fig = figure(result, name)
+            out.append(png_bytes(fig, dpi))
+    return out
 
 
 def png_bytes(fig: Any, dpi: int = 80) -> bytes:
