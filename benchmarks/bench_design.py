@@ -41,6 +41,11 @@ def _cpu() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _load() -> str:
+    """The 1-minute load average (other jobs on the cores inflate wall and CPU times)."""
+    return f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "n/a"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--robots", type=int, default=1000)
@@ -56,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     methods = tuple(m.strip().lower() for m in args.methods.split(",") if m.strip())
     robot, design = aria(), aria_table2()
     evaluate_design(design, robot, robots=2, methods=methods, region_poses=10, workspace_poses=10)
+    load0 = _load()
     c0, t0 = _cpu(), time.perf_counter()
     ev = evaluate_design(design, robot, robots=args.robots, seed=args.seed, methods=methods,
                          region_poses=args.region_poses, workspace_poses=args.workspace_poses,
@@ -63,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     print(f"Table 2, K = {args.robots} virtual ARIAs, methods {', '.join(methods)}"
           f"{' (cold starts)' if args.cold else ''}, jobs {args.jobs}: wall {wall:.2f} s, "
-          f"CPU {cpu:.2f} s ({1e3 * cpu / args.robots:.2f} ms per robot)")  # fmt: skip
+          f"CPU {cpu:.2f} s ({1e3 * cpu / args.robots:.2f} ms per robot); load average "
+          f"{load0} before, {_load()} after")  # fmt: skip
     stages = ev.config["stage_cpu_s"]
     total = sum(stages.values())
     print(f"CPU per stage (summed over robots and workers, {total:.2f} s):")

@@ -134,7 +134,8 @@ def main() -> int:
             times.append(dt)
             texts.append((out / "study.json").read_bytes())
             print(
-                f"run {k + 1}: wall {dt:6.1f} s, CPU {cpu:6.1f} s  "
+                f"run {k + 1}: wall {dt:6.1f} s, CPU {cpu:6.1f} s, load average "
+                f"{os.getloadavg()[0]:.2f} after  "
                 f"({'PASS' if dt < TARGET_S else 'FAIL'}: target < {TARGET_S:.0f} s wall, "
                 f"{os.cpu_count()} cores)"
             )
