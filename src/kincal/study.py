@@ -398,6 +398,21 @@ def _standard_poses(robot: Robot, m: int, starts: int, rng: np.random.Generator)
     return np.asarray(optimize_poses(robot, m, starts=starts, rng=rng).q)
 
 
+def _table2_seeds(robot: Robot) -> tuple[Array, Array]:
+    des = aria_table2()
+    res = reach(robot, des)
+    return des.xyz_m[res.success], res.q[res.success]
+
+
+def _region_ik(robot: Robot, T: Array, rng: np.random.Generator) -> tuple[Array, NDArray[np.bool_]]:
+    """Joint values of region poses on the fixture branch: IK seeded by the nearest slot."""
+    slot_xyz, slot_q = _table2_seeds(robot)
+    d = np.linalg.norm(T[:, None, :2, 3] - slot_xyz[None, :, :2], axis=2)
+    seeds = slot_q[np.argmin(d, axis=1)]
+    ik = inverse_kinematics(robot, T, seeds, restarts=0, rng=rng)
+    return ik.q, ik.success
+
+
 def _past_pose_starts(
     robot: Robot, config: StudyConfig, rng: np.random.Generator
 ) -> np.random.Generator:
@@ -451,21 +466,6 @@ def _designs(robot: Robot, q_std: Array, clustering: FixtureDesign) -> Designs:
             "arbitrary_stacked_o2": _stacked_o2(robot, reach(robot, arbitrary).q),
         },
     )
-
-
-def _table2_seeds(robot: Robot) -> tuple[Array, Array]:
-    des = aria_table2()
-    res = reach(robot, des)
-    return des.xyz_m[res.success], res.q[res.success]
-
-
-def _region_ik(robot: Robot, T: Array, rng: np.random.Generator) -> tuple[Array, NDArray[np.bool_]]:
-    """Joint values of region poses on the fixture branch: IK seeded by the nearest slot."""
-    slot_xyz, slot_q = _table2_seeds(robot)
-    d = np.linalg.norm(T[:, None, :2, 3] - slot_xyz[None, :, :2], axis=2)
-    seeds = slot_q[np.argmin(d, axis=1)]
-    ik = inverse_kinematics(robot, T, seeds, restarts=0, rng=rng)
-    return ik.q, ik.success
 
 
 def make_designs(robot: Robot, config: StudyConfig, rng: np.random.Generator) -> Designs:
