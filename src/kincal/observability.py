@@ -40,6 +40,7 @@ dataset.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -364,6 +365,51 @@ def _in_order(terms: dict[str, float], names: tuple[str, ...]) -> dict[str, floa
     return dict(sorted(terms.items(), key=lambda t: names.index(t[0])))
 
 
+def _greedy_columns(
+    Js: Array, seq: Sequence[int], zero: NDArray[np.bool_], tol: float
+) -> tuple[list[int], list[int]]:
+    """Kept and dropped columns (sorted) of the greedy pass of :func:`analyze_columns`.
+
+    In priority order ``seq``, a column is dropped when its part orthogonal to the columns
+    kept before it (Gram-Schmidt, orthogonalised twice) is at most ``tol`` long; ``zero``
+    columns are dropped. The columns of ``Js`` have unit or zero length.
+
+    Fast path: when the Householder QR of the non-zero columns in that order has every
+    ``|R_kk|`` (the same orthogonal parts, to rounding: ~1e-15 against ``tol >= 1e-11``)
+    above ``2 tol``, the pass keeps them all, and so does the loop; otherwise the loop
+    decides.
+    """
+    live = [j for j in seq if not zero[j]]
+    zeros = sorted(j for j in seq if zero[j])
+    if live and len(live) <= Js.shape[0]:
+        R = np.linalg.qr(Js[:, live], mode="r")
+        if bool(np.all(np.abs(np.diag(R)) > 2.0 * tol)):
+            return sorted(live), zeros
+    kept: list[int] = []
+    dropped: list[int] = []
+    # the orthonormal basis so far is Q[:, :k], written in place (no copy per column)
+    Q = np.zeros((Js.shape[0], Js.shape[1]))
+    k = 0
+    for j in seq:
+        if zero[j]:
+            dropped.append(j)
+            continue
+        col = Js[:, j]
+        Qk = Q[:, :k]
+        res = col - Qk @ (Qk.T @ col)
+        res = res - Qk @ (Qk.T @ res)
+        nres = math.sqrt(res @ res)  # = np.linalg.norm(res), bit for bit
+        if nres <= tol:
+            dropped.append(j)
+        else:
+            kept.append(j)
+            Q[:, k] = res / nres
+            k += 1
+    kept.sort()
+    dropped.sort()
+    return kept, dropped
+
+
 def analyze_columns(
     J: Array, names: tuple[str, ...], rtol: float = RANK_RTOL, order: ArrayLike | None = None
 ) -> Identifiability:
@@ -384,24 +430,9 @@ def analyze_columns(
     smax = s[0] if s.size and s[0] > 0 else 1.0
     # greedy rank-revealing pass in priority order: a column that adds nothing to the span of
     # the columns before it is dropped (the later, lower-priority member of a redundant group)
-    kept: list[int] = []
-    dropped: list[int] = []
-    Q = np.zeros((Js.shape[0], 0))
+    tol = max(rtol * smax, 1e-12) * 10
     seq = range(Js.shape[1]) if order is None else [int(i) for i in np.asarray(order)]
-    for j in seq:
-        if zero[j]:
-            dropped.append(j)
-            continue
-        col = Js[:, j]
-        res = col - Q @ (Q.T @ col)
-        res = res - Q @ (Q.T @ res)
-        if np.linalg.norm(res) <= max(rtol * smax, 1e-12) * 10:
-            dropped.append(j)
-        else:
-            kept.append(j)
-            Q = np.column_stack([Q, res / np.linalg.norm(res)])
-    kept.sort()
-    dropped.sort()
+    kept, dropped = _greedy_columns(Js, seq, zero, tol)
     combos: list[str] = []
     nulls: dict[str, dict[str, float]] = {}
     for d in dropped:
@@ -441,7 +472,7 @@ def analyze_columns(
     )  # fmt: skip
 
 
-def keep_order(robot: Robot) -> NDArray[np.intp]:
+def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]:
     """Order in which identified parameters are kept when some are redundant.
 
     Base and tool frames first (an unknown measurement frame is better estimated than frozen
@@ -449,11 +480,24 @@ def keep_order(robot: Robot) -> NDArray[np.intp]:
     e.g. ``d3`` before ``d2`` for ARIA, whose link 2 has parallel axes), then the rest; vector
     order inside each group; the compliances ``c_i`` of a robot with masses come last. The
     dropped parameters stay at their nominal values.
+
+    ``structure`` (default ``robot``) is the model whose default mask ranks the parameters:
+    the nominal model of which ``robot`` is a calibrated or perturbed copy (a warm start).
+    The default mask is a property of the arm's design, not of a copy's values: a copy's
+    manufacturing errors make its nearly parallel axes fail the parallel test (1e-4 rad), so
+    its own default mask would prefer ``d2`` to ``beta2`` (ARIA), and computing it costs a
+    complex-step Jacobian for every new set of values.
     """
+    ref = robot if structure is None else structure
+    if ref.n_joints != robot.n_joints or tuple(ref.joint_types) != tuple(robot.joint_types):
+        raise ValueError(
+            f"structure: expected a model of the same {robot.n_joints} joints "
+            f"{list(robot.joint_types)}, got {list(ref.joint_types)}"
+        )
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
-    default = default_identify_mask(robot.links, robot.joint_types)
+    default = default_identify_mask(ref.links, ref.joint_types)
     # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
     # constant torque) or another c_i, the geometric parameter is kept
     in_default = default[np.minimum(full, default.size - 1)] & (full < default.size)
