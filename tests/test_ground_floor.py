@@ -196,3 +196,18 @@ def test_readme_library_example_runs() -> None:
     section = readme.split("## Library", 1)[1].split("\n## ", 1)[0]
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     exec(compile(code, "README.md", "exec"), {})
+
+
+def test_environment_names_the_numeric_libraries_in_use() -> None:
+    """The study records the versions that can move its digits: those of the running process."""
+    import numba
+    import numpy
+    import scipy
+
+    from kincal._version import environment
+
+    env = environment()
+    assert env["numpy"] == numpy.__version__
+    assert env["scipy"] == scipy.__version__
+    assert env["numba"] == numba.__version__
+    assert env["python"].count(".") == 2 and env["machine"]

@@ -507,10 +507,18 @@ def _doc_commands(md: str) -> list[str]:
 def test_study_doc_numbers_are_generated_from_study_json(default_report) -> None:
     """docs/study.md's results section is what scripts/study_doc.py generates from the default
     study's study.json now (regenerate with `python scripts/study_doc.py`), and its verdict
-    sentences are the report's."""
-    _, _, doc = default_report
+    sentences are the report's. The doc names the library versions it was generated with, so a
+    failure in another environment than constraints.txt's says so."""
+    _, out, doc = default_report
     text = STUDY_DOC.read_text(encoding="utf-8")
+    env = doc["environment"]
+    libs = ", ".join(f"{k} {env[k]}" for k in ("numpy", "scipy", "numba", "llvmlite"))
+    assert libs in text, (
+        f"docs/study.md was generated with other libraries than these ({libs}): install "
+        "constraints.txt's versions (scripts/_venv.sh does) or regenerate it on purpose"
+    )
     assert with_results(text, doc) == text, "docs/study.md is stale: run scripts/study_doc.py"
+    assert f"numpy {env['numpy']}" in (out / "report.html").read_text(encoding="utf-8")
     for sentence in doc["verdict"]["text"]:
         assert f"* {sentence}" in text
 

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kincal import __version__
+from kincal._version import environment
 from kincal.kinematics import forward_kinematics
 from kincal.report.commands import followup_commands, robot_option, study_command
 from kincal.report.data import (
@@ -483,6 +484,7 @@ def study_document(result: StudyResult) -> dict[str, Any]:
     doc: dict[str, Any] = {
         "title": "kincal study: kinematic calibration of a virtual ARIA (paper sec. 4-5)",
         "kincal_version": __version__,
+        "environment": environment(),
         "seed": cfg.seed,
         "units": {"position": "mm", "orientation": "deg", "lengths": "mm", "angles": "deg"},
         "requirement": {

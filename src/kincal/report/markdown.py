@@ -13,6 +13,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from kincal._version import NUMERIC_PACKAGES
 from kincal.report.agreement import group_label, method_groups
 from kincal.report.labels import COLUMN_LABELS, PAPER_EXPERIMENT
 from kincal.study import ACQUISITION_LABELS, ACQUISITIONS
@@ -105,6 +106,15 @@ def compliance_rows(doc: Mapping[str, Any]) -> list[list[str]]:
     return rows
 
 
+def _environment(doc: Mapping[str, Any]) -> str:
+    """``"; numpy 2.4.6, scipy ..."``: the numerical libraries the numbers were computed with,
+    those constraints.txt pins (a study.json from before they were recorded has none)."""
+    env = doc.get("environment")
+    if not env:
+        return ""
+    return "; " + ", ".join(f"{k} {env[k]}" for k in NUMERIC_PACKAGES if k in env)
+
+
 def results_markdown(doc: Mapping[str, Any]) -> str:
     """The generated results section (between :data:`BEGIN` and :data:`END`, exclusive)."""
     cfg = doc["config_si"]
@@ -113,7 +123,8 @@ def results_markdown(doc: Mapping[str, Any]) -> str:
         f"Numbers of `kincal study` with seed {doc['seed']}, "
         f"{doc['montecarlo']['robots'] if doc['montecarlo'] else 0} Monte Carlo robots, "
         f"{cfg['n_region']} validation poses in the working region and {cfg['n_workspace']} over "
-        f"the whole workspace (kincal {doc['kincal_version']}). The requirement is "
+        f"the whole workspace (kincal {doc['kincal_version']}{_environment(doc)}). The "
+        "requirement is "
         f"{_n(v['requirement_position_mm'])} mm and {_n(v['requirement_orientation_deg'])} deg "
         f"on the {v['metric']}.",
         "",
