@@ -5,6 +5,8 @@ Exit codes: 0 ok, 2 bad input, 3 not converged, 4 unidentifiable.
 
 from __future__ import annotations
 
+import gc
+
 import typer
 
 from kincal._version import __version__
@@ -52,6 +54,24 @@ app.command(name="report")(report.report)
 complete_summaries(app)  # each command's summary: its docstring's whole first sentence
 
 
+#: thresholds of the cyclic garbage collector in the ``kincal`` process (Python's: 700, 10, 10)
+GC_THRESHOLDS = (50_000, 20, 20)
+
+
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    The process is short-lived and its start-up builds about 140,000 long-lived objects
+    (numba's type system, scipy, typer), so it tunes the cyclic garbage collector: a higher
+    generation-0 threshold (:data:`GC_THRESHOLDS`), so that the imports are not traversed again
+    and again while they are built (Python's defaults collect every 700 new objects), and
+    ``gc.freeze()`` at the end, so that the interpreter's collections at exit skip them (the
+    memory goes back with the process). Together about 0.2 s CPU of a 10-pose ``kincal
+    calibrate`` (``benchmarks/bench_startup.py``). Reference counting frees everything as
+    before; only cycles wait longer (at most 50,000 new container objects).
+    """
+    gc.set_threshold(*GC_THRESHOLDS)
+    try:
+        app()
+    finally:
+        gc.freeze()
