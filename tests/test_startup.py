@@ -34,3 +34,66 @@ def test_console_entry_tunes_and_freezes_the_garbage_collector() -> None:
     assert after_app == [default, 0]
     assert threshold == wanted != default
     assert frozen > 10_000
+
+
+def test_kernel_argument_cache_keeps_no_robot_alive() -> None:
+    """The kernel-argument cache (its dictionary and the last-robot shortcut of the one-pose
+    path) holds no strong reference: a robot used once is freed when the caller drops it, and a
+    new robot (possibly at the same address) gets its own arguments, not the dead one's."""
+    import gc
+    import weakref
+
+    import numpy as np
+
+    from kincal import kinematics
+    from kincal.robots import aria
+
+    robot = aria()
+    q = np.zeros(6)
+    T = kinematics.forward_kinematics(robot, q)
+    assert kinematics.kernel_arguments(robot) is kinematics.kernel_arguments(robot)
+    ref = weakref.ref(robot)
+    del robot
+    gc.collect()
+    assert ref() is None
+    assert kinematics._LAST[0] is None
+    moved = aria().with_parameters(aria().parameters + 1e-3)
+    assert not np.array_equal(kinematics.forward_kinematics(moved, q), T)
+    np.testing.assert_array_equal(kinematics.forward_kinematics(aria(), q), T)
+
+
+def test_one_pose_fast_path_keeps_every_check() -> None:
+    """The one-pose path (a C-contiguous float64 (n,) or (1, n) array) gives the batch's bits
+    and still rejects a wrong shape or a non-finite value with ``check_joints``'s messages;
+    other inputs (lists, other dtypes, strided views) give the same poses."""
+    import numpy as np
+    import pytest
+
+    from kincal.kinematics import forward_kinematics
+    from kincal.robots import aria
+
+    robot = aria()
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-1.0, 1.0, (8, 6))
+    T = forward_kinematics(robot, q)
+    for k in range(8):
+        np.testing.assert_array_equal(forward_kinematics(robot, q[k]), T[k : k + 1])
+        np.testing.assert_array_equal(forward_kinematics(robot, q[k : k + 1]), T[k : k + 1])
+        np.testing.assert_array_equal(forward_kinematics(robot, list(q[k])), T[k : k + 1])
+        np.testing.assert_array_equal(
+            forward_kinematics(robot, q[k].astype(np.float32).astype(np.float64)),
+            forward_kinematics(robot, q[k].astype(np.float32)),
+        )
+    strided = np.zeros((8, 12))
+    strided[:, ::2] = q
+    np.testing.assert_array_equal(forward_kinematics(robot, strided[:, ::2]), T)
+    np.testing.assert_array_equal(forward_kinematics(robot, strided[3, ::2]), T[3:4])
+    for bad in (np.zeros(5), np.zeros((1, 7)), np.zeros((1, 1, 6))):
+        with pytest.raises(ValueError, match=r"q: expected shape \(N, 6\)"):
+            forward_kinematics(robot, bad)
+    for value in (np.nan, np.inf, -np.inf):
+        for shape in ((6,), (1, 6), (3, 6)):
+            bad = np.zeros(shape)
+            bad.flat[2] = value
+            with pytest.raises(ValueError, match="q: every value must be finite"):
+                forward_kinematics(robot, bad)

@@ -103,7 +103,8 @@ class KernelArguments:
 
     ``packed`` is what the kernels take (layout in :mod:`kincal._kernels`: link columns, joint
     weights, ``cos/sin(beta)``, the ``Rx Ry`` products, base, tool and their rotation axes);
-    the other fields are the same constants as separate arrays.
+    the other fields are the same constants as separate arrays, the joint count and
+    ``robot.deflects`` (read once, for the one-pose path).
     """
 
     theta: Array
@@ -118,22 +119,35 @@ class KernelArguments:
     tool_rpy: Array
     packed: Array
     n_joints: int
+    deflects: bool
 
 
+# Robots are immutable, so their kernel arguments are computed once per Robot object. The cache
+# keeps no robot alive: the dictionary's keys are weak, and so is the reference to the last
+# robot asked for (one identity test on the one-pose path), which is dropped when it dies.
 _ARGUMENTS: weakref.WeakKeyDictionary[Robot, KernelArguments] = weakref.WeakKeyDictionary()
-# the last robot asked for and its arguments: one identity test on the one-pose fast path
-_LAST: list[tuple[Robot, KernelArguments] | None] = [None]
+_LAST: list[tuple[weakref.ReferenceType[Robot], KernelArguments] | None] = [None]
+
+
+def _forget_last(ref: weakref.ReferenceType[Robot]) -> None:
+    last = _LAST[0]
+    if last is not None and last[0] is ref:
+        _LAST[0] = None
 
 
 def kernel_arguments(robot: Robot) -> KernelArguments:
-    """Kernel arguments of a robot, computed once per (immutable) Robot object."""
+    """Kernel arguments of a robot, computed once per (immutable) Robot object.
+
+    The cache holds weak references only: it never keeps a robot (or its arguments, once the
+    robot is gone) alive.
+    """
     last = _LAST[0]
-    if last is not None and last[0] is robot:
+    if last is not None and last[0]() is robot:
         return last[1]
     pr = _ARGUMENTS.get(robot)
     if pr is None:
         pr = _ARGUMENTS[robot] = _compute_arguments(robot)
-    _LAST[0] = (robot, pr)
+    _LAST[0] = (weakref.ref(robot, _forget_last), pr)
     return pr
 
 
@@ -172,6 +186,7 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
         tool_rpy=tool_rpy,
         packed=np.ascontiguousarray(packed),
         n_joints=robot.n_joints,
+        deflects=robot.deflects,
     )
 
 
@@ -187,10 +202,12 @@ def _joints(robot: Robot, q: ArrayLike, n_joints: int) -> Array:
     """
     if type(q) is np.ndarray and q.dtype is _F64 and q.flags.c_contiguous:
         shape = q.shape
-        if len(shape) == 2 and shape[1] == n_joints:
-            return q
-        if len(shape) == 1 and shape[0] == n_joints:
-            return q.reshape(1, n_joints)
+        if len(shape) == 2:
+            if shape[1] == n_joints:
+                return q
+        elif len(shape) == 1 and shape[0] == n_joints:
+            view: Array = q[None]  # (1, n); a 40 ns cheaper view than q.reshape(1, n)
+            return view
     return robot.check_joints(q)
 
 
@@ -264,13 +281,15 @@ def forward_kinematics(
     """
     pr = kernel_arguments(robot)
     qa = _joints(robot, q, pr.n_joints)
-    if deflection and robot.deflects:
+    if deflection and pr.deflects:
         qa = deflected_joints(robot, robot.check_joints(qa))
-    if out is None:
-        out = np.empty((qa.shape[0], 4, 4))
+    N = qa.shape[0]
+    out = np.empty((N, 4, 4)) if out is None else out_array(out, (N, 4, 4))
+    if N <= _SMALL_BATCH:  # one pose per call: the per-pose kernel's compiled entry, inline
+        check = _ENTRY["fk_pose_kernel"](qa, pr.packed, out)
     else:
-        out = out_array(out, (qa.shape[0], 4, 4))
-    if _run_fk(qa, pr.packed, out) != 0.0:
+        check = _run_fk(qa, pr.packed, out)
+    if check != 0.0:
         _finite(np.nan)
     return out
 
@@ -284,7 +303,7 @@ def link_frames(robot: Robot, q: ArrayLike, *, deflection: bool = True) -> Array
     """
     pr = kernel_arguments(robot)
     qa = _joints(robot, q, pr.n_joints)
-    if deflection and robot.deflects:
+    if deflection and pr.deflects:
         qa = deflected_joints(robot, robot.check_joints(qa))
     out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
     _finite(_kernels.frames_kernel(qa, pr.packed, out))
