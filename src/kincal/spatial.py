@@ -174,7 +174,8 @@ def right_jacobian_inv_so3(phi: ArrayLike) -> Array:
         (1.0 / th**2) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(np.where(small, 1.0, th))),
     )
     eye = np.broadcast_to(np.eye(3), S.shape)
-    return eye + 0.5 * S + coef[..., None, None] * (S @ S)
+    out: Array = eye + 0.5 * S + coef[..., None, None] * (S @ S)
+    return out
 
 
 def matrix_from_rpy_zyx(rpy: ArrayLike) -> Array:
