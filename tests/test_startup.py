@@ -97,3 +97,29 @@ def test_one_pose_fast_path_keeps_every_check() -> None:
             bad.flat[2] = value
             with pytest.raises(ValueError, match="q: every value must be finite"):
                 forward_kinematics(robot, bad)
+
+
+def test_import_kincal_and_help_read_no_package_metadata() -> None:
+    """``import kincal`` and ``kincal --help`` (fresh interpreters) do not import
+    ``importlib.metadata`` (15 ms): the version is looked up when asked for, and it is still
+    the installed one (``kincal.__version__``, ``kincal --version``)."""
+    code = (
+        "import json, sys\n"
+        "import kincal\n"
+        "after_import = 'importlib.metadata' in sys.modules\n"
+        "from kincal.cli import main\n"
+        "sys.argv = ['kincal', '--help']\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "after_help = 'importlib.metadata' in sys.modules\n"
+        "import importlib.metadata as md\n"
+        "try:\n    installed = md.version('kincal')\n"
+        "except md.PackageNotFoundError:\n    installed = '0.0.0+unknown'\n"
+        "sys.stderr.write(json.dumps([after_import, after_help, kincal.__version__, installed]))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
+                         check=True)  # fmt: skip
+    assert "Commands:" in res.stdout
+    after_import, after_help, version, installed = json.loads(res.stderr.strip().splitlines()[-1])
+    assert (after_import, after_help) == (False, False)
+    assert version == installed

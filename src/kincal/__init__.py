@@ -20,10 +20,9 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from kincal._version import __version__
-
 if TYPE_CHECKING:
     from kincal import robots
+    from kincal._version import __version__
     from kincal.dataset import Dataset, read_csv
     from kincal.errors import InputError, KincalError
     from kincal.identification import CalibrationResult, identify
@@ -34,6 +33,7 @@ if TYPE_CHECKING:
 
 #: public name -> the module that defines it (``robots`` is that module itself)
 _HOMES: dict[str, str] = {
+    "__version__": "kincal._version",  # importlib.metadata: 15 ms, paid by who asks
     "CalibrationResult": "kincal.identification",
     "Dataset": "kincal.dataset",
     "InputError": "kincal.errors",

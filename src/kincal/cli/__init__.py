@@ -9,7 +9,6 @@ import gc
 
 import typer
 
-from kincal._version import __version__
 from kincal.cli import acquire, calibrate, design, export, importers, report, study
 from kincal.cli._common import complete_summaries
 
@@ -27,6 +26,8 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
+        from kincal._version import __version__  # importlib.metadata: not for every --help
+
         typer.echo(f"kincal {__version__}")
         raise typer.Exit(0)
 

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from kincal._files import write_files
-from kincal._version import __version__
 from kincal.cli._common import (
     EXIT_NOT_CONVERGED,
     EXIT_POOR_FIT,
@@ -169,6 +168,7 @@ def calibrate(
     them out) and --bootstrap resamples rows; likewise a CSV with body columns (b2_x_m ..),
     the 6-D offsets of bodies 2..K ("Several bodies per row"), without --robust and --bootstrap.
     """
+    from kincal._version import __version__
     from kincal.identification import bootstrap, identify
     from kincal.model import identify_mask_from_spec
     from kincal.quality import assess_fit, coverage_notes, diagnose_data, frame_hint
@@ -378,6 +378,7 @@ def _calibrate_markers(
     bootstrap yet: they are written for points)."""
     import numpy as np
 
+    from kincal._version import __version__
     from kincal.markers import (
         bootstrap_markers,
         identify_markers,
