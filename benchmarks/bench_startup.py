@@ -57,7 +57,7 @@ from pathlib import Path  # noqa: E402
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-from kincal.cli import GC_THRESHOLDS  # noqa: E402
+from kincal.cli import START_UP_THRESHOLD  # noqa: E402
 from kincal.dataset import write_csv  # noqa: E402
 from kincal.fixture import aria_table2  # noqa: E402
 from kincal.kinematics import forward_kinematics  # noqa: E402
@@ -81,7 +81,7 @@ IMPORT_KINCAL = (
     "sys.exit(f'import kincal loaded {heavy}' if heavy else 0)"
 )
 # the floor rows run with the garbage-collector settings of kincal.cli.main, so they compare
-GC = f"import gc; gc.set_threshold(*{GC_THRESHOLDS!r})\n"
+GC = f"import gc; gc.set_threshold({START_UP_THRESHOLD})\n"
 DEPENDENCIES = GC + "import numpy, numba, scipy.optimize\ngc.freeze()\n"
 FIRST_KERNEL = GC + (
     "import numpy as np, numba, scipy.optimize\n"

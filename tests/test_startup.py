@@ -12,28 +12,35 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_console_entry_tunes_and_freezes_the_garbage_collector() -> None:
-    """``kincal.cli.main`` (a fresh interpreter) runs the command with the thresholds of
-    ``GC_THRESHOLDS`` and freezes the objects at the end, so that the collections at exit skip
-    them; ``app`` alone (as the tests call it) leaves the collector as it was."""
+    """``kincal.cli.main`` (a fresh interpreter) runs the command without collections during
+    start-up (generation 0 at ``START_UP_THRESHOLD``) and freezes the objects at the end, so
+    that the collections at exit skip them; the first collection puts Python's thresholds back
+    (a long command collects as usual); ``app`` alone (as the tests call it) leaves the
+    collector as it was."""
     code = (
         "import gc, json, sys\n"
-        "from kincal.cli import GC_THRESHOLDS, app, main\n"
+        "from kincal.cli import START_UP_THRESHOLD, app, main\n"
         "default = gc.get_threshold()\n"
         "sys.argv = ['kincal', '--version']\n"
         "try:\n    app()\nexcept SystemExit:\n    pass\n"
         "after_app = [gc.get_threshold(), gc.get_freeze_count()]\n"
         "try:\n    main()\nexcept SystemExit:\n    pass\n"
-        "sys.stderr.write(json.dumps([default, after_app, GC_THRESHOLDS, gc.get_threshold(),\n"
-        "                             gc.get_freeze_count()]))\n"
+        "after_main = [gc.get_threshold(), gc.get_freeze_count()]\n"
+        "gc.collect()\n"
+        "sys.stderr.write(json.dumps([default, after_app, START_UP_THRESHOLD, after_main,\n"
+        "                             gc.get_threshold()]))\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
                          check=True)  # fmt: skip
     assert res.stdout.startswith("kincal ")
-    default, after_app, wanted, threshold, frozen = json.loads(res.stderr.strip().splitlines()[-1])
+    default, after_app, start_up, after_main, after_collection = json.loads(
+        res.stderr.strip().splitlines()[-1]
+    )
     assert after_app == [default, 0]
-    assert threshold == wanted != default
-    assert frozen > 10_000
+    assert after_main[0] == [start_up, *default[1:]] != default
+    assert after_main[1] > 10_000
+    assert after_collection == default
 
 
 def test_kernel_argument_cache_keeps_no_robot_alive() -> None:

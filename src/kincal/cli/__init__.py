@@ -55,23 +55,40 @@ app.command(name="report")(report.report)
 complete_summaries(app)  # each command's summary: its docstring's whole first sentence
 
 
-#: thresholds of the cyclic garbage collector in the ``kincal`` process (Python's: 700, 10, 10)
-GC_THRESHOLDS = (50_000, 20, 20)
+#: generation-0 threshold of the cyclic garbage collector during the ``kincal`` process's
+#: start-up (Python's default is 700): a 10-pose calibrate ends with about 220,000 container
+#: objects, almost all of them long-lived (numba's type system, scipy, typer)
+START_UP_THRESHOLD = 400_000
+# Python's thresholds, put back by the first collection
+_AFTER_START_UP: list[tuple[int, int, int] | None] = [None]
+
+
+def _start_up_over(phase: str, info: dict[str, int]) -> None:
+    """gc callback: after the process's first collection, Python's thresholds again."""
+    thresholds = _AFTER_START_UP[0]
+    if phase == "stop" and thresholds is not None:
+        _AFTER_START_UP[0] = None
+        gc.set_threshold(*thresholds)
 
 
 def main() -> None:
     """Console-script entry point.
 
-    The process is short-lived and its start-up builds about 140,000 long-lived objects
-    (numba's type system, scipy, typer), so it tunes the cyclic garbage collector: a higher
-    generation-0 threshold (:data:`GC_THRESHOLDS`), so that the imports are not traversed again
-    and again while they are built (Python's defaults collect every 700 new objects), and
-    ``gc.freeze()`` at the end, so that the interpreter's collections at exit skip them (the
-    memory goes back with the process). Together about 0.2 s CPU of a 10-pose ``kincal
-    calibrate`` (``benchmarks/bench_startup.py``). Reference counting frees everything as
-    before; only cycles wait longer (at most 50,000 new container objects).
+    The process is short-lived and its start-up builds a few hundred thousand long-lived
+    objects, which Python's default thresholds traverse again and again while they are built
+    (about 300 collections for a calibrate), and which the interpreter collects once more at
+    exit. So ``main`` runs no collection during start-up (generation 0 at
+    :data:`START_UP_THRESHOLD`, until the first collection, which puts Python's thresholds
+    back: a long command, such as ``kincal study``, then collects as usual), and ends with
+    ``gc.freeze()``, so that the collections at exit skip them (the memory goes back with the
+    process). Together 0.1-0.2 s CPU of a 10-pose ``kincal calibrate``
+    (``benchmarks/bench_startup.py``). Reference counting frees everything as before; only
+    garbage cycles wait longer.
     """
-    gc.set_threshold(*GC_THRESHOLDS)
+    if _start_up_over not in gc.callbacks:
+        _AFTER_START_UP[0] = gc.get_threshold()
+        gc.callbacks.append(_start_up_over)
+        gc.set_threshold(START_UP_THRESHOLD, *gc.get_threshold()[1:])
     try:
         app()
     finally:
