@@ -130,3 +130,33 @@ def test_import_kincal_and_help_read_no_package_metadata() -> None:
     after_import, after_help, version, installed = json.loads(res.stderr.strip().splitlines()[-1])
     assert (after_import, after_help) == (False, False)
     assert version == installed
+
+
+def test_forward_kinematics_needs_no_scipy_submodule() -> None:
+    """``import kincal.kinematics`` loads no scipy subpackage, and a forward-kinematics call (a
+    fresh interpreter) only the ``scipy.linalg`` that numba's own set-up imports to find BLAS
+    (``numba.np.arraymath``); not ``scipy.spatial``, which brings ``sparse`` and ``special``
+    too: ``kincal.spatial`` imports scipy's ``Rotation`` in the functions that use it, which
+    still work."""
+    code = (
+        "import json, sys\n"
+        "import numpy as np\n"
+        "from kincal.kinematics import forward_kinematics\n"
+        "from kincal.robots import aria\n"
+        "scipy_at_import = sorted(m for m in sys.modules if m.startswith('scipy.') and "
+        "m.split('.')[1][0] != '_' and m != 'scipy.version')\n"
+        "forward_kinematics(aria(), np.zeros(6))\n"
+        "subpackages = ('scipy.spatial', 'scipy.sparse', 'scipy.special', 'scipy.optimize', "
+        "'scipy.stats')\n"
+        "loaded = [scipy_at_import, sorted(m for m in subpackages if m in sys.modules)]\n"
+        "from kincal.spatial import exp_so3, matrix_from_quat_wxyz, quat_wxyz_from_matrix\n"
+        "R = exp_so3([0.1, -0.2, 0.3])\n"
+        "err = float(np.abs(matrix_from_quat_wxyz(quat_wxyz_from_matrix(R)) - R).max())\n"
+        "sys.stderr.write(json.dumps([loaded, err]))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
+                         check=True)  # fmt: skip
+    loaded, err = json.loads(res.stderr.strip().splitlines()[-1])
+    assert loaded == [[], []]
+    assert err < 1e-15

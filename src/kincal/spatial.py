@@ -9,6 +9,10 @@ Conventions (see ``docs/conventions.md``):
   (base-frame) rotation vector; the paper's first-order skew form is ``method="skew"``.
 
 All functions take arrays with any leading batch shape and return float64 arrays.
+
+scipy's ``Rotation`` is imported by the three functions that use it (``exp_so3`` and the
+quaternion conversions), not with the module: ``scipy.spatial`` brings ``scipy.linalg``,
+``sparse`` and ``special``, 0.15-0.3 s, and would be most of ``import kincal.kinematics``.
 """
 
 from __future__ import annotations
@@ -18,7 +22,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "exp_so3",
@@ -111,6 +114,8 @@ def rot_z(angle: ArrayLike) -> Array:
 
 def exp_so3(phi: ArrayLike) -> Array:
     """Rotation matrices ``exp(S(phi))`` of rotation vectors ``phi`` [rad]; shape (..., 3, 3)."""
+    from scipy.spatial.transform import Rotation  # where used: see the module docstring
+
     phi = _as_vectors(phi, "phi")
     flat = phi.reshape(-1, 3)
     out: Array = Rotation.from_rotvec(flat).as_matrix().reshape(*phi.shape[:-1], 3, 3)
@@ -210,6 +215,8 @@ def rpy_zyx_from_matrix(R: ArrayLike) -> Array:
 
 def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> Array:
     """Rotation matrices from unit quaternions ``(w, x, y, z)``; they are normalised first."""
+    from scipy.spatial.transform import Rotation  # where used: see the module docstring
+
     q = _as_vectors(quat_wxyz, "quat_wxyz", 4)
     flat = q.reshape(-1, 4)
     xyzw = flat[:, [1, 2, 3, 0]]
@@ -219,6 +226,8 @@ def matrix_from_quat_wxyz(quat_wxyz: ArrayLike) -> Array:
 
 def quat_wxyz_from_matrix(R: ArrayLike) -> Array:
     """Unit quaternions ``(w, x, y, z)`` with ``w >= 0`` of rotation matrices."""
+    from scipy.spatial.transform import Rotation  # where used: see the module docstring
+
     R = _as_matrices(R, "R", 3)
     xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
     wxyz = xyzw[:, [3, 0, 1, 2]]
