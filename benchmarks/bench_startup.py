@@ -11,6 +11,8 @@ so every row sees the same load); the median and the minimum over the rounds are
   of one cached numba kernel (numba's one-time set-up): the floor under kincal's own cost
   (both with the garbage-collector settings of ``kincal.cli.main``);
 * ``import kincal`` (it must load neither scipy nor numba: checked);
+* a library user's first pose: ``from kincal.kinematics import forward_kinematics`` and one
+  call on ARIA (the imports, the model file, numba's set-up and the kernel from the cache);
 * ``kincal --help`` (the console script's ``kincal.cli.main``);
 * ``kincal calibrate DATA.csv --robot aria --out-dir OUT`` of 10 poses, the default three
   methods, with a warm numba cache: the data are a virtual ARIA (kincal's simulation:
@@ -90,6 +92,12 @@ FIRST_KERNEL = GC + (
     "P = np.zeros(_kernels.P_TAIL * n + _kernels.P_SIZE_TAIL)\n"
     "_kernels.fk_pose_kernel(np.zeros((1, n)), P, np.empty((1, 4, 4)))\n"
     "gc.freeze()\n"
+)
+FIRST_FK = (
+    "import numpy as np\n"
+    "from kincal.kinematics import forward_kinematics\n"
+    "from kincal.robots import aria\n"
+    "forward_kinematics(aria(), np.zeros(6))\n"
 )
 
 
@@ -198,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             "import numpy, numba, scipy.optimize": [py, "-c", DEPENDENCIES],
             "  + first call of a cached numba kernel": [py, "-c", FIRST_KERNEL],
             "import kincal (no scipy, numba, numpy)": [py, "-c", IMPORT_KINCAL],
+            "first forward_kinematics (import, 1 pose)": [py, "-c", FIRST_FK],
             "kincal --help": [py, "-c", KINCAL, "--help"],
             "kincal calibrate, 10 poses, warm": [py, "-c", KINCAL, *calibrate],
         }
