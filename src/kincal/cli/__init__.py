@@ -5,9 +5,10 @@ Exit codes: 0 ok, 2 bad input, 3 not converged, 4 unidentifiable.
 
 from __future__ import annotations
 
+import gc
+
 import typer
 
-from kincal._version import __version__
 from kincal.cli import acquire, calibrate, design, export, importers, report, study
 from kincal.cli._common import complete_summaries
 
@@ -25,6 +26,8 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
+        from kincal._version import __version__  # importlib.metadata: not for every --help
+
         typer.echo(f"kincal {__version__}")
         raise typer.Exit(0)
 
@@ -52,6 +55,41 @@ app.command(name="report")(report.report)
 complete_summaries(app)  # each command's summary: its docstring's whole first sentence
 
 
+#: generation-0 threshold of the cyclic garbage collector during the ``kincal`` process's
+#: start-up (Python's default is 700): a 10-pose calibrate ends with about 220,000 container
+#: objects, almost all of them long-lived (numba's type system, scipy, typer)
+START_UP_THRESHOLD = 400_000
+# Python's thresholds, put back by the first collection
+_AFTER_START_UP: list[tuple[int, int, int] | None] = [None]
+
+
+def _start_up_over(phase: str, info: dict[str, int]) -> None:
+    """gc callback: after the process's first collection, Python's thresholds again."""
+    thresholds = _AFTER_START_UP[0]
+    if phase == "stop" and thresholds is not None:
+        _AFTER_START_UP[0] = None
+        gc.set_threshold(*thresholds)
+
+
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    The process is short-lived and its start-up builds a few hundred thousand long-lived
+    objects, which Python's default thresholds traverse again and again while they are built
+    (about 300 collections for a calibrate), and which the interpreter collects once more at
+    exit. So ``main`` runs no collection during start-up (generation 0 at
+    :data:`START_UP_THRESHOLD`, until the first collection, which puts Python's thresholds
+    back: a long command, such as ``kincal study``, then collects as usual), and ends with
+    ``gc.freeze()``, so that the collections at exit skip them (the memory goes back with the
+    process). Together 0.1-0.2 s CPU of a 10-pose ``kincal calibrate``
+    (``benchmarks/bench_startup.py``). Reference counting frees everything as before; only
+    garbage cycles wait longer.
+    """
+    if _start_up_over not in gc.callbacks:
+        _AFTER_START_UP[0] = gc.get_threshold()
+        gc.callbacks.append(_start_up_over)
+        gc.set_threshold(START_UP_THRESHOLD, *gc.get_threshold()[1:])
+    try:
+        app()
+    finally:
+        gc.freeze()
