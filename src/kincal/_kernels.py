@@ -17,9 +17,13 @@ kinematics, link frames and the Jacobian are one compiled kernel, ``chain_kernel
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 # "contract" lets LLVM fuse multiply-adds (FMA): ~17 % faster FK, results within 1e-15; no
 # fast-math assumptions about NaN, inf or signed zeros
@@ -285,122 +289,207 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
     return chk
 
 
-# column kinds of the Jacobian kernels (decoded once per call from the parameter index)
-K_THETA, K_D, K_A, K_ALPHA, K_BETA, K_BASE_T, K_BASE_R, K_TOOL_T, K_TOOL_RXY, K_TOOL_RZ = range(10)
+# -- the Jacobian columns: a plan per call, then lanes across poses -----------------------------
+# Every column is ``(v, w)`` with an axis ``u``: a translation (``v = u, w = 0``), a rotation
+# about the line along ``u`` through a frame origin ``o`` (``v = u x (p_tool - o), w = u``) or a
+# pure rotation (``v = 0, w = u``). ``u`` is one axis of a frame (a row of its rotation), a
+# combination ``c0 x + c1 y + c2 z`` of a frame's axes, or a constant (the base axes).
+U_AXIS, U_COMBO, U_CONST = 0, 1, 2
+V_TRANS, V_ROT, V_PURE = 0, 1, 2
+#: columns of the integer plan: axis form, frame of the axis, axis index (U_AXIS), kind of
+#: (v, w), frame of the origin (V_ROT); the float plan holds c0, c1, c2 (U_COMBO, U_CONST)
+PLAN_FORM, PLAN_FRAME, PLAN_AXIS, PLAN_KIND, PLAN_ORIGIN = range(5)
 
 
 @_INLINE
-def _column_kinds(n, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``(kind, index)`` per column: the link (or axis) a parameter index refers to."""
+def _column_plan(n, P, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The plan of each column (see above) from its index in the full parameter vector.
+
+    theta_i, d_i: z_{i-1} (frame i), through o_{i-1}; a_i, alpha_i: x'_i = cos(beta_i) x_i +
+    sin(beta_i) z_i, the x axis before Ry(beta_i) (frame i + 1), through o_i; beta_i: y_i; base
+    translations: the base axes; base rotations: the rpy axes through the base origin (frame
+    0's); tool translations: the flange axes; tool rx, ry: the rpy axes in the flange frame; tool
+    rz: the flange z axis.
+    """
     nc = cols.shape[0]
-    kinds = np.empty(nc, dtype=np.int64)
-    index = np.empty(nc, dtype=np.int64)
+    ip = np.zeros((nc, 5), dtype=np.int64)
+    fp = np.zeros((nc, 3))
+    ob = P_TAIL * n
     for jj in range(nc):
         col = cols[jj]
         if col < 5 * n:
-            index[jj] = col // 5
-            kinds[jj] = col - 5 * (col // 5)  # K_THETA .. K_BETA
-        elif col < 5 * n + 3:
-            kinds[jj], index[jj] = K_BASE_T, col - 5 * n
-        elif col < 5 * n + 6:
-            kinds[jj], index[jj] = K_BASE_R, col - 5 * n - 3
-        elif col < 5 * n + 9:
-            kinds[jj], index[jj] = K_TOOL_T, col - 5 * n - 6
-        elif col < 5 * n + 11:
-            kinds[jj], index[jj] = K_TOOL_RXY, col - 5 * n - 9
-        else:
-            kinds[jj], index[jj] = K_TOOL_RZ, 0
-    return kinds, index
+            i = col // 5
+            kind = col - 5 * i
+            if kind <= 1:  # theta_i (rotation), d_i (translation) along z_{i-1}
+                ip[jj] = (U_AXIS, i, 2, V_ROT if kind == 0 else V_TRANS, i)
+            elif kind == 4:  # beta_i about y_i through o_i
+                ip[jj] = (U_AXIS, i + 1, 1, V_ROT, i + 1)
+            else:  # a_i (translation), alpha_i (rotation) along x'_i through o_i
+                ip[jj] = (U_COMBO, i + 1, 0, V_TRANS if kind == 2 else V_ROT, i + 1)
+                fp[jj, 0] = P[P_CB * n + i]
+                fp[jj, 2] = P[P_SB * n + i]
+        elif col < 5 * n + 3:  # base translations along the base axes
+            ip[jj] = (U_CONST, 0, 0, V_TRANS, 0)
+            fp[jj, col - 5 * n] = 1.0
+        elif col < 5 * n + 6:  # base rotations about the rpy axes through the base origin
+            ip[jj] = (U_CONST, 0, 0, V_ROT, 0)
+            oa = ob + P_WBX + 3 * (col - 5 * n - 3)
+            fp[jj, 0], fp[jj, 1], fp[jj, 2] = P[oa], P[oa + 1], P[oa + 2]
+        elif col < 5 * n + 9:  # tool translations along the flange axes
+            ip[jj] = (U_AXIS, n, col - 5 * n - 6, V_TRANS, 0)
+        elif col < 5 * n + 11:  # tool rx, ry: the flange-frame rpy axes
+            ip[jj] = (U_COMBO, n, 0, V_PURE, 0)
+            oa = ob + P_LTX + 3 * (col - 5 * n - 9)
+            fp[jj, 0], fp[jj, 1], fp[jj, 2] = P[oa], P[oa + 1], P[oa + 2]
+        else:  # tool rz: the flange z axis
+            ip[jj] = (U_AXIS, n, 2, V_PURE, 0)
+    return ip, fp
 
 
 @_INLINE
-def _jacobian_block(k0, m, n, P, kinds, index, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Columns ``(kinds, index)`` of the identification Jacobian of poses ``k0 .. k0 + m``.
-
-    ``out`` is the flat (N * 6 * len(kinds)) output. The frames come from the vectorised
-    passes (``F``); the columns are then written pose by
-    pose (contiguous stores), each only where requested. The branch on a column's kind
-    repeats the same pattern every pose, so it is predicted. ``F`` is indexed directly (no
-    per-column array views: each would cost a reference count).
-    """
-    nc = kinds.shape[0]
+def _tool_point_lanes(m, n, P, F, PE):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``PE`` (3, BLOCK) = the tool point ``p_tool`` of every pose of the block."""
     ob = P_TAIL * n
     t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
-    b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
     for j in range(m):
-        o = (k0 + j) * 6 * nc
-        pe0 = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
-        pe1 = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
-        pe2 = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
-        for jj in range(nc):
-            kind = kinds[jj]
-            i = index[jj]
-            if kind <= K_D:  # about / along z_{i-1} (frame i)
-                u0, u1, u2 = F[i, 2, j], F[i, 6, j], F[i, 10, j]
-                if kind == K_D:  # d_i: translation along z_{i-1}
-                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                else:  # theta_i: rotation about z_{i-1} through o_{i-1}
-                    r0 = pe0 - F[i, 3, j]
-                    r1 = pe1 - F[i, 7, j]
-                    r2 = pe2 - F[i, 11, j]
-                    v0 = u1 * r2 - u2 * r1
-                    v1 = u2 * r0 - u0 * r2
-                    v2 = u0 * r1 - u1 * r0
-                    w0, w1, w2 = u0, u1, u2
-            elif kind <= K_BETA:  # frame i + 1
-                f = i + 1
-                if kind == K_BETA:  # about y_i
-                    u0, u1, u2 = F[f, 1, j], F[f, 5, j], F[f, 9, j]
-                else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
-                    cb = P[P_CB * n + i]
-                    sb = P[P_SB * n + i]
-                    u0 = cb * F[f, 0, j] + sb * F[f, 2, j]
-                    u1 = cb * F[f, 4, j] + sb * F[f, 6, j]
-                    u2 = cb * F[f, 8, j] + sb * F[f, 10, j]
-                if kind == K_A:  # a_i: translation along x'_i
-                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                else:  # alpha_i about x'_i, beta_i about y_i, through o_i
-                    r0 = pe0 - F[f, 3, j]
-                    r1 = pe1 - F[f, 7, j]
-                    r2 = pe2 - F[f, 11, j]
-                    v0 = u1 * r2 - u2 * r1
-                    v1 = u2 * r0 - u0 * r2
-                    v2 = u0 * r1 - u1 * r0
-                    w0, w1, w2 = u0, u1, u2
-            elif kind == K_BASE_T:  # base translations along the base axes
-                v0 = 1.0 if i == 0 else 0.0
-                v1 = 1.0 if i == 1 else 0.0
-                v2 = 1.0 if i == 2 else 0.0
-                w0, w1, w2 = 0.0, 0.0, 0.0
-            elif kind == K_BASE_R:  # base rotations about the rpy axes through the base origin
-                oa = ob + P_WBX + 3 * i
-                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
-                r0 = pe0 - b03
-                r1 = pe1 - b13
-                r2 = pe2 - b23
-                v0 = u1 * r2 - u2 * r1
-                v1 = u2 * r0 - u0 * r2
-                v2 = u0 * r1 - u1 * r0
-                w0, w1, w2 = u0, u1, u2
-            elif kind == K_TOOL_T:  # tool translations along the flange axes
-                v0, v1, v2 = F[n, i, j], F[n, 4 + i, j], F[n, 8 + i, j]
-                w0, w1, w2 = 0.0, 0.0, 0.0
-            elif kind == K_TOOL_RZ:  # tool rz: about the flange z axis
-                v0, v1, v2 = 0.0, 0.0, 0.0
-                w0, w1, w2 = F[n, 2, j], F[n, 6, j], F[n, 10, j]
-            else:  # tool rx, ry: about the flange-frame rpy axes
-                oa = ob + P_LTX + 3 * i
-                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
-                v0, v1, v2 = 0.0, 0.0, 0.0
-                w0 = F[n, 0, j] * l0 + F[n, 1, j] * l1 + F[n, 2, j] * l2
-                w1 = F[n, 4, j] * l0 + F[n, 5, j] * l1 + F[n, 6, j] * l2
-                w2 = F[n, 8, j] * l0 + F[n, 9, j] * l1 + F[n, 10, j] * l2
-            out[o + jj] = v0
-            out[o + nc + jj] = v1
-            out[o + 2 * nc + jj] = v2
-            out[o + 3 * nc + jj] = w0
-            out[o + 4 * nc + jj] = w1
-            out[o + 5 * nc + jj] = w2
+        PE[0, j] = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
+        PE[1, j] = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
+        PE[2, j] = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
+
+
+@_INLINE
+def _column_lanes(m, nc, jj, ip, fp, F, PE, G):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Column ``jj`` of every pose of the block: ``G[r * nc + jj, j]`` for the rows r = 0..5 (the
+    output order, so that G's rows e.. e + 8 are 8 neighbouring entries of a pose's output).
+
+    Two loops across poses (vectorised): the axis ``u`` into the ``w`` rows, then ``v`` and
+    ``w`` by the column's kind."""
+    g0, g1, g2 = jj, nc + jj, 2 * nc + jj
+    h0, h1, h2 = 3 * nc + jj, 4 * nc + jj, 5 * nc + jj
+    form, f, ax, kind, fo = ip[jj, 0], ip[jj, 1], ip[jj, 2], ip[jj, 3], ip[jj, 4]
+    c0, c1, c2 = fp[jj, 0], fp[jj, 1], fp[jj, 2]
+    if form == U_AXIS:
+        for j in range(m):
+            G[h0, j] = F[f, ax, j]
+            G[h1, j] = F[f, 4 + ax, j]
+            G[h2, j] = F[f, 8 + ax, j]
+    elif form == U_COMBO:
+        for j in range(m):
+            G[h0, j] = c0 * F[f, 0, j] + c1 * F[f, 1, j] + c2 * F[f, 2, j]
+            G[h1, j] = c0 * F[f, 4, j] + c1 * F[f, 5, j] + c2 * F[f, 6, j]
+            G[h2, j] = c0 * F[f, 8, j] + c1 * F[f, 9, j] + c2 * F[f, 10, j]
+    else:
+        for j in range(m):
+            G[h0, j] = c0
+            G[h1, j] = c1
+            G[h2, j] = c2
+    if kind == V_TRANS:
+        for j in range(m):
+            G[g0, j] = G[h0, j]
+            G[g1, j] = G[h1, j]
+            G[g2, j] = G[h2, j]
+            G[h0, j] = 0.0
+            G[h1, j] = 0.0
+            G[h2, j] = 0.0
+    elif kind == V_ROT:
+        for j in range(m):
+            u0, u1, u2 = G[h0, j], G[h1, j], G[h2, j]
+            r0 = PE[0, j] - F[fo, 3, j]
+            r1 = PE[1, j] - F[fo, 7, j]
+            r2 = PE[2, j] - F[fo, 11, j]
+            G[g0, j] = u1 * r2 - u2 * r1
+            G[g1, j] = u2 * r0 - u0 * r2
+            G[g2, j] = u0 * r1 - u1 * r0
+    else:
+        for j in range(m):
+            G[g0, j] = 0.0
+            G[g1, j] = 0.0
+            G[g2, j] = 0.0
+
+
+_LANES8 = ir.VectorType(ir.DoubleType(), 8)
+_MASK8 = ir.VectorType(ir.IntType(32), 8)
+
+
+def _shuffle(builder: Any, a: Any, b: Any, mask: list[int]) -> Any:
+    """The lanes ``mask`` (0-7: of ``a``, 8-15: of ``b``) of two 8-double vectors."""
+    return builder.shuffle_vector(a, b, ir.Constant(_MASK8, mask))
+
+
+def _lanes_ptr(builder: Any, data: Any, offset: Any) -> Any:
+    """Pointer to the 8 doubles at ``data + offset``."""
+    return builder.bitcast(builder.gep(data, [offset]), _LANES8.as_pointer())
+
+
+@intrinsic
+def _store_transposed8(typingctx, G, e0, j0, out, base, E):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``out[base + j E + t] = G[e0 + t, j0 + j]`` for t, j = 0..7: an 8 x 8 transpose in
+    registers (8 vector loads, 24 shuffles, 8 vector stores of 8 neighbouring doubles).
+
+    Numba writes a transposed copy as 64 scalar stores; with 6 x 24 doubles per pose those
+    stores, not the arithmetic, bounded the Jacobian (1.5x the time of this).
+    """
+    sig = types.void(G, e0, j0, out, base, E)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        g, e0v, j0v, o, basev, ev = args
+        ga = context.make_array(signature.args[0])(context, builder, g)
+        oa = context.make_array(signature.args[3])(context, builder, o)
+        ld = builder.extract_value(ga.shape, 1)  # G's row length
+        rows = []
+        for t in range(8):
+            off = builder.add(builder.mul(builder.add(e0v, ir.Constant(ld.type, t)), ld), j0v)
+            rows.append(builder.load(_lanes_ptr(builder, ga.data, off), align=8))
+        lo, hi = [0, 8, 2, 10, 4, 12, 6, 14], [1, 9, 3, 11, 5, 13, 7, 15]
+        pairs = []  # rows t, t + 1 interleaved: the even lanes, then the odd ones
+        for t in range(0, 8, 2):
+            pairs += [_shuffle(builder, rows[t], rows[t + 1], m) for m in (lo, hi)]
+        lo, hi = [0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15]
+        quads = [None] * 8  # rows h .. h + 3 of lanes (0, 4), (1, 5), (2, 6), (3, 7)
+        for h in (0, 4):
+            for p, k in ((0, 0), (1, 1)):
+                quads[h + k] = _shuffle(builder, pairs[h + p], pairs[h + p + 2], lo)
+                quads[h + k + 2] = _shuffle(builder, pairs[h + p], pairs[h + p + 2], hi)
+        lo, hi = [0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15]
+        for k in range(4):
+            for j, mask in ((k, lo), (k + 4, hi)):
+                lane = _shuffle(builder, quads[k], quads[k + 4], mask)  # lane j of rows 0..7
+                off = builder.add(basev, builder.mul(ir.Constant(ev.type, j), ev))
+                builder.store(lane, _lanes_ptr(builder, oa.data, off), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@_INLINE
+def _store_rows(k0, m, E, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``out[(k0 + j) E + e] = G[e, j]``: the block's lanes into the flat pose-major output, by
+    8 x 8 transposes (the remainder rows and poses one by one)."""
+    E8 = E - E % 8
+    m8 = m - m % 8
+    for j0 in range(0, m8, 8):
+        b = (k0 + j0) * E
+        for e0 in range(0, E8, 8):
+            _store_transposed8(G, e0, j0, out, b + e0, E)  # type: ignore[call-arg]
+        for e in range(E8, E):
+            for j in range(8):
+                out[b + j * E + e] = G[e, j0 + j]
+    for j in range(m8, m):
+        b = (k0 + j) * E
+        for e in range(E):
+            out[b + e] = G[e, j]
+
+
+@_INLINE
+def _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The planned columns of the identification Jacobian of poses ``k0 .. k0 + m`` from the
+    block's frames ``F``, into the flat (N * 6 * nc) ``out``: each column in lanes across the
+    block's poses (``G``), then the block transposed into ``out``."""
+    nc = ip.shape[0]
+    _tool_point_lanes(m, n, P, F, PE)
+    for jj in range(nc):
+        _column_lanes(m, nc, jj, ip, fp, F, PE, G)
+    _store_rows(k0, m, 6 * nc, G, out)
 
 
 @_INLINE
@@ -448,14 +537,17 @@ def _copy_frames(k0, m, n, F, out):  # type: ignore[no-untyped-def]  # pragma: n
 
 
 @_INLINE
-def _workspace(n):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The work arrays of one block of poses for an ``n``-joint chain: sines, cosines and
-    ``Z`` of the first pass, and the link frames ``F`` (n + 1, 12) of the second."""
+def _workspace(n, nc):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The work arrays of one block of poses for an ``n``-joint chain and ``nc`` Jacobian
+    columns: sines, cosines and ``Z`` of the first pass, the link frames ``F`` (n + 1, 12) of
+    the second, the tool points ``PE`` (3) and the Jacobian lanes ``G`` (6 nc)."""
     S = np.empty((n, BLOCK + PAD))
     C = np.empty((n, BLOCK + PAD))
     Z = np.empty((n, BLOCK + PAD))
     F = np.empty((n + 1, 12, BLOCK + PAD))
-    return S, C, Z, F
+    PE = np.empty((3, BLOCK + PAD))
+    G = np.empty((6 * nc, BLOCK + PAD))
+    return S, C, Z, F, PE, G
 
 
 # what chain_kernel writes
@@ -465,7 +557,7 @@ NO_COLUMNS = np.zeros(0, dtype=np.int64)
 
 
 @_INLINE
-def _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Poses ``k0 .. k0 + m``: the two passes (frames into ``F``), then the mode's output."""
     n = q.shape[1]
     chk = _frames_block(q, k0, m, P, S, C, Z, F)
@@ -474,7 +566,7 @@ def _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out):  # type: ign
     elif mode == MODE_FRAMES:
         _copy_frames(k0, m, n, F, out)
     else:
-        _jacobian_block(k0, m, n, P, kinds, index, F, out)
+        _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
     return chk
 
 
@@ -488,11 +580,12 @@ def chain_kernel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # prag
     or NaN when a joint value is not finite (the caller raises; ``out`` then holds garbage).
     """
     N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    S, C, Z, F = _workspace(n)
+    ip, fp = _column_plan(n, P, cols)
+    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
     chk = 0.0
     for k0 in range(0, N, BLOCK):
-        chk += _chain_block(q, k0, min(BLOCK, N - k0), P, mode, kinds, index, S, C, Z, F, out)
+        m = min(BLOCK, N - k0)
+        chk += _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out)
     return chk
 
 
@@ -501,16 +594,16 @@ def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def
     """:func:`chain_kernel` on numba's threads, one task per CHUNK poses (compiled on first use,
     that is only with more than one thread)."""
     N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
+    ip, fp = _column_plan(n, P, cols)
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S, C, Z, F = _workspace(n)
+        S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
         end = min(N, (t + 1) * CHUNK)
         part = 0.0
         for k0 in range(t * CHUNK, end, BLOCK):
             m = min(BLOCK, end - k0)
-            part += _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out)
+            part += _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out)
         chk += part
     return chk
 
@@ -566,13 +659,13 @@ def _jacobian_pose_chain(q, P, cols, out, T):  # type: ignore[no-untyped-def]  #
     """The two passes once per block, then the Jacobian columns into the flat ``out`` and the
     tool poses into the flat ``T`` (the FK mode's own :func:`_tool_block`)."""
     N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    S, C, Z, F = _workspace(n)
+    ip, fp = _column_plan(n, P, cols)
+    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
     chk = 0.0
     for k0 in range(0, N, BLOCK):
         m = min(BLOCK, N - k0)
         chk += _frames_block(q, k0, m, P, S, C, Z, F)
-        _jacobian_block(k0, m, n, P, kinds, index, F, out)
+        _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
         _tool_block(k0, m, n, P, F[n], T)
     return chk
 
