@@ -71,7 +71,7 @@ def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
 # scalars. Revolute/prismatic enters as a 0/1 weight, ``phi = theta + w q``, ``dz = d + (1 - w) q``
 # (exact: ``w q`` is ``q`` or ``0``), so no loop branches on the joint type. The results are
 # bitwise those of the per-pose scalar kernels this replaced (tests/test_kernels.py keeps them).
-BLOCK = 64
+BLOCK = 128
 # padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
 # same L1 cache sets
 PAD = 8
@@ -317,32 +317,40 @@ def _column_plan(n, P, cols):  # type: ignore[no-untyped-def]  # pragma: no cove
     ob = P_TAIL * n
     for jj in range(nc):
         col = cols[jj]
+        form, f, ax, kind, fo = U_AXIS, n, 2, V_PURE, 0  # tool rz: the flange z axis
+        oa = -1  # the constant axis or coefficients in P (if any)
         if col < 5 * n:
             i = col // 5
-            kind = col - 5 * i
-            if kind <= 1:  # theta_i (rotation), d_i (translation) along z_{i-1}
-                ip[jj] = (U_AXIS, i, 2, V_ROT if kind == 0 else V_TRANS, i)
-            elif kind == 4:  # beta_i about y_i through o_i
-                ip[jj] = (U_AXIS, i + 1, 1, V_ROT, i + 1)
+            c = col - 5 * i
+            if c <= 1:  # theta_i (rotation), d_i (translation) along z_{i-1}
+                f, fo = i, i
+                kind = V_ROT if c == 0 else V_TRANS
+            elif c == 4:  # beta_i about y_i through o_i
+                f, ax, kind, fo = i + 1, 1, V_ROT, i + 1
             else:  # a_i (translation), alpha_i (rotation) along x'_i through o_i
-                ip[jj] = (U_COMBO, i + 1, 0, V_TRANS if kind == 2 else V_ROT, i + 1)
+                form, f, fo = U_COMBO, i + 1, i + 1
+                kind = V_TRANS if c == 2 else V_ROT
                 fp[jj, 0] = P[P_CB * n + i]
                 fp[jj, 2] = P[P_SB * n + i]
         elif col < 5 * n + 3:  # base translations along the base axes
-            ip[jj] = (U_CONST, 0, 0, V_TRANS, 0)
+            form, kind = U_CONST, V_TRANS
             fp[jj, col - 5 * n] = 1.0
         elif col < 5 * n + 6:  # base rotations about the rpy axes through the base origin
-            ip[jj] = (U_CONST, 0, 0, V_ROT, 0)
+            form, kind, fo = U_CONST, V_ROT, 0
             oa = ob + P_WBX + 3 * (col - 5 * n - 3)
-            fp[jj, 0], fp[jj, 1], fp[jj, 2] = P[oa], P[oa + 1], P[oa + 2]
         elif col < 5 * n + 9:  # tool translations along the flange axes
-            ip[jj] = (U_AXIS, n, col - 5 * n - 6, V_TRANS, 0)
+            ax, kind = col - 5 * n - 6, V_TRANS
         elif col < 5 * n + 11:  # tool rx, ry: the flange-frame rpy axes
-            ip[jj] = (U_COMBO, n, 0, V_PURE, 0)
+            form = U_COMBO
             oa = ob + P_LTX + 3 * (col - 5 * n - 9)
-            fp[jj, 0], fp[jj, 1], fp[jj, 2] = P[oa], P[oa + 1], P[oa + 2]
-        else:  # tool rz: the flange z axis
-            ip[jj] = (U_AXIS, n, 2, V_PURE, 0)
+        if oa >= 0:
+            for t in range(3):
+                fp[jj, t] = P[oa + t]
+        ip[jj, PLAN_FORM] = form
+        ip[jj, PLAN_FRAME] = f
+        ip[jj, PLAN_AXIS] = ax
+        ip[jj, PLAN_KIND] = kind
+        ip[jj, PLAN_ORIGIN] = fo
     return ip, fp
 
 
@@ -550,61 +558,67 @@ def _workspace(n, nc):  # type: ignore[no-untyped-def]  # pragma: no cover
     return S, C, Z, F, PE, G
 
 
-# what chain_kernel writes
-MODE_FK, MODE_FRAMES, MODE_JACOBIAN = 0, 1, 2
+# what chain_kernel writes; MODE_JACOBIAN_POSE: the Jacobian and the tool poses (second output)
+MODE_FK, MODE_FRAMES, MODE_JACOBIAN, MODE_JACOBIAN_POSE = 0, 1, 2, 3
 #: the ``cols`` argument of the FK and frames modes
 NO_COLUMNS = np.zeros(0, dtype=np.int64)
 
 
-@_INLINE
-def _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Poses ``k0 .. k0 + m``: the two passes (frames into ``F``), then the mode's output."""
+@_JIT
+def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses, link frames or Jacobian columns of the rows ``start .. end`` of ``q``, by
+    ``mode``: block by block, the two passes (frames into ``F``), then the mode's output.
+
+    ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or (N, 6, len(cols))
+    result; MODE_JACOBIAN_POSE also writes the tool poses into the flat (N * 16) ``T`` from the
+    same block frames (the other modes never touch ``T``: pass ``out``). ``cols`` is
+    ``NO_COLUMNS`` except for the Jacobian. Returns 0.0, or NaN when a joint value is not
+    finite (the caller raises; ``out`` then holds garbage).
+
+    The one compiled kernel: every entry point (the Python ones below, the prange twin) calls
+    it, so a first run compiles it once for all modes (each compiled caller would cost its own
+    machine-code generation of it). The work arrays are allocated here, so their strides are
+    constants.
+    """
     n = q.shape[1]
-    chk = _frames_block(q, k0, m, P, S, C, Z, F)
-    if mode == MODE_FK:
-        _tool_block(k0, m, n, P, F[n], out)
-    elif mode == MODE_FRAMES:
-        _copy_frames(k0, m, n, F, out)
-    else:
-        _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
+    ip, fp = _column_plan(n, P, cols)
+    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
+    chk = 0.0
+    for k0 in range(start, end, BLOCK):
+        m = min(BLOCK, end - k0)
+        chk += _frames_block(q, k0, m, P, S, C, Z, F)
+        if mode == MODE_FK:
+            _tool_block(k0, m, n, P, F[n], out)
+        elif mode == MODE_FRAMES:
+            _copy_frames(k0, m, n, F, out)
+        else:
+            _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
+            if mode == MODE_JACOBIAN_POSE:
+                _tool_block(k0, m, n, P, F[n], T)
     return chk
 
 
 @_JIT
 def chain_kernel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Tool poses, link frames or Jacobian columns of every row of ``q``, by ``mode``.
+    """:func:`chain_range` over every row of ``q``, for the FK, frames and Jacobian modes.
 
-    One compiled kernel for the three (the two passes are the same; a first run compiles them
-    once). ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or
-    (N, 6, len(cols)) result; ``cols`` is ``NO_COLUMNS`` except for the Jacobian. Returns 0.0,
-    or NaN when a joint value is not finite (the caller raises; ``out`` then holds garbage).
+    A thin compiled wrapper for callers that hold a 5-argument entry point. It costs its own
+    machine-code generation (about 1 s on a cold cache), so the Python entry points below call
+    :func:`chain_range` itself.
     """
-    N, n = q.shape
-    ip, fp = _column_plan(n, P, cols)
-    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        m = min(BLOCK, N - k0)
-        chk += _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out)
-    return chk
+    # np.int64(): a plain integer (a literal 0 would make numba compile a specialisation)
+    return chain_range(q, P, cols, mode, out, out, np.int64(0), q.shape[0])
 
 
 @_PARALLEL
 def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`chain_kernel` on numba's threads, one task per CHUNK poses (compiled on first use,
     that is only with more than one thread)."""
-    N, n = q.shape
-    ip, fp = _column_plan(n, P, cols)
+    N = q.shape[0]
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
-        end = min(N, (t + 1) * CHUNK)
-        part = 0.0
-        for k0 in range(t * CHUNK, end, BLOCK):
-            m = min(BLOCK, end - k0)
-            part += _chain_block(q, k0, m, P, mode, ip, fp, S, C, Z, F, PE, G, out)
-        chk += part
+        chk += chain_range(q, P, cols, mode, out, out, t * CHUNK, min(N, (t + 1) * CHUNK))
     return chk
 
 
@@ -621,13 +635,15 @@ def fk_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
     value is not finite (the caller raises; ``out`` then holds garbage).
     """
-    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FK, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, NO_COLUMNS, MODE_FK, f, f, 0, q.shape[0]))
 
 
 def frames_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     """Link frames ``out[k, i] = Tb A_1 ... A_i`` (N, n + 1, 4, 4), i = 0..n (frame 0 is the
     base transform). Returns 0.0, or NaN when a joint value is not finite."""
-    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FRAMES, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, NO_COLUMNS, MODE_FRAMES, f, f, 0, q.shape[0]))
 
 
 def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray) -> float:
@@ -639,7 +655,8 @@ def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndar
     vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
     is not finite.
     """
-    return float(chain_kernel(q, P, cols, MODE_JACOBIAN, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, cols, MODE_JACOBIAN, f, f, 0, q.shape[0]))
 
 
 def fk_kernel_parallel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
@@ -654,26 +671,11 @@ def jacobian_kernel_parallel(
     return float(chain_kernel_parallel(q, P, cols, MODE_JACOBIAN, _flat(out)))
 
 
-@_JIT
-def _jacobian_pose_chain(q, P, cols, out, T):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The two passes once per block, then the Jacobian columns into the flat ``out`` and the
-    tool poses into the flat ``T`` (the FK mode's own :func:`_tool_block`)."""
-    N, n = q.shape
-    ip, fp = _column_plan(n, P, cols)
-    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        m = min(BLOCK, N - k0)
-        chk += _frames_block(q, k0, m, P, S, C, Z, F)
-        _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
-        _tool_block(k0, m, n, P, F[n], T)
-    return chk
-
-
 def jacobian_pose_kernel(
     q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray, T: np.ndarray
 ) -> float:
     """:func:`jacobian_kernel` that also writes the tool poses ``T`` (N, 4, 4) from the flange
     frames it has computed (the same poses as :func:`fk_kernel`, bit for bit), for the
     streamed identification, which needs both per chunk of poses."""
-    return float(_jacobian_pose_chain(q, P, cols, _flat(out), _flat(T)))
+    n = q.shape[0]
+    return float(chain_range(q, P, cols, MODE_JACOBIAN_POSE, _flat(out), _flat(T), 0, n))
