@@ -211,7 +211,8 @@ def _run_fk(q: Array, packed: Array, out: Array) -> float:
         return _ENTRY["fk_pose_kernel"](q, packed, out)
     if _THREADS[0] > 1 and _parallel(N):
         return _kernels.fk_kernel_parallel(q, packed, out)
-    return _ENTRY["chain_kernel"](q, packed, _kernels.NO_COLUMNS, _kernels.MODE_FK, out.reshape(-1))
+    flat = out.reshape(-1)  # chain_range: the kernel every mode shares (one cold compile)
+    return _ENTRY["chain_range"](q, packed, _kernels.NO_COLUMNS, _kernels.MODE_FK, flat, flat, 0, N)
 
 
 class _Entries(dict[str, Callable[..., float]]):
