@@ -544,3 +544,59 @@ def test_jacobian_out_equals_fresh_output_and_is_checked() -> None:
                 np.empty((3, P, 6)).transpose(0, 2, 1)):  # fmt: skip
         with pytest.raises(ValueError, match="out"):
             identification_jacobian(robot, q, "all", out=bad)
+
+
+@numba.njit(cache=False)
+def _store_rows_of(k0, m, E, G, out):  # type: ignore[no-untyped-def]
+    _kernels._store_rows(k0, m, E, G, out)
+
+
+def test_store_rows_equals_a_plain_transpose() -> None:
+    """The block's lanes written out by 8 x 8 register transposes (and the remainder rows and
+    poses one by one) equal numpy's transpose bit for bit and touch no other entry: pose counts
+    and row counts on both sides of a multiple of 8, at an offset into the output."""
+    rng = np.random.default_rng(1522)
+    for E in (1, 6, 8, 12, 16, 144, 252):
+        for m in (1, 7, 8, 9, 16, 63, _kernels.BLOCK):
+            G = rng.standard_normal((E, _kernels.BLOCK + _kernels.PAD))
+            k0 = 3
+            out = np.full((k0 + m + 2) * E, np.nan)
+            _store_rows_of(k0, m, E, G, out)
+            want = np.full_like(out, np.nan)
+            want[k0 * E : (k0 + m) * E] = G[:, :m].T.reshape(-1)
+            np.testing.assert_array_equal(out, want)
+
+
+def test_chain_range_sub_ranges_and_the_fused_mode() -> None:
+    """``chain_range`` over rows ``start .. end`` writes exactly those rows, equal bit for bit
+    to a call over all rows, in every mode; the fused mode (Jacobian and tool poses from the
+    same block frames) equals the Jacobian mode and the FK mode bit for bit, for column sets
+    whose 6 x nc rows are and are not a multiple of 8, with beta != 0 and a prismatic joint."""
+    rng = np.random.default_rng(1523)
+    robot = random_robot(rng, beta_max=0.3, prismatic=True)
+    P = kernel_arguments(robot).packed
+    N = 2 * _kernels.BLOCK + 13
+    q = random_joints(robot, rng, N)
+    ks = _kernels
+    for cols in (parameter_columns(robot), np.arange(robot.n_parameters), np.array([4, 0, 4, 31])):
+        cols = np.ascontiguousarray(cols, dtype=np.int64)
+        nc = cols.size
+        J = np.empty(N * 6 * nc)
+        T = np.empty(N * 16)
+        assert ks.chain_range(q, P, cols, ks.MODE_JACOBIAN, J, J, 0, N) == 0.0
+        assert ks.chain_range(q, P, ks.NO_COLUMNS, ks.MODE_FK, T, T, 0, N) == 0.0
+        np.testing.assert_allclose(
+            J.reshape(N, 6, nc), ref_jacobian(robot, q, cols), rtol=0, atol=TOL
+        )
+        Jf, Tf = np.full_like(J, np.nan), np.full_like(T, np.nan)
+        assert ks.chain_range(q, P, cols, ks.MODE_JACOBIAN_POSE, Jf, Tf, 0, N) == 0.0
+        np.testing.assert_array_equal(Jf, J)
+        np.testing.assert_array_equal(Tf, T)
+        for start, end in ((0, 1), (5, 5 + _kernels.BLOCK + 3), (N - 9, N)):
+            Js, Ts = np.full_like(J, np.nan), np.full_like(T, np.nan)
+            ks.chain_range(q, P, cols, ks.MODE_JACOBIAN_POSE, Js, Ts, start, end)
+            rows = slice(start * 6 * nc, end * 6 * nc)
+            np.testing.assert_array_equal(Js[rows], J[rows])
+            np.testing.assert_array_equal(Ts[start * 16 : end * 16], T[start * 16 : end * 16])
+            assert np.isnan(np.delete(Js, np.arange(N * 6 * nc)[rows])).all()
+            assert np.isnan(np.delete(Ts, np.arange(start * 16, end * 16))).all()
