@@ -54,8 +54,9 @@ from typing import Any  # noqa: E402
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-from kincal.jacobian import identification_jacobian, joint_jacobian  # noqa: E402
-from kincal.kinematics import forward_kinematics, link_frames  # noqa: E402
+from kincal import _kernels  # noqa: E402
+from kincal.jacobian import identification_jacobian, joint_jacobian, parameter_columns  # noqa: E402
+from kincal.kinematics import forward_kinematics, kernel_arguments, link_frames  # noqa: E402
 from kincal.model import Robot  # noqa: E402
 from kincal.robots import aria  # noqa: E402
 from kincal.spatial import rot_x, rot_y, rot_z, xyz_rpy_from_transform  # noqa: E402
@@ -79,6 +80,9 @@ FK_OVER_C_TARGET = 0.9
 JAC_OVER_FK_TARGET = 0.5
 THREADS_TARGET = 1.8
 ONE_POSE_TARGET_US = 3.0
+#: a chunk of the streamed identification (kincal._accumulate), timed in CHUNK_CALLS calls
+CHUNK_POSES = 256
+CHUNK_CALLS = 200
 
 Array = np.ndarray
 
@@ -327,6 +331,31 @@ print(json.dumps(out))
 """
 
 
+_KERNEL_PROBE = r"""
+import json, time
+import numpy as np
+from kincal import _kernels as K
+from kincal.kinematics import kernel_arguments
+from kincal.robots import aria
+P = kernel_arguments(aria()).packed
+q = np.zeros((100, 6))
+cols = np.arange(24, dtype=np.int64)
+J, T = np.empty(100 * 144), np.empty(100 * 16)
+out = {}
+for name, fn in [
+    ("fk_pose_kernel (1-4 poses)", lambda: K.fk_pose_kernel(q[:1], P, np.empty((1, 4, 4)))),
+    ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_COLUMNS, 0, T, T, 0, 100)),
+    ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, cols, 2, J, J, 0, 100)),
+    ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, cols, 3, J, T, 0, 100)),
+    ("chain_kernel (5-argument wrapper)", lambda: K.chain_kernel(q, P, cols, 2, J)),
+]:
+    c = time.process_time()
+    fn()
+    out[name] = time.process_time() - c
+print(json.dumps(out))
+"""
+
+
 _THREADS_PROBE = r"""
 import json, os, sys, time
 import numpy as np
@@ -406,6 +435,15 @@ def compile_times() -> dict[str, dict[str, Any]]:
             if proc.returncode != 0:
                 raise RuntimeError(f"compile probe failed:\n{proc.stderr}")
             results[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+    with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        proc = subprocess.run(
+            [sys.executable, "-c", _KERNEL_PROBE], env=env, capture_output=True, text=True,
+            check=False,
+        )  # fmt: skip
+        if proc.returncode != 0:
+            raise RuntimeError(f"kernel compile probe failed:\n{proc.stderr}")
+        results["kernels"] = json.loads(proc.stdout.strip().splitlines()[-1])
     return results
 
 
@@ -512,15 +550,41 @@ def main(argv: list[str] | None = None) -> int:
         "jac24": lambda: identification_jacobian(robot, q, "identified"),
         "jac24_out": lambda: identification_jacobian(robot, q, "identified", out=jbuf),
     }
+    # the fused pose+Jacobian kernel of the streamed identification (kernel level)
+    packed = kernel_arguments(robot).packed
+    cols_id = parameter_columns(robot)
+    tbuf = np.empty((N, 4, 4))
+    same["fused_out"] = lambda: _kernels.jacobian_pose_kernel(q, packed, cols_id, jbuf, tbuf)
     if c_kernels is not None and not failures:
         for name, fn in c_kernels.items():
             same[f"c_{name}"] = lambda fn=fn: fn(robot, q, buf)
     st = rounds(same, R)
+    # a chunk of the streamed identification (256 poses, output in cache), kernel level
+    qc = np.ascontiguousarray(q[:CHUNK_POSES])
+    cb, cj, ct = (
+        np.empty((CHUNK_POSES, 4, 4)),
+        np.empty((CHUNK_POSES, 6, cols24)),
+        np.empty((CHUNK_POSES, 4, 4)),
+    )
+
+    def repeat(fn: Callable[[], object]) -> Callable[[], None]:
+        def run() -> None:
+            for _ in range(CHUNK_CALLS):
+                fn()
+
+        return run
+
+    chunk = rounds({
+        "fk": repeat(lambda: _kernels.fk_kernel(qc, packed, cb)),
+        "jac24": repeat(lambda: _kernels.jacobian_kernel(qc, packed, cols_id, cj)),
+        "fused": repeat(lambda: _kernels.jacobian_pose_kernel(qc, packed, cols_id, cj, ct)),
+    }, R)  # fmt: skip
     fk_rate = N / min(st["fk"])
     rows.append(("kincal forward_kinematics", N, min(st["fk"]), FK_TARGET))
     rows.append(("kincal forward_kinematics(out=buffer)", N, min(st["fk_out"]), None))
     rows.append(("kincal identification_jacobian, 24 cols", N, min(st["jac24"]), None))
     rows.append(("kincal identification_jacobian(out=), 24", N, min(st["jac24_out"]), None))
+    rows.append(("kincal fused pose+Jacobian kernel (out=), 24", N, min(st["fused_out"]), None))
     c_rates: dict[str, float] = {}
     for name in ("scalar", "vectorised"):
         if f"c_{name}" in st:
@@ -588,6 +652,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{ratio_spread(st['jac24_out'], st['fk_out'])}")  # fmt: skip
     print(f"ratio    kincal Jacobian (24) / FK, fresh output = "
           f"{ratio_spread(st['jac24'], st['fk'])}")  # fmt: skip
+    print(f"ratio    kincal fused pose+Jacobian / FK, out=  = "
+          f"{ratio_spread(st['fused_out'], st['fk_out'])}")  # fmt: skip
+    print(f"chunk    {CHUNK_POSES} poses x {CHUNK_CALLS} calls (kernel level, output in cache): "
+          f"FK {CHUNK_POSES / min(chunk['fk']) * CHUNK_CALLS:,.0f}/s, Jacobian (24) "
+          f"{CHUNK_POSES / min(chunk['jac24']) * CHUNK_CALLS:,.0f}/s, fused "
+          f"{CHUNK_POSES / min(chunk['fused']) * CHUNK_CALLS:,.0f}/s")  # fmt: skip
+    print(f"ratio    chunk Jacobian (24) / FK             = "
+          f"{ratio_spread(chunk['jac24'], chunk['fk'])}")  # fmt: skip
+    print(f"ratio    chunk fused pose+Jacobian / FK       = "
+          f"{ratio_spread(chunk['fused'], chunk['fk'])}")  # fmt: skip
     jac_fk = min(st["fk_out"]) / min(st["jac24_out"])
     verdict(f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK (out=)", jac_fk >= JAC_OVER_FK_TARGET)
     jac_fk_plain = min(st["fk"]) / min(st["jac24"])
@@ -646,6 +720,11 @@ def main(argv: list[str] | None = None) -> int:
                 tot_c += cold[1]
                 tot_w += warm[1]
         print(f"{'total first calls (kincal)':34s} {tot_c:8.3f} {'':8s} {tot_w:8.3f}")
+        print("\nnumba cold compile per kernel (fresh NUMBA_CACHE_DIR, called in this order; "
+              "CPU seconds; 0 = compiled already by an earlier row)")  # fmt: skip
+        for name, cpu in ct["kernels"].items():
+            print(f"  {name:38s} {cpu:8.3f}")
+        print(f"  {'total':38s} {sum(ct['kernels'].values()):8.3f}")
     return 1 if failures else 0
 
 

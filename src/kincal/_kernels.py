@@ -4,9 +4,13 @@ Private: the public, validated entry points are in :mod:`kincal.kinematics` and
 :mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
 and cosines of a block, then the chain, both vectorised across poses; see the block comment
 below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Forward
-kinematics, link frames and the Jacobian are one compiled kernel, ``chain_kernel``, with a mode
-(the two passes are the same, so a first run compiles them once rather than once per kernel;
-``fk_kernel``, ``frames_kernel`` and ``jacobian_kernel`` are its plain-Python entry points). Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
+kinematics, link frames, the Jacobian and the fused tool poses + Jacobian of the streamed
+identification are one compiled kernel, ``chain_range``, with a mode (the two passes are the
+same, so a first run compiles them once rather than once per kernel; ``fk_kernel``,
+``frames_kernel``, ``jacobian_kernel`` and ``jacobian_pose_kernel`` are its plain-Python entry
+points). The Jacobian's columns are computed in lanes across a block's poses like the chain
+and written out by 8 x 8 register transposes (see the Jacobian comment). Link ``i`` is
+``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
 
@@ -75,7 +79,9 @@ BLOCK = 128
 # padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
 # same L1 cache sets
 PAD = 8
-# (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, stay in L1)
+# (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, and the Jacobian lanes,
+# 6 nc x (BLOCK + PAD), stay in L2; BLOCK 128 was 12 % faster than 64 for the Jacobian, the same
+# for FK, on a Zen 5 with 48 KB L1 and 1 MB L2: the per-block loop set-up counts more than L1)
 JBLOCK = BLOCK
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
@@ -290,6 +296,13 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
 
 
 # -- the Jacobian columns: a plan per call, then lanes across poses -----------------------------
+# Per block, each requested column is two loops across the block's poses (vectorised like the
+# chain) into the lanes G (row ``r nc + jj``: the output order), and the block is then written
+# to the pose-major output by 8 x 8 transposes in registers. The output, 6 x nc doubles per
+# pose, is what bounds the Jacobian: for 24 columns 1152 bytes per pose against FK's 128, and
+# writing them costs more than the arithmetic (measured: frames 2.0, columns 3.0, write-out
+# 5.0 ms per 100,000 poses, against 3.3 ms for all of FK and 3.7-4.0 ms for numpy's fill of
+# the same 115 MB). Scalar stores (the per-pose kernel this replaced) took 12 ms there.
 # Every column is ``(v, w)`` with an axis ``u``: a translation (``v = u, w = 0``), a rotation
 # about the line along ``u`` through a frame origin ``o`` (``v = u x (p_tool - o), w = u``) or a
 # pure rotation (``v = 0, w = u``). ``u`` is one axis of a frame (a row of its rotation), a
