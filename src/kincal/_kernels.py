@@ -303,15 +303,17 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
 # writing them costs more than the arithmetic (measured: frames 2.0, columns 3.0, write-out
 # 5.0 ms per 100,000 poses, against 3.3 ms for all of FK and 3.7-4.0 ms for numpy's fill of
 # the same 115 MB). Scalar stores (the per-pose kernel this replaced) took 12 ms there.
-# Every column is ``(v, w)`` with an axis ``u``: a translation (``v = u, w = 0``), a rotation
-# about the line along ``u`` through a frame origin ``o`` (``v = u x (p_tool - o), w = u``) or a
-# pure rotation (``v = 0, w = u``). ``u`` is one axis of a frame (a row of its rotation), a
-# combination ``c0 x + c1 y + c2 z`` of a frame's axes, or a constant (the base axes).
-U_AXIS, U_COMBO, U_CONST = 0, 1, 2
-V_TRANS, V_ROT, V_PURE = 0, 1, 2
-#: columns of the integer plan: axis form, frame of the axis, axis index (U_AXIS), kind of
-#: (v, w), frame of the origin (V_ROT); the float plan holds c0, c1, c2 (U_COMBO, U_CONST)
-PLAN_FORM, PLAN_FRAME, PLAN_AXIS, PLAN_KIND, PLAN_ORIGIN = range(5)
+# Every column is ``(v, w)`` with an axis ``u = R_f c`` (a combination ``c`` of the axes of frame
+# ``f``: one axis, x'_i = cos(beta) x_i + sin(beta) z_i, or a constant axis of the base frame
+# written on frame 0's axes) and weights: ``v = a (u x (p_tool - o)) + b u``, ``w = c u`` with
+# ``o`` the origin of frame ``fo``. A translation has (a, b, c) = (0, 1, 0), a rotation about the
+# line along u through o (1, 0, 1), a pure rotation (0, 0, 1). The weights are 0 or 1, so each
+# entry is exactly the one term it keeps (up to the sign of a zero), and one loop serves every
+# kind of column.
+#: the integer plan: frame of the axes, frame of the origin; the float plan: c0, c1, c2, a, b, c
+PLAN_FRAME, PLAN_ORIGIN = 0, 1
+_TRANS, _ROT, _PURE = (0.0, 1.0, 0.0), (1.0, 0.0, 1.0), (0.0, 0.0, 1.0)
+_UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 @_INLINE
@@ -325,45 +327,46 @@ def _column_plan(n, P, cols):  # type: ignore[no-untyped-def]  # pragma: no cove
     rz: the flange z axis.
     """
     nc = cols.shape[0]
-    ip = np.zeros((nc, 5), dtype=np.int64)
-    fp = np.zeros((nc, 3))
+    ip = np.zeros((nc, 2), dtype=np.int64)
+    fp = np.zeros((nc, 6))
     ob = P_TAIL * n
+    tb = ob + P_TB
     for jj in range(nc):
         col = cols[jj]
-        form, f, ax, kind, fo = U_AXIS, n, 2, V_PURE, 0  # tool rz: the flange z axis
-        oa = -1  # the constant axis or coefficients in P (if any)
+        f, fo, kind = n, 0, _PURE  # tool rz: the flange z axis
+        c0, c1, c2 = 0.0, 0.0, 1.0
         if col < 5 * n:
             i = col // 5
             c = col - 5 * i
-            if c <= 1:  # theta_i (rotation), d_i (translation) along z_{i-1}
-                f, fo = i, i
-                kind = V_ROT if c == 0 else V_TRANS
+            f, fo = i + 1, i + 1
+            if c <= 1:  # theta_i about z_{i-1} through o_{i-1}, d_i along z_{i-1}
+                f, fo, kind = i, i, _ROT if c == 0 else _TRANS
             elif c == 4:  # beta_i about y_i through o_i
-                f, ax, kind, fo = i + 1, 1, V_ROT, i + 1
-            else:  # a_i (translation), alpha_i (rotation) along x'_i through o_i
-                form, f, fo = U_COMBO, i + 1, i + 1
-                kind = V_TRANS if c == 2 else V_ROT
-                fp[jj, 0] = P[P_CB * n + i]
-                fp[jj, 2] = P[P_SB * n + i]
-        elif col < 5 * n + 3:  # base translations along the base axes
-            form, kind = U_CONST, V_TRANS
-            fp[jj, col - 5 * n] = 1.0
-        elif col < 5 * n + 6:  # base rotations about the rpy axes through the base origin
-            form, kind, fo = U_CONST, V_ROT, 0
-            oa = ob + P_WBX + 3 * (col - 5 * n - 3)
+                c1, c2, kind = 1.0, 0.0, _ROT
+            else:  # a_i along x'_i, alpha_i about x'_i through o_i
+                c0, c2 = P[P_CB * n + i], P[P_SB * n + i]
+                kind = _TRANS if c == 2 else _ROT
+        elif col < 5 * n + 6:  # base translations along, rotations about, the base axes
+            k = col - 5 * n
+            u0, u1, u2 = _UNIT[k % 3]
+            if k >= 3:
+                oa = ob + P_WBX + 3 * (k - 3)
+                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
+            # c = R0^T u: the constant axis on frame 0's axes (R0 = T_base_0's rotation)
+            f, kind = 0, _TRANS if k < 3 else _ROT
+            c0 = P[tb] * u0 + P[tb + 4] * u1 + P[tb + 8] * u2
+            c1 = P[tb + 1] * u0 + P[tb + 5] * u1 + P[tb + 9] * u2
+            c2 = P[tb + 2] * u0 + P[tb + 6] * u1 + P[tb + 10] * u2
         elif col < 5 * n + 9:  # tool translations along the flange axes
-            ax, kind = col - 5 * n - 6, V_TRANS
+            k = col - 5 * n - 6
+            (c0, c1, c2), kind = _UNIT[k], _TRANS
         elif col < 5 * n + 11:  # tool rx, ry: the flange-frame rpy axes
-            form = U_COMBO
             oa = ob + P_LTX + 3 * (col - 5 * n - 9)
-        if oa >= 0:
-            for t in range(3):
-                fp[jj, t] = P[oa + t]
-        ip[jj, PLAN_FORM] = form
+            c0, c1, c2 = P[oa], P[oa + 1], P[oa + 2]
         ip[jj, PLAN_FRAME] = f
-        ip[jj, PLAN_AXIS] = ax
-        ip[jj, PLAN_KIND] = kind
         ip[jj, PLAN_ORIGIN] = fo
+        fp[jj, 0], fp[jj, 1], fp[jj, 2] = c0, c1, c2
+        fp[jj, 3], fp[jj, 4], fp[jj, 5] = kind
     return ip, fp
 
 
@@ -381,51 +384,27 @@ def _tool_point_lanes(m, n, P, F, PE):  # type: ignore[no-untyped-def]  # pragma
 @_INLINE
 def _column_lanes(m, nc, jj, ip, fp, F, PE, G):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Column ``jj`` of every pose of the block: ``G[r * nc + jj, j]`` for the rows r = 0..5 (the
-    output order, so that G's rows e.. e + 8 are 8 neighbouring entries of a pose's output).
+    output order, so that G's rows e .. e + 8 are 8 neighbouring entries of a pose's output).
 
-    Two loops across poses (vectorised): the axis ``u`` into the ``w`` rows, then ``v`` and
-    ``w`` by the column's kind."""
+    One loop across poses (vectorised), the same for every kind of column (plan above)."""
     g0, g1, g2 = jj, nc + jj, 2 * nc + jj
     h0, h1, h2 = 3 * nc + jj, 4 * nc + jj, 5 * nc + jj
-    form, f, ax, kind, fo = ip[jj, 0], ip[jj, 1], ip[jj, 2], ip[jj, 3], ip[jj, 4]
+    f, fo = ip[jj, PLAN_FRAME], ip[jj, PLAN_ORIGIN]
     c0, c1, c2 = fp[jj, 0], fp[jj, 1], fp[jj, 2]
-    if form == U_AXIS:
-        for j in range(m):
-            G[h0, j] = F[f, ax, j]
-            G[h1, j] = F[f, 4 + ax, j]
-            G[h2, j] = F[f, 8 + ax, j]
-    elif form == U_COMBO:
-        for j in range(m):
-            G[h0, j] = c0 * F[f, 0, j] + c1 * F[f, 1, j] + c2 * F[f, 2, j]
-            G[h1, j] = c0 * F[f, 4, j] + c1 * F[f, 5, j] + c2 * F[f, 6, j]
-            G[h2, j] = c0 * F[f, 8, j] + c1 * F[f, 9, j] + c2 * F[f, 10, j]
-    else:
-        for j in range(m):
-            G[h0, j] = c0
-            G[h1, j] = c1
-            G[h2, j] = c2
-    if kind == V_TRANS:
-        for j in range(m):
-            G[g0, j] = G[h0, j]
-            G[g1, j] = G[h1, j]
-            G[g2, j] = G[h2, j]
-            G[h0, j] = 0.0
-            G[h1, j] = 0.0
-            G[h2, j] = 0.0
-    elif kind == V_ROT:
-        for j in range(m):
-            u0, u1, u2 = G[h0, j], G[h1, j], G[h2, j]
-            r0 = PE[0, j] - F[fo, 3, j]
-            r1 = PE[1, j] - F[fo, 7, j]
-            r2 = PE[2, j] - F[fo, 11, j]
-            G[g0, j] = u1 * r2 - u2 * r1
-            G[g1, j] = u2 * r0 - u0 * r2
-            G[g2, j] = u0 * r1 - u1 * r0
-    else:
-        for j in range(m):
-            G[g0, j] = 0.0
-            G[g1, j] = 0.0
-            G[g2, j] = 0.0
+    wa, wb, wc = fp[jj, 3], fp[jj, 4], fp[jj, 5]
+    for j in range(m):
+        u0 = c0 * F[f, 0, j] + c1 * F[f, 1, j] + c2 * F[f, 2, j]
+        u1 = c0 * F[f, 4, j] + c1 * F[f, 5, j] + c2 * F[f, 6, j]
+        u2 = c0 * F[f, 8, j] + c1 * F[f, 9, j] + c2 * F[f, 10, j]
+        r0 = PE[0, j] - F[fo, 3, j]
+        r1 = PE[1, j] - F[fo, 7, j]
+        r2 = PE[2, j] - F[fo, 11, j]
+        G[g0, j] = wa * (u1 * r2 - u2 * r1) + wb * u0
+        G[g1, j] = wa * (u2 * r0 - u0 * r2) + wb * u1
+        G[g2, j] = wa * (u0 * r1 - u1 * r0) + wb * u2
+        G[h0, j] = wc * u0
+        G[h1, j] = wc * u1
+        G[h2, j] = wc * u2
 
 
 _LANES8 = ir.VectorType(ir.DoubleType(), 8)
