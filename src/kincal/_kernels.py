@@ -80,8 +80,8 @@ BLOCK = 128
 # same L1 cache sets
 PAD = 8
 # (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, and the Jacobian lanes,
-# 6 nc x (BLOCK + PAD), stay in L2; BLOCK 128 was 12 % faster than 64 for the Jacobian, the same
-# for FK, on a Zen 5 with 48 KB L1 and 1 MB L2: the per-block loop set-up counts more than L1)
+# 6 nc x (BLOCK + PAD), stay in L2; BLOCK 128 was 5-15 % faster than 64 for the Jacobian, FK within
+# noise, on a Zen 5 with 48 KB L1 and 1 MB L2: the per-block loop set-up counts more than L1)
 JBLOCK = BLOCK
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
@@ -296,7 +296,7 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
 
 
 # -- the Jacobian columns: a plan per call, then lanes across poses -----------------------------
-# Per block, each requested column is two loops across the block's poses (vectorised like the
+# Per block, each requested column is one loop across the block's poses (vectorised like the
 # chain) into the lanes G (row ``r nc + jj``: the output order), and the block is then written
 # to the pose-major output by 8 x 8 transposes in registers. The output, 6 x nc doubles per
 # pose, is what bounds the Jacobian: for 24 columns 1152 bytes per pose against FK's 128, and
