@@ -4,9 +4,13 @@ Private: the public, validated entry points are in :mod:`kincal.kinematics` and
 :mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
 and cosines of a block, then the chain, both vectorised across poses; see the block comment
 below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Forward
-kinematics, link frames and the Jacobian are one compiled kernel, ``chain_kernel``, with a mode
-(the two passes are the same, so a first run compiles them once rather than once per kernel;
-``fk_kernel``, ``frames_kernel`` and ``jacobian_kernel`` are its plain-Python entry points). Link ``i`` is ``A_i = Rz(phi_i) K_i`` with
+kinematics, link frames, the Jacobian and the fused tool poses + Jacobian of the streamed
+identification are one compiled kernel, ``chain_range``, with a mode (the two passes are the
+same, so a first run compiles them once rather than once per kernel; ``fk_kernel``,
+``frames_kernel``, ``jacobian_kernel`` and ``jacobian_pose_kernel`` are its plain-Python entry
+points). The Jacobian's columns are computed in lanes across a block's poses like the chain
+and written out by 8 x 8 register transposes (see the Jacobian comment). Link ``i`` is
+``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
 (paper eq. 8). The caches live next to this file (``cache=True``).
 
@@ -17,9 +21,13 @@ kinematics, link frames and the Jacobian are one compiled kernel, ``chain_kernel
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 # "contract" lets LLVM fuse multiply-adds (FMA): ~17 % faster FK, results within 1e-15; no
 # fast-math assumptions about NaN, inf or signed zeros
@@ -67,11 +75,13 @@ def sincos(x):  # type: ignore[no-untyped-def]  # pragma: no cover
 # scalars. Revolute/prismatic enters as a 0/1 weight, ``phi = theta + w q``, ``dz = d + (1 - w) q``
 # (exact: ``w q`` is ``q`` or ``0``), so no loop branches on the joint type. The results are
 # bitwise those of the per-pose scalar kernels this replaced (tests/test_kernels.py keeps them).
-BLOCK = 64
+BLOCK = 128
 # padding of the work rows: a row stride of 64 doubles would map the rows of a block onto the
 # same L1 cache sets
 PAD = 8
-# (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, stay in L1)
+# (the n + 1 frames of a block, (n + 1) x 12 x (BLOCK + PAD) doubles, and the Jacobian lanes,
+# 6 nc x (BLOCK + PAD), stay in L2; BLOCK 128 was 5-15 % faster than 64 for the Jacobian, FK within
+# noise, on a Zen 5 with 48 KB L1 and 1 MB L2: the per-block loop set-up counts more than L1)
 JBLOCK = BLOCK
 # parallel kernels: one task per CHUNK poses (each with its own work arrays)
 CHUNK = 16 * BLOCK
@@ -285,122 +295,201 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
     return chk
 
 
-# column kinds of the Jacobian kernels (decoded once per call from the parameter index)
-K_THETA, K_D, K_A, K_ALPHA, K_BETA, K_BASE_T, K_BASE_R, K_TOOL_T, K_TOOL_RXY, K_TOOL_RZ = range(10)
+# -- the Jacobian columns: a plan per call, then lanes across poses -----------------------------
+# Per block, each requested column is one loop across the block's poses (vectorised like the
+# chain) into the lanes G (row ``r nc + jj``: the output order), and the block is then written
+# to the pose-major output by 8 x 8 transposes in registers. The output, 6 x nc doubles per
+# pose, is what bounds the Jacobian: for 24 columns 1152 bytes per pose against FK's 128, and
+# writing them costs more than the arithmetic (measured: frames 2.0, columns 3.0, write-out
+# 5.0 ms per 100,000 poses, against 3.3 ms for all of FK and 3.7-4.0 ms for numpy's fill of
+# the same 115 MB). Scalar stores (the per-pose kernel this replaced) took 12 ms there.
+# Every column is ``(v, w)`` with an axis ``u = R_f c`` (a combination ``c`` of the axes of frame
+# ``f``: one axis, x'_i = cos(beta) x_i + sin(beta) z_i, or a constant axis of the base frame
+# written on frame 0's axes) and weights: ``v = a (u x (p_tool - o)) + b u``, ``w = c u`` with
+# ``o`` the origin of frame ``fo``. A translation has (a, b, c) = (0, 1, 0), a rotation about the
+# line along u through o (1, 0, 1), a pure rotation (0, 0, 1). The weights are 0 or 1, so each
+# entry is exactly the one term it keeps (up to the sign of a zero), and one loop serves every
+# kind of column.
+#: the integer plan: frame of the axes, frame of the origin; the float plan: c0, c1, c2, a, b, c
+PLAN_FRAME, PLAN_ORIGIN = 0, 1
+_TRANS, _ROT, _PURE = (0.0, 1.0, 0.0), (1.0, 0.0, 1.0), (0.0, 0.0, 1.0)
+_UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 @_INLINE
-def _column_kinds(n, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """``(kind, index)`` per column: the link (or axis) a parameter index refers to."""
+def _column_plan(n, P, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The plan of each column (see above) from its index in the full parameter vector.
+
+    theta_i, d_i: z_{i-1} (frame i), through o_{i-1}; a_i, alpha_i: x'_i = cos(beta_i) x_i +
+    sin(beta_i) z_i, the x axis before Ry(beta_i) (frame i + 1), through o_i; beta_i: y_i; base
+    translations: the base axes; base rotations: the rpy axes through the base origin (frame
+    0's); tool translations: the flange axes; tool rx, ry: the rpy axes in the flange frame; tool
+    rz: the flange z axis.
+    """
     nc = cols.shape[0]
-    kinds = np.empty(nc, dtype=np.int64)
-    index = np.empty(nc, dtype=np.int64)
+    ip = np.zeros((nc, 2), dtype=np.int64)
+    fp = np.zeros((nc, 6))
+    ob = P_TAIL * n
+    tb = ob + P_TB
     for jj in range(nc):
         col = cols[jj]
+        f, fo, kind = n, 0, _PURE  # tool rz: the flange z axis
+        c0, c1, c2 = 0.0, 0.0, 1.0
         if col < 5 * n:
-            index[jj] = col // 5
-            kinds[jj] = col - 5 * (col // 5)  # K_THETA .. K_BETA
-        elif col < 5 * n + 3:
-            kinds[jj], index[jj] = K_BASE_T, col - 5 * n
-        elif col < 5 * n + 6:
-            kinds[jj], index[jj] = K_BASE_R, col - 5 * n - 3
-        elif col < 5 * n + 9:
-            kinds[jj], index[jj] = K_TOOL_T, col - 5 * n - 6
-        elif col < 5 * n + 11:
-            kinds[jj], index[jj] = K_TOOL_RXY, col - 5 * n - 9
-        else:
-            kinds[jj], index[jj] = K_TOOL_RZ, 0
-    return kinds, index
+            i = col // 5
+            c = col - 5 * i
+            f, fo = i + 1, i + 1
+            if c <= 1:  # theta_i about z_{i-1} through o_{i-1}, d_i along z_{i-1}
+                f, fo, kind = i, i, _ROT if c == 0 else _TRANS
+            elif c == 4:  # beta_i about y_i through o_i
+                c1, c2, kind = 1.0, 0.0, _ROT
+            else:  # a_i along x'_i, alpha_i about x'_i through o_i
+                c0, c2 = P[P_CB * n + i], P[P_SB * n + i]
+                kind = _TRANS if c == 2 else _ROT
+        elif col < 5 * n + 6:  # base translations along, rotations about, the base axes
+            k = col - 5 * n
+            u0, u1, u2 = _UNIT[k % 3]
+            if k >= 3:
+                oa = ob + P_WBX + 3 * (k - 3)
+                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
+            # c = R0^T u: the constant axis on frame 0's axes (R0 = T_base_0's rotation)
+            f, kind = 0, _TRANS if k < 3 else _ROT
+            c0 = P[tb] * u0 + P[tb + 4] * u1 + P[tb + 8] * u2
+            c1 = P[tb + 1] * u0 + P[tb + 5] * u1 + P[tb + 9] * u2
+            c2 = P[tb + 2] * u0 + P[tb + 6] * u1 + P[tb + 10] * u2
+        elif col < 5 * n + 9:  # tool translations along the flange axes
+            k = col - 5 * n - 6
+            (c0, c1, c2), kind = _UNIT[k], _TRANS
+        elif col < 5 * n + 11:  # tool rx, ry: the flange-frame rpy axes
+            oa = ob + P_LTX + 3 * (col - 5 * n - 9)
+            c0, c1, c2 = P[oa], P[oa + 1], P[oa + 2]
+        ip[jj, PLAN_FRAME] = f
+        ip[jj, PLAN_ORIGIN] = fo
+        fp[jj, 0], fp[jj, 1], fp[jj, 2] = c0, c1, c2
+        fp[jj, 3], fp[jj, 4], fp[jj, 5] = kind
+    return ip, fp
 
 
 @_INLINE
-def _jacobian_block(k0, m, n, P, kinds, index, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Columns ``(kinds, index)`` of the identification Jacobian of poses ``k0 .. k0 + m``.
-
-    ``out`` is the flat (N * 6 * len(kinds)) output. The frames come from the vectorised
-    passes (``F``); the columns are then written pose by
-    pose (contiguous stores), each only where requested. The branch on a column's kind
-    repeats the same pattern every pose, so it is predicted. ``F`` is indexed directly (no
-    per-column array views: each would cost a reference count).
-    """
-    nc = kinds.shape[0]
+def _tool_point_lanes(m, n, P, F, PE):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``PE`` (3, BLOCK) = the tool point ``p_tool`` of every pose of the block."""
     ob = P_TAIL * n
     t03, t13, t23 = P[ob + P_TT + 3], P[ob + P_TT + 7], P[ob + P_TT + 11]
-    b03, b13, b23 = P[ob + P_TB + 3], P[ob + P_TB + 7], P[ob + P_TB + 11]
     for j in range(m):
-        o = (k0 + j) * 6 * nc
-        pe0 = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
-        pe1 = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
-        pe2 = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
-        for jj in range(nc):
-            kind = kinds[jj]
-            i = index[jj]
-            if kind <= K_D:  # about / along z_{i-1} (frame i)
-                u0, u1, u2 = F[i, 2, j], F[i, 6, j], F[i, 10, j]
-                if kind == K_D:  # d_i: translation along z_{i-1}
-                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                else:  # theta_i: rotation about z_{i-1} through o_{i-1}
-                    r0 = pe0 - F[i, 3, j]
-                    r1 = pe1 - F[i, 7, j]
-                    r2 = pe2 - F[i, 11, j]
-                    v0 = u1 * r2 - u2 * r1
-                    v1 = u2 * r0 - u0 * r2
-                    v2 = u0 * r1 - u1 * r0
-                    w0, w1, w2 = u0, u1, u2
-            elif kind <= K_BETA:  # frame i + 1
-                f = i + 1
-                if kind == K_BETA:  # about y_i
-                    u0, u1, u2 = F[f, 1, j], F[f, 5, j], F[f, 9, j]
-                else:  # x'_i = cos(beta) x_i + sin(beta) z_i, the x axis before Ry(beta)
-                    cb = P[P_CB * n + i]
-                    sb = P[P_SB * n + i]
-                    u0 = cb * F[f, 0, j] + sb * F[f, 2, j]
-                    u1 = cb * F[f, 4, j] + sb * F[f, 6, j]
-                    u2 = cb * F[f, 8, j] + sb * F[f, 10, j]
-                if kind == K_A:  # a_i: translation along x'_i
-                    v0, v1, v2, w0, w1, w2 = u0, u1, u2, 0.0, 0.0, 0.0
-                else:  # alpha_i about x'_i, beta_i about y_i, through o_i
-                    r0 = pe0 - F[f, 3, j]
-                    r1 = pe1 - F[f, 7, j]
-                    r2 = pe2 - F[f, 11, j]
-                    v0 = u1 * r2 - u2 * r1
-                    v1 = u2 * r0 - u0 * r2
-                    v2 = u0 * r1 - u1 * r0
-                    w0, w1, w2 = u0, u1, u2
-            elif kind == K_BASE_T:  # base translations along the base axes
-                v0 = 1.0 if i == 0 else 0.0
-                v1 = 1.0 if i == 1 else 0.0
-                v2 = 1.0 if i == 2 else 0.0
-                w0, w1, w2 = 0.0, 0.0, 0.0
-            elif kind == K_BASE_R:  # base rotations about the rpy axes through the base origin
-                oa = ob + P_WBX + 3 * i
-                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
-                r0 = pe0 - b03
-                r1 = pe1 - b13
-                r2 = pe2 - b23
-                v0 = u1 * r2 - u2 * r1
-                v1 = u2 * r0 - u0 * r2
-                v2 = u0 * r1 - u1 * r0
-                w0, w1, w2 = u0, u1, u2
-            elif kind == K_TOOL_T:  # tool translations along the flange axes
-                v0, v1, v2 = F[n, i, j], F[n, 4 + i, j], F[n, 8 + i, j]
-                w0, w1, w2 = 0.0, 0.0, 0.0
-            elif kind == K_TOOL_RZ:  # tool rz: about the flange z axis
-                v0, v1, v2 = 0.0, 0.0, 0.0
-                w0, w1, w2 = F[n, 2, j], F[n, 6, j], F[n, 10, j]
-            else:  # tool rx, ry: about the flange-frame rpy axes
-                oa = ob + P_LTX + 3 * i
-                l0, l1, l2 = P[oa], P[oa + 1], P[oa + 2]
-                v0, v1, v2 = 0.0, 0.0, 0.0
-                w0 = F[n, 0, j] * l0 + F[n, 1, j] * l1 + F[n, 2, j] * l2
-                w1 = F[n, 4, j] * l0 + F[n, 5, j] * l1 + F[n, 6, j] * l2
-                w2 = F[n, 8, j] * l0 + F[n, 9, j] * l1 + F[n, 10, j] * l2
-            out[o + jj] = v0
-            out[o + nc + jj] = v1
-            out[o + 2 * nc + jj] = v2
-            out[o + 3 * nc + jj] = w0
-            out[o + 4 * nc + jj] = w1
-            out[o + 5 * nc + jj] = w2
+        PE[0, j] = F[n, 3, j] + F[n, 0, j] * t03 + F[n, 1, j] * t13 + F[n, 2, j] * t23
+        PE[1, j] = F[n, 7, j] + F[n, 4, j] * t03 + F[n, 5, j] * t13 + F[n, 6, j] * t23
+        PE[2, j] = F[n, 11, j] + F[n, 8, j] * t03 + F[n, 9, j] * t13 + F[n, 10, j] * t23
+
+
+@_INLINE
+def _column_lanes(m, nc, jj, ip, fp, F, PE, G):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Column ``jj`` of every pose of the block: ``G[r * nc + jj, j]`` for the rows r = 0..5 (the
+    output order, so that G's rows e .. e + 8 are 8 neighbouring entries of a pose's output).
+
+    One loop across poses (vectorised), the same for every kind of column (plan above)."""
+    g0, g1, g2 = jj, nc + jj, 2 * nc + jj
+    h0, h1, h2 = 3 * nc + jj, 4 * nc + jj, 5 * nc + jj
+    f, fo = ip[jj, PLAN_FRAME], ip[jj, PLAN_ORIGIN]
+    c0, c1, c2 = fp[jj, 0], fp[jj, 1], fp[jj, 2]
+    wa, wb, wc = fp[jj, 3], fp[jj, 4], fp[jj, 5]
+    for j in range(m):
+        u0 = c0 * F[f, 0, j] + c1 * F[f, 1, j] + c2 * F[f, 2, j]
+        u1 = c0 * F[f, 4, j] + c1 * F[f, 5, j] + c2 * F[f, 6, j]
+        u2 = c0 * F[f, 8, j] + c1 * F[f, 9, j] + c2 * F[f, 10, j]
+        r0 = PE[0, j] - F[fo, 3, j]
+        r1 = PE[1, j] - F[fo, 7, j]
+        r2 = PE[2, j] - F[fo, 11, j]
+        G[g0, j] = wa * (u1 * r2 - u2 * r1) + wb * u0
+        G[g1, j] = wa * (u2 * r0 - u0 * r2) + wb * u1
+        G[g2, j] = wa * (u0 * r1 - u1 * r0) + wb * u2
+        G[h0, j] = wc * u0
+        G[h1, j] = wc * u1
+        G[h2, j] = wc * u2
+
+
+_LANES8 = ir.VectorType(ir.DoubleType(), 8)
+_MASK8 = ir.VectorType(ir.IntType(32), 8)
+
+
+def _shuffle(builder: Any, a: Any, b: Any, mask: list[int]) -> Any:
+    """The lanes ``mask`` (0-7: of ``a``, 8-15: of ``b``) of two 8-double vectors."""
+    return builder.shuffle_vector(a, b, ir.Constant(_MASK8, mask))
+
+
+def _lanes_ptr(builder: Any, data: Any, offset: Any) -> Any:
+    """Pointer to the 8 doubles at ``data + offset``."""
+    return builder.bitcast(builder.gep(data, [offset]), _LANES8.as_pointer())
+
+
+@intrinsic
+def _store_transposed8(typingctx, G, e0, j0, out, base, E):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``out[base + j E + t] = G[e0 + t, j0 + j]`` for t, j = 0..7: an 8 x 8 transpose in
+    registers (8 vector loads, 24 shuffles, 8 vector stores of 8 neighbouring doubles).
+
+    Numba writes a transposed copy as 64 scalar stores; with 6 x 24 doubles per pose those
+    stores, not the arithmetic, bounded the Jacobian (1.5x the time of this).
+    """
+    sig = types.void(G, e0, j0, out, base, E)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        g, e0v, j0v, o, basev, ev = args
+        ga = context.make_array(signature.args[0])(context, builder, g)
+        oa = context.make_array(signature.args[3])(context, builder, o)
+        ld = builder.extract_value(ga.shape, 1)  # G's row length
+        rows = []
+        for t in range(8):
+            off = builder.add(builder.mul(builder.add(e0v, ir.Constant(ld.type, t)), ld), j0v)
+            rows.append(builder.load(_lanes_ptr(builder, ga.data, off), align=8))
+        lo, hi = [0, 8, 2, 10, 4, 12, 6, 14], [1, 9, 3, 11, 5, 13, 7, 15]
+        pairs = []  # rows t, t + 1 interleaved: the even lanes, then the odd ones
+        for t in range(0, 8, 2):
+            pairs += [_shuffle(builder, rows[t], rows[t + 1], m) for m in (lo, hi)]
+        lo, hi = [0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15]
+        quads = [None] * 8  # rows h .. h + 3 of lanes (0, 4), (1, 5), (2, 6), (3, 7)
+        for h in (0, 4):
+            for p, k in ((0, 0), (1, 1)):
+                quads[h + k] = _shuffle(builder, pairs[h + p], pairs[h + p + 2], lo)
+                quads[h + k + 2] = _shuffle(builder, pairs[h + p], pairs[h + p + 2], hi)
+        lo, hi = [0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15]
+        for k in range(4):
+            for j, mask in ((k, lo), (k + 4, hi)):
+                lane = _shuffle(builder, quads[k], quads[k + 4], mask)  # lane j of rows 0..7
+                off = builder.add(basev, builder.mul(ir.Constant(ev.type, j), ev))
+                builder.store(lane, _lanes_ptr(builder, oa.data, off), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@_INLINE
+def _store_rows(k0, m, E, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """``out[(k0 + j) E + e] = G[e, j]``: the block's lanes into the flat pose-major output, by
+    8 x 8 transposes (the remainder rows and poses one by one)."""
+    E8 = E - E % 8
+    m8 = m - m % 8
+    for j0 in range(0, m8, 8):
+        b = (k0 + j0) * E
+        for e0 in range(0, E8, 8):
+            _store_transposed8(G, e0, j0, out, b + e0, E)  # type: ignore[call-arg]
+        for e in range(E8, E):
+            for j in range(8):
+                out[b + j * E + e] = G[e, j0 + j]
+    for j in range(m8, m):
+        b = (k0 + j) * E
+        for e in range(E):
+            out[b + e] = G[e, j]
+
+
+@_INLINE
+def _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The planned columns of the identification Jacobian of poses ``k0 .. k0 + m`` from the
+    block's frames ``F``, into the flat (N * 6 * nc) ``out``: each column in lanes across the
+    block's poses (``G``), then the block transposed into ``out``."""
+    nc = ip.shape[0]
+    _tool_point_lanes(m, n, P, F, PE)
+    for jj in range(nc):
+        _column_lanes(m, nc, jj, ip, fp, F, PE, G)
+    _store_rows(k0, m, 6 * nc, G, out)
 
 
 @_INLINE
@@ -448,70 +537,80 @@ def _copy_frames(k0, m, n, F, out):  # type: ignore[no-untyped-def]  # pragma: n
 
 
 @_INLINE
-def _workspace(n):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The work arrays of one block of poses for an ``n``-joint chain: sines, cosines and
-    ``Z`` of the first pass, and the link frames ``F`` (n + 1, 12) of the second."""
+def _workspace(n, nc):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The work arrays of one block of poses for an ``n``-joint chain and ``nc`` Jacobian
+    columns: sines, cosines and ``Z`` of the first pass, the link frames ``F`` (n + 1, 12) of
+    the second, the tool points ``PE`` (3) and the Jacobian lanes ``G`` (6 nc)."""
     S = np.empty((n, BLOCK + PAD))
     C = np.empty((n, BLOCK + PAD))
     Z = np.empty((n, BLOCK + PAD))
     F = np.empty((n + 1, 12, BLOCK + PAD))
-    return S, C, Z, F
+    PE = np.empty((3, BLOCK + PAD))
+    G = np.empty((6 * nc, BLOCK + PAD))
+    return S, C, Z, F, PE, G
 
 
-# what chain_kernel writes
-MODE_FK, MODE_FRAMES, MODE_JACOBIAN = 0, 1, 2
+# what chain_kernel writes; MODE_JACOBIAN_POSE: the Jacobian and the tool poses (second output)
+MODE_FK, MODE_FRAMES, MODE_JACOBIAN, MODE_JACOBIAN_POSE = 0, 1, 2, 3
 #: the ``cols`` argument of the FK and frames modes
 NO_COLUMNS = np.zeros(0, dtype=np.int64)
 
 
-@_INLINE
-def _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Poses ``k0 .. k0 + m``: the two passes (frames into ``F``), then the mode's output."""
+@_JIT
+def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tool poses, link frames or Jacobian columns of the rows ``start .. end`` of ``q``, by
+    ``mode``: block by block, the two passes (frames into ``F``), then the mode's output.
+
+    ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or (N, 6, len(cols))
+    result; MODE_JACOBIAN_POSE also writes the tool poses into the flat (N * 16) ``T`` from the
+    same block frames (the other modes never touch ``T``: pass ``out``). ``cols`` is
+    ``NO_COLUMNS`` except for the Jacobian. Returns 0.0, or NaN when a joint value is not
+    finite (the caller raises; ``out`` then holds garbage).
+
+    The one compiled kernel: every entry point (the Python ones below, the prange twin) calls
+    it, so a first run compiles it once for all modes (each compiled caller would cost its own
+    machine-code generation of it). The work arrays are allocated here, so their strides are
+    constants.
+    """
     n = q.shape[1]
-    chk = _frames_block(q, k0, m, P, S, C, Z, F)
-    if mode == MODE_FK:
-        _tool_block(k0, m, n, P, F[n], out)
-    elif mode == MODE_FRAMES:
-        _copy_frames(k0, m, n, F, out)
-    else:
-        _jacobian_block(k0, m, n, P, kinds, index, F, out)
+    ip, fp = _column_plan(n, P, cols)
+    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
+    chk = 0.0
+    for k0 in range(start, end, BLOCK):
+        m = min(BLOCK, end - k0)
+        chk += _frames_block(q, k0, m, P, S, C, Z, F)
+        if mode == MODE_FK:
+            _tool_block(k0, m, n, P, F[n], out)
+        elif mode == MODE_FRAMES:
+            _copy_frames(k0, m, n, F, out)
+        else:
+            _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
+            if mode == MODE_JACOBIAN_POSE:
+                _tool_block(k0, m, n, P, F[n], T)
     return chk
 
 
 @_JIT
 def chain_kernel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Tool poses, link frames or Jacobian columns of every row of ``q``, by ``mode``.
+    """:func:`chain_range` over every row of ``q``, for the FK, frames and Jacobian modes.
 
-    One compiled kernel for the three (the two passes are the same; a first run compiles them
-    once). ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or
-    (N, 6, len(cols)) result; ``cols`` is ``NO_COLUMNS`` except for the Jacobian. Returns 0.0,
-    or NaN when a joint value is not finite (the caller raises; ``out`` then holds garbage).
+    A thin compiled wrapper for callers that hold a 5-argument entry point. It costs its own
+    machine-code generation (about 1 s on a cold cache), so the Python entry points below call
+    :func:`chain_range` itself.
     """
-    N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    S, C, Z, F = _workspace(n)
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        chk += _chain_block(q, k0, min(BLOCK, N - k0), P, mode, kinds, index, S, C, Z, F, out)
-    return chk
+    # np.int64(): a plain integer (a literal 0 would make numba compile a specialisation)
+    return chain_range(q, P, cols, mode, out, out, np.int64(0), q.shape[0])
 
 
 @_PARALLEL
 def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`chain_kernel` on numba's threads, one task per CHUNK poses (compiled on first use,
     that is only with more than one thread)."""
-    N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
+    N = q.shape[0]
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        S, C, Z, F = _workspace(n)
-        end = min(N, (t + 1) * CHUNK)
-        part = 0.0
-        for k0 in range(t * CHUNK, end, BLOCK):
-            m = min(BLOCK, end - k0)
-            part += _chain_block(q, k0, m, P, mode, kinds, index, S, C, Z, F, out)
-        chk += part
+        chk += chain_range(q, P, cols, mode, out, out, t * CHUNK, min(N, (t + 1) * CHUNK))
     return chk
 
 
@@ -528,13 +627,15 @@ def fk_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     ``P`` is the robot's packed constants (layout above). Returns 0.0, or NaN when a joint
     value is not finite (the caller raises; ``out`` then holds garbage).
     """
-    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FK, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, NO_COLUMNS, MODE_FK, f, f, 0, q.shape[0]))
 
 
 def frames_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     """Link frames ``out[k, i] = Tb A_1 ... A_i`` (N, n + 1, 4, 4), i = 0..n (frame 0 is the
     base transform). Returns 0.0, or NaN when a joint value is not finite."""
-    return float(chain_kernel(q, P, NO_COLUMNS, MODE_FRAMES, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, NO_COLUMNS, MODE_FRAMES, f, f, 0, q.shape[0]))
 
 
 def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray) -> float:
@@ -546,7 +647,8 @@ def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndar
     vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
     is not finite.
     """
-    return float(chain_kernel(q, P, cols, MODE_JACOBIAN, _flat(out)))
+    f = _flat(out)
+    return float(chain_range(q, P, cols, MODE_JACOBIAN, f, f, 0, q.shape[0]))
 
 
 def fk_kernel_parallel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
@@ -561,26 +663,11 @@ def jacobian_kernel_parallel(
     return float(chain_kernel_parallel(q, P, cols, MODE_JACOBIAN, _flat(out)))
 
 
-@_JIT
-def _jacobian_pose_chain(q, P, cols, out, T):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The two passes once per block, then the Jacobian columns into the flat ``out`` and the
-    tool poses into the flat ``T`` (the FK mode's own :func:`_tool_block`)."""
-    N, n = q.shape
-    kinds, index = _column_kinds(n, cols)
-    S, C, Z, F = _workspace(n)
-    chk = 0.0
-    for k0 in range(0, N, BLOCK):
-        m = min(BLOCK, N - k0)
-        chk += _frames_block(q, k0, m, P, S, C, Z, F)
-        _jacobian_block(k0, m, n, P, kinds, index, F, out)
-        _tool_block(k0, m, n, P, F[n], T)
-    return chk
-
-
 def jacobian_pose_kernel(
     q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray, T: np.ndarray
 ) -> float:
     """:func:`jacobian_kernel` that also writes the tool poses ``T`` (N, 4, 4) from the flange
     frames it has computed (the same poses as :func:`fk_kernel`, bit for bit), for the
     streamed identification, which needs both per chunk of poses."""
-    return float(_jacobian_pose_chain(q, P, cols, _flat(out), _flat(T)))
+    n = q.shape[0]
+    return float(chain_range(q, P, cols, MODE_JACOBIAN_POSE, _flat(out), _flat(T), 0, n))
