@@ -343,11 +343,9 @@ cols = np.arange(24, dtype=np.int64)
 J, T = np.empty(100 * 144), np.empty(100 * 16)
 out = {}
 for name, fn in [
-    ("fk_pose_kernel (1-4 poses)", lambda: K.fk_pose_kernel(q[:1], P, np.empty((1, 4, 4)))),
     ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_COLUMNS, 0, T, T, 0, 100)),
     ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, cols, 2, J, J, 0, 100)),
     ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, cols, 3, J, T, 0, 100)),
-    ("chain_kernel (5-argument wrapper)", lambda: K.chain_kernel(q, P, cols, 2, J)),
 ]:
     c = time.process_time()
     fn()
