@@ -391,22 +391,24 @@ def test_split_rows_equal_the_whole_rows_and_lengths_leave_the_orientation() -> 
 
 
 def test_deleted_residuals_of_split_blocks_equal_the_whole() -> None:
-    """``deleted_residuals_split`` on the position and rotation blocks gives what
-    ``deleted_residuals`` gives on the six rows together, bit for bit, and both return False
-    for a pose of leverage 1 (``I - U_k U_k^T`` singular), for the caller's pseudo-inverse."""
+    """``deleted_residuals`` on the position and rotation blocks gives what it gives on the six
+    rows together, bit for bit, and returns False for a pose of leverage 1 (``I - U_k U_k^T``
+    singular), for the caller's pseudo-inverse. (The two layouts were two kernels,
+    ``deleted_residuals`` and ``deleted_residuals_split``; they are one kernel now, called with
+    the two blocks, so the calls below changed, not what they check.)"""
     rng = np.random.default_rng(24)
     n, rank = 40, 9
     U = np.linalg.qr(rng.normal(size=(6 * n, rank)))[0].reshape(n, 6, rank)
     r = rng.normal(size=(n, 6))
     d, d2 = np.empty(n), np.empty(n)
-    assert _accumulate.deleted_residuals(r, U, d)
+    assert _accumulate.deleted_residuals(r, U, U, 3, d)
     Up, Ur = np.ascontiguousarray(U[:, :3]), np.ascontiguousarray(U[:, 3:])
-    assert _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+    assert _accumulate.deleted_residuals(r, Up, Ur, 0, d2)
     np.testing.assert_array_equal(d2, d)
     assert np.all(d >= np.sum(r**2, axis=1) * (1 - 1e-12))  # (I - H)^-1 >= I
     Up[5], Ur[5] = 0.0, 0.0
     Ur[5, 0, 0] = 1.0  # a unit row of U: pose 5 alone fixes a direction (leverage 1)
-    assert not _accumulate.deleted_residuals_split(r, Up, Ur, d2)
+    assert not _accumulate.deleted_residuals(r, Up, Ur, 0, d2)
 
 
 def test_outlier_fallback_of_the_split_pass(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -421,6 +423,6 @@ def test_outlier_fallback_of_the_split_pass(monkeypatch: pytest.MonkeyPatch) -> 
     prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
     assert prob.rot_cols is not None
     d = identification._deleted_residuals(prob, x)
-    monkeypatch.setattr(_accumulate, "deleted_residuals_split", lambda *args: False)
+    monkeypatch.setattr(_accumulate, "deleted_residuals", lambda *args: False)
     prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
     np.testing.assert_allclose(identification._deleted_residuals(prob, x), d, rtol=1e-9)

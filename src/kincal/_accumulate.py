@@ -31,7 +31,6 @@ import numpy as np
 
 __all__ = [
     "deleted_residuals",
-    "deleted_residuals_split",
     "pose_errors",
     "split_weighted_rows",
     "weighted_rows",
@@ -296,28 +295,19 @@ def _gram6(U, V, o, p, rank, M):  # type: ignore[no-untyped-def]  # pragma: no c
 
 
 @_JIT
-def deleted_residuals(r, U, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def deleted_residuals(r, U, V, o, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """``out[k] = r_k^T (I - U_k U_k^T)^-1 r_k`` for residual blocks ``r`` (n, k) and the rows
-    ``U`` (n, k, rank) of the left singular vectors (the diagonal blocks of the hat matrix).
+    ``U_k`` (k, rank) of the left singular vectors (the diagonal blocks of the hat matrix).
+
+    Six rows per pose (``k == 6``) come as two blocks: the first three rows of pose ``p`` are
+    ``U[p, 0:3]``, the others ``V[p, o:o + 3]``. One block ``U`` (n, 6, rank): pass it twice
+    with ``o = 3``; the position and rotation blocks of :func:`split_weighted_rows`' products
+    ``Up``, ``Ur`` (n, 3, rank): ``(Up, Ur, 0)``. Other ``k`` read ``U`` only. One compiled
+    kernel for both layouts (a cold compile costs 0.7 s CPU per kernel).
 
     By Cholesky factorisation of ``I - U_k U_k^T``; returns False, with ``out`` incomplete, when
     one is not positive definite (a pose of leverage 1), for the caller's pseudo-inverse.
     """
-    return _deleted(r, U, U, 3, out)
-
-
-@_JIT
-def deleted_residuals_split(r, Up, Ur, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """:func:`deleted_residuals` of six rows per pose given as two blocks, the position rows
-    ``Up`` (n, 3, rank) and the rotation rows ``Ur`` (n, 3, rank) (the products of the two
-    blocks of :func:`split_weighted_rows`); ``r`` (n, 6)."""
-    return _deleted(r, Up, Ur, 0, out)
-
-
-@_INLINE
-def _deleted(r, U, V, o, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """:func:`deleted_residuals`; six rows: the first three in ``U``, the others in ``V`` from
-    row ``o`` on."""
     n, k, rank = r.shape[0], r.shape[1], U.shape[2]
     M = np.empty((k, k))
     y = np.empty(k)

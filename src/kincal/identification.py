@@ -811,7 +811,7 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
         for a, b, A in prob.row_blocks(x, reuse=True):
             Ub = (A @ W).reshape(b - a, k, -1)
             rb = np.ascontiguousarray(A[:, P].reshape(b - a, k))
-            if not _accumulate.deleted_residuals(rb, Ub, d[a:b]):  # a pose of leverage 1
+            if not _accumulate.deleted_residuals(rb, Ub, Ub, 3, d[a:b]):  # a pose of leverage 1
                 d[a:b] = _deleted_block(rb, Ub)
         return d
     # the two blocks of the split rows (:meth:`_Problem._gram`): the rotation rows' product
@@ -831,7 +831,7 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
         ur = np.matmul(Ar[:m], Wr, out=Ur[:m]).reshape(n, 3, -1)
         rb[:n, :3] = Ap[:m, P].reshape(n, 3)
         rb[:n, 3:] = Ar[:m, -1].reshape(n, 3)
-        if not _accumulate.deleted_residuals_split(rb[:n], up, ur, d[a:b]):  # leverage 1
+        if not _accumulate.deleted_residuals(rb[:n], up, ur, 0, d[a:b]):  # leverage 1
             d[a:b] = _deleted_block(rb[:n], np.concatenate([up, ur], axis=1))
     return d
 
