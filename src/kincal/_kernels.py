@@ -500,14 +500,12 @@ def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untype
     for k0 in range(start, end, BLOCK):
         m = min(BLOCK, end - k0)
         chk += _frames_block(q, k0, m, P, S, C, Z, F)
-        if mode == MODE_FK:
-            _tool_block(k0, m, n, P, F[n], out)
-        elif mode == MODE_FRAMES:
+        if mode == MODE_FRAMES:
             _copy_frames(k0, m, n, F, out)
-        else:
+        elif mode != MODE_FK:
             _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
-            if mode == MODE_JACOBIAN_POSE:
-                _tool_block(k0, m, n, P, F[n], T)
+        if mode == MODE_FK or mode == MODE_JACOBIAN_POSE:  # one inlined copy for both
+            _tool_block(k0, m, n, P, F[n], out if mode == MODE_FK else T)
     return chk
 
 
