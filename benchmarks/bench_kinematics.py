@@ -334,18 +334,26 @@ print(json.dumps(out))
 _KERNEL_PROBE = r"""
 import json, time
 import numpy as np
-from kincal import _kernels as K
+from kincal import _accumulate as A, _kernels as K
 from kincal.kinematics import kernel_arguments
 from kincal.robots import aria
 P = kernel_arguments(aria()).packed
 q = np.zeros((100, 6))
 cols = np.arange(24, dtype=np.int64)
 J, T = np.empty(100 * 144), np.empty(100 * 16)
+J3, T3, e = np.zeros((100, 6, 24)), np.tile(np.eye(4), (100, 1, 1)), np.empty((100, 6))
+w, sw, rot = np.ones(6), np.ones(100), np.arange(13, dtype=np.int64)
+Ap, Ar, Aw = np.empty((300, 25)), np.empty((300, 14)), np.empty((600, 25))
+U, r6, d = np.zeros((100, 3, 3)), np.zeros((100, 6)), np.empty(100)
 out = {}
 for name, fn in [
     ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_COLUMNS, 0, T, T, 0, 100)),
     ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, cols, 2, J, J, 0, 100)),
     ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, cols, 3, J, T, 0, 100)),
+    ("_accumulate.split_weighted_rows", lambda: A.split_weighted_rows(T3, T3, J3, w, sw, rot, Ap, Ar, e)),
+    ("_accumulate.deleted_residuals", lambda: A.deleted_residuals(r6, U, U, 0, d)),
+    ("_accumulate.weighted_rows", lambda: A.weighted_rows(T3, T3, J3, w, sw, 6, Aw, 0, e)),
+    ("_accumulate.pose_errors", lambda: A.pose_errors(T3, T3, e)),
 ]:
     c = time.process_time()
     fn()
@@ -723,6 +731,12 @@ def main(argv: list[str] | None = None) -> int:
         for name, cpu in ct["kernels"].items():
             print(f"  {name:38s} {cpu:8.3f}")
         print(f"  {'total':38s} {sum(ct['kernels'].values()):8.3f}")
+        calibrate = [k for k in ct["kernels"] if k.startswith("chain_range")]
+        calibrate += ["_accumulate.split_weighted_rows", "_accumulate.deleted_residuals"]
+        # a cold ``kincal calibrate`` of poses with orientation compiles chain_range,
+        # split_weighted_rows and deleted_residuals (bench_startup: 3 kernels cached)
+        print(f"  {'of it, what a cold calibrate compiles':38s} "
+              f"{sum(ct['kernels'][k] for k in calibrate):8.3f}")  # fmt: skip
     return 1 if failures else 0
 
 
