@@ -347,6 +347,7 @@ Ap, Ar, Aw = np.empty((300, 25)), np.empty((300, 14)), np.empty((600, 25))
 U, r6, d = np.zeros((100, 3, 3)), np.zeros((100, 6)), np.empty(100)
 out = {}
 for name, fn in [
+    ("fk_pose_kernel (1-4 poses)", lambda: K.fk_pose_kernel(q[:1], P, np.empty((1, 4, 4)))),
     ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_COLUMNS, 0, T, T, 0, 100)),
     ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, cols, 2, J, J, 0, 100)),
     ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, cols, 3, J, T, 0, 100)),

@@ -90,8 +90,7 @@ FIRST_KERNEL = GC + (
     "from kincal import _kernels\n"
     "n = 6\n"
     "P = np.zeros(_kernels.P_TAIL * n + _kernels.P_SIZE_TAIL)\n"
-    "T = np.empty(16)\n"
-    "_kernels.chain_range(np.zeros((1, n)), P, _kernels.NO_COLUMNS, _kernels.MODE_FK, T, T, 0, 1)\n"
+    "_kernels.fk_pose_kernel(np.zeros((1, n)), P, np.empty((1, 4, 4)))\n"
     "gc.freeze()\n"
 )
 FIRST_FK = (

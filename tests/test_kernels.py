@@ -340,13 +340,13 @@ def robots(rng: np.random.Generator) -> list[Robot]:
     return out + [any_robot(rng, n) for n in (1, 2, 3, 5, 7, 8)]
 
 
-#: batch sizes around the kernels' edges: one and two poses, a block, a Jacobian block, chunks
+#: batch sizes around the kernels' edges: the per-pose path, a block, a Jacobian block, chunks
 SIZES = (1, 2, _kernels.BLOCK - 1, _kernels.BLOCK + 1, 3 * _kernels.BLOCK + 5, 517)
 
 
 def test_fk_equals_scalar_reference() -> None:
-    """forward_kinematics (the block kernel, for one pose as for many) equals the per-pose
-    scalar reference to 1e-13, at every batch size, on random robots."""
+    """forward_kinematics (per-pose kernel for small batches, block kernel otherwise) equals
+    the per-pose scalar reference to 1e-13, at every batch size, on random robots."""
     rng = np.random.default_rng(1501)
     for robot in robots(rng):
         for N in SIZES:
@@ -356,22 +356,20 @@ def test_fk_equals_scalar_reference() -> None:
             assert np.all(T[:, 3] == [0.0, 0.0, 0.0, 1.0])
 
 
-def test_one_pose_equals_block_kernel_bitwise() -> None:
-    """A pose's result does not depend on the size of the batch it comes in: one pose per call
-    gives the bits of the same pose in a batch of several blocks.
-
-    (This test compared the per-pose ``fk_pose_kernel`` with the block kernel as well; that
-    kernel is gone, one pose goes through the block kernel, so the batch-independence check is
-    what remains to test.)"""
+def test_fk_pose_kernel_equals_block_kernel_bitwise() -> None:
+    """The per-pose kernel (small batches) and the block kernel give the same bits: a pose's
+    result does not depend on the size of the batch it comes in."""
     rng = np.random.default_rng(1502)
     for robot in robots(rng):
         q = random_joints(robot, rng, 2 * _kernels.BLOCK + 3)
         P = kernel_arguments(robot).packed
         a = np.empty((q.shape[0], 4, 4))
+        b = np.empty_like(a)
         assert _kernels.fk_kernel(q, P, a) == 0.0
+        assert _kernels.fk_pose_kernel(q, P, b) == 0.0
+        np.testing.assert_array_equal(a, b)
         for k in (0, 1, _kernels.BLOCK, q.shape[0] - 1):
             np.testing.assert_array_equal(forward_kinematics(robot, q[k])[0], a[k])
-            np.testing.assert_array_equal(forward_kinematics(robot, q[k : k + 4]), a[k : k + 4])
 
 
 def test_link_frames_equal_scalar_reference() -> None:

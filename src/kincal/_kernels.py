@@ -3,12 +3,12 @@
 Private: the public, validated entry points are in :mod:`kincal.kinematics` and
 :mod:`kincal.jacobian`. The batch kernels work on blocks of poses in two passes (all sines
 and cosines of a block, then the chain, both vectorised across poses; see the block comment
-below). Forward kinematics, link frames, the Jacobian and the fused tool poses + Jacobian of the streamed
+below); ``fk_pose_kernel`` serves a handful of poses with the same expressions. Forward
+kinematics, link frames, the Jacobian and the fused tool poses + Jacobian of the streamed
 identification are one compiled kernel, ``chain_range``, with a mode (the two passes are the
 same, so a first run compiles them once rather than once per kernel; ``fk_kernel``,
 ``frames_kernel``, ``jacobian_kernel`` and ``jacobian_pose_kernel`` are its plain-Python entry
-points). One pose goes through it too: a per-pose kernel saved 0.45 us per call but cost its
-own cold compile (0.65 s CPU). The Jacobian's columns are computed in lanes across a block's poses like the chain
+points). The Jacobian's columns are computed in lanes across a block's poses like the chain
 and written out by 8 x 8 register transposes (see the Jacobian comment). Link ``i`` is
 ``A_i = Rz(phi_i) K_i`` with
 ``phi_i = theta_i (+ q_i)`` and the constant ``K_i = Tz(d_i (+ q_i)) Tx(a_i) Rx(alpha_i) Ry(beta_i)``
@@ -203,6 +203,85 @@ def _link_block(m, P, i, S, C, Z, X, Y):  # type: ignore[no-untyped-def]  # prag
         Y[8, j] = r20 * a00 + r21 * a10 + r22 * a20
         Y[9, j] = r20 * a01 + r21 * a11 + r22 * a21
         Y[10, j] = r20 * a02 + r21 * a12 + r22 * a22
+
+
+@_JIT
+def fk_pose_kernel(q, P, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`fk_kernel` for a few poses: per pose, scalar, no work arrays.
+
+    For one pose the block kernel's loop set-up (alias checks, epilogues) costs more than the
+    arithmetic. The expressions are those of the block kernel, so every pose gets the same
+    result bit for bit (tested).
+    """
+    N, n = q.shape
+    ob = P_TAIL * n
+    chk = 0.0
+    for k in range(N):
+        r00, r01, r02, px = P[ob], P[ob + 1], P[ob + 2], P[ob + 3]
+        r10, r11, r12, py = P[ob + 4], P[ob + 5], P[ob + 6], P[ob + 7]
+        r20, r21, r22, pz = P[ob + 8], P[ob + 9], P[ob + 10], P[ob + 11]
+        for i in range(n):
+            x = q[k, i]
+            chk += x - x
+            w = P[P_W * n + i]
+            phi = P[P_THETA * n + i] + w * x
+            tz = P[P_D * n + i] + (1.0 - w) * x
+            if abs(phi) < 1e5:
+                s, c = _sincos_lanes(phi)
+            else:
+                s, c = math.sin(phi), math.cos(phi)
+            o = P_K * n + 9 * i
+            a00 = c * P[o] - s * P[o + 3]
+            a01 = c * P[o + 1] - s * P[o + 4]
+            a02 = c * P[o + 2] - s * P[o + 5]
+            a10 = s * P[o] + c * P[o + 3]
+            a11 = s * P[o + 1] + c * P[o + 4]
+            a12 = s * P[o + 2] + c * P[o + 5]
+            a20, a21, a22 = P[o + 6], P[o + 7], P[o + 8]
+            ai = P[P_A * n + i]
+            tx = ai * c
+            ty = ai * s
+            px, py, pz = (
+                px + r00 * tx + r01 * ty + r02 * tz,
+                py + r10 * tx + r11 * ty + r12 * tz,
+                pz + r20 * tx + r21 * ty + r22 * tz,
+            )
+            r00, r01, r02 = (
+                r00 * a00 + r01 * a10 + r02 * a20,
+                r00 * a01 + r01 * a11 + r02 * a21,
+                r00 * a02 + r01 * a12 + r02 * a22,
+            )
+            r10, r11, r12 = (
+                r10 * a00 + r11 * a10 + r12 * a20,
+                r10 * a01 + r11 * a11 + r12 * a21,
+                r10 * a02 + r11 * a12 + r12 * a22,
+            )
+            r20, r21, r22 = (
+                r20 * a00 + r21 * a10 + r22 * a20,
+                r20 * a01 + r21 * a11 + r22 * a21,
+                r20 * a02 + r21 * a12 + r22 * a22,
+            )
+        o = ob + P_TT
+        t00, t01, t02, t03 = P[o], P[o + 1], P[o + 2], P[o + 3]
+        t10, t11, t12, t13 = P[o + 4], P[o + 5], P[o + 6], P[o + 7]
+        t20, t21, t22, t23 = P[o + 8], P[o + 9], P[o + 10], P[o + 11]
+        out[k, 0, 0] = r00 * t00 + r01 * t10 + r02 * t20
+        out[k, 0, 1] = r00 * t01 + r01 * t11 + r02 * t21
+        out[k, 0, 2] = r00 * t02 + r01 * t12 + r02 * t22
+        out[k, 0, 3] = px + r00 * t03 + r01 * t13 + r02 * t23
+        out[k, 1, 0] = r10 * t00 + r11 * t10 + r12 * t20
+        out[k, 1, 1] = r10 * t01 + r11 * t11 + r12 * t21
+        out[k, 1, 2] = r10 * t02 + r11 * t12 + r12 * t22
+        out[k, 1, 3] = py + r10 * t03 + r11 * t13 + r12 * t23
+        out[k, 2, 0] = r20 * t00 + r21 * t10 + r22 * t20
+        out[k, 2, 1] = r20 * t01 + r21 * t11 + r22 * t21
+        out[k, 2, 2] = r20 * t02 + r21 * t12 + r22 * t22
+        out[k, 2, 3] = pz + r20 * t03 + r21 * t13 + r22 * t23
+        out[k, 3, 0] = 0.0
+        out[k, 3, 1] = 0.0
+        out[k, 3, 2] = 0.0
+        out[k, 3, 3] = 1.0
+    return chk
 
 
 @_INLINE
@@ -511,9 +590,8 @@ def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untype
 
 @_PARALLEL
 def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """:func:`chain_range` over every row of ``q`` on numba's threads, one task per CHUNK poses,
-    for the FK, frames and Jacobian modes (compiled on first use, that is only with more than one
-    thread)."""
+    """:func:`chain_range` over every row of ``q`` on numba's threads, one task per CHUNK poses
+    (compiled on first use, that is only with more than one thread)."""
     N = q.shape[0]
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0

@@ -2,10 +2,11 @@
 
 ``forward_kinematics(robot, q)`` maps joint values ``(N, n)`` to tool poses ``(N, 4, 4)``,
 ``T_base_tool = T_base_0 A_1(q_1) ... A_n(q_n) T_n_tool`` (eq. 6-8), through compiled
-kernels (:mod:`kincal._kernels`): the two-pass block kernel, for one pose as for many (a pose
-gets the same bits whatever the batch). A robot with masses and non-zero compliances is posed
-at its deflected joint values ``q + c * tau(q)`` (:mod:`kincal.compliance`): the pose the
-loaded arm really has when ``q`` is commanded; ``deflection=False`` gives the rigid pose.
+kernels (:mod:`kincal._kernels`): a per-pose kernel for a handful of poses, the two-pass block
+kernel above, both giving the same bits for a pose whatever the batch. A robot with masses and
+non-zero compliances is posed at its deflected joint values ``q + c * tau(q)``
+(:mod:`kincal.compliance`): the pose the loaded arm really has when ``q`` is commanded;
+``deflection=False`` gives the rigid pose.
 
 Threads: the batch kernels run on one thread unless ``set_threads(n)`` (or the environment
 variable ``KINCAL_THREADS=n`` at import) asks for more; batches of at least
@@ -216,9 +217,15 @@ def _finite(check: float, name: str = "q") -> None:
         raise ValueError(f"{name}: every value must be finite")
 
 
+#: batches up to this many poses go to the per-pose scalar kernel (no block set-up)
+_SMALL_BATCH = 4
+
+
 def _run_fk(q: Array, packed: Array, out: Array) -> float:
-    """``fk_kernel`` (or its parallel twin) on validated arrays; its check value."""
+    """``fk_kernel`` (or its per-pose or parallel twin) on validated arrays; its check value."""
     N = q.shape[0]
+    if N <= _SMALL_BATCH:
+        return _ENTRY["fk_pose_kernel"](q, packed, out)
     if _THREADS[0] > 1 and _parallel(N):
         return _kernels.fk_kernel_parallel(q, packed, out)
     flat = out.reshape(-1)  # chain_range: the kernel every mode shares (one cold compile)
@@ -279,7 +286,10 @@ def forward_kinematics(
         qa = deflected_joints(robot, robot.check_joints(qa))
     N = qa.shape[0]
     out = np.empty((N, 4, 4)) if out is None else out_array(out, (N, 4, 4))
-    check = _run_fk(qa, pr.packed, out)
+    if N <= _SMALL_BATCH:  # one pose per call: the per-pose kernel's compiled entry, inline
+        check = _ENTRY["fk_pose_kernel"](qa, pr.packed, out)
+    else:
+        check = _run_fk(qa, pr.packed, out)
     if check != 0.0:
         _finite(np.nan)
     return out
