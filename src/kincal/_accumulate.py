@@ -120,6 +120,24 @@ def _jr_inv_coefficient(px, py, pz):  # type: ignore[no-untyped-def]  # pragma: 
 
 
 @_INLINE
+def _weighted_jr_inv(px, py, pz, w3, w4, w5):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The rows of ``Jr^-1(p)`` scaled by ``w3, w4, w5``, row-major:
+    ``Jr^-1 = I + S/2 + c S^2`` with ``S^2 = p p^T - theta^2 I`` (:func:`_jr_inv_coefficient`)."""
+    th2, c = _jr_inv_coefficient(px, py, pz)
+    return (
+        (1.0 + c * (px * px - th2)) * w3,
+        (-0.5 * pz + c * px * py) * w3,
+        (0.5 * py + c * px * pz) * w3,
+        (0.5 * pz + c * px * py) * w4,
+        (1.0 + c * (py * py - th2)) * w4,
+        (-0.5 * px + c * py * pz) * w4,
+        (-0.5 * py + c * px * pz) * w5,
+        (0.5 * px + c * py * pz) * w5,
+        (1.0 + c * (pz * pz - th2)) * w5,
+    )
+
+
+@_INLINE
 def _error(Tm, Tk, k):  # type: ignore[no-untyped-def]  # pragma: no cover
     """``(p_meas - p_model, log(R_meas R_model^T))`` of pose ``k`` as six scalars (scalar
     indexing throughout: an array view per pose costs a reference count)."""
@@ -185,18 +203,9 @@ def weighted_rows(T_meas, T_model, J, w, sw, rows, A, offset, e):  # type: ignor
         A[b + 1, P] = ey * w1
         A[b + 2, P] = ez * w2
         if rows == 6:
-            th2, c = _jr_inv_coefficient(px, py, pz)
             # Jr^-1 = I + S/2 + c S^2, S^2 = p p^T - th2 I; row i scaled by -w_i sw_k
             w3, w4, w5 = -w[3] * s, -w[4] * s, -w[5] * s
-            m00 = (1.0 + c * (px * px - th2)) * w3
-            m01 = (-0.5 * pz + c * px * py) * w3
-            m02 = (0.5 * py + c * px * pz) * w3
-            m10 = (0.5 * pz + c * px * py) * w4
-            m11 = (1.0 + c * (py * py - th2)) * w4
-            m12 = (-0.5 * px + c * py * pz) * w4
-            m20 = (-0.5 * py + c * px * pz) * w5
-            m21 = (0.5 * px + c * py * pz) * w5
-            m22 = (1.0 + c * (pz * pz - th2)) * w5
+            m00, m01, m02, m10, m11, m12, m20, m21, m22 = _weighted_jr_inv(px, py, pz, w3, w4, w5)
             for j in range(P):
                 u, v, t = J[k, 3, j], J[k, 4, j], J[k, 5, j]
                 A[b + 3, j] = m00 * u + m01 * v + m02 * t
@@ -231,18 +240,9 @@ def split_weighted_rows(T_meas, T_model, J, w, sw, rot_cols, Ap, Ar, e):  # type
         Ap[b, P] = ex * w0
         Ap[b + 1, P] = ey * w1
         Ap[b + 2, P] = ez * w2
-        th2, c = _jr_inv_coefficient(px, py, pz)
         # the rotation rows of weighted_rows, term for term (the same rounding)
         w3, w4, w5 = -w[3] * s, -w[4] * s, -w[5] * s
-        m00 = (1.0 + c * (px * px - th2)) * w3
-        m01 = (-0.5 * pz + c * px * py) * w3
-        m02 = (0.5 * py + c * px * pz) * w3
-        m10 = (0.5 * pz + c * px * py) * w4
-        m11 = (1.0 + c * (py * py - th2)) * w4
-        m12 = (-0.5 * px + c * py * pz) * w4
-        m20 = (-0.5 * py + c * px * pz) * w5
-        m21 = (0.5 * px + c * py * pz) * w5
-        m22 = (1.0 + c * (pz * pz - th2)) * w5
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = _weighted_jr_inv(px, py, pz, w3, w4, w5)
         for i in range(Pr):
             j = rot_cols[i]
             u, v, t = J[k, 3, j], J[k, 4, j], J[k, 5, j]
