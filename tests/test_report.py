@@ -327,7 +327,7 @@ def _shifted(result, scen: str, acq: str, col: str, shift_m: float):
 
 
 def test_identical_methods_collapse_and_differing_ones_do_not(default_report) -> None:
-    """At the defaults OLS, OPT1 and OPT2 agree to 1e-6 mm in every Fig. 7 array: the figure
+    """At the defaults OLS, OPT1 and OPT2 agree to 1e-5 mm in every Fig. 7 array: the figure
     has two columns (NOM and 'OLS = OPT1 = OPT2'), the tables one row per acquisition, and
     study.json still holds every method. With OPT2 moved by 1e-5 m (0.01 mm) on one data set
     that array shows OPT2 apart (three columns) and the tables give it its own row."""
@@ -339,9 +339,9 @@ def test_identical_methods_collapse_and_differing_ones_do_not(default_report) ->
         "nom", "ols", "opt1", "opt2"}  # fmt: skip
     fig = figure_fig7(result, "nongeometric", "arbitrary", "position")
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
-    assert titles == ["NOM", "OLS = OPT1 = OPT2\n(agree to 1e-6 mm)"]
+    assert titles == ["NOM", "OLS = OPT1 = OPT2\n(agree to 1e-5 mm)"]
     html_text = (out / "report.html").read_text(encoding="utf-8")
-    assert "OLS = OPT1 = OPT2 (agree to 1e-6 mm and 1e-6 deg here)" in html_text
+    assert "OLS = OPT1 = OPT2 (agree to 1e-5 mm and 1e-5 deg here)" in html_text
     shifted = _shifted(result, "nongeometric", "arbitrary", "opt2", 1e-5)
     assert fig7_groups(shifted, "nongeometric", "arbitrary", "position") == (
         ("ols", "opt1"), ("opt2",))  # fmt: skip
@@ -349,7 +349,7 @@ def test_identical_methods_collapse_and_differing_ones_do_not(default_report) ->
         ("ols", "opt1", "opt2"),)  # fmt: skip
     fig = figure_fig7(shifted, "nongeometric", "arbitrary", "position")
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
-    assert titles == ["NOM", "OLS = OPT1\n(agree to 1e-6 mm)", "OPT2"]
+    assert titles == ["NOM", "OLS = OPT1\n(agree to 1e-5 mm)", "OPT2"]
     sdoc = study_document(shifted)
     images = {n: (out / f["file"]).read_bytes() for n, f in doc["figures"].items()}
     text = render_html(sdoc, images, dpi=40)

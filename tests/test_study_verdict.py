@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from kincal.report.agreement import group_label, method_groups, tolerance_text
+from kincal.report.agreement import AGREE_TOL, group_label, method_groups, tolerance_text
 from kincal.report.verdict import (
     Comparison,
     ComplianceVerdict,
@@ -51,7 +51,7 @@ def _verdict(**changes) -> Verdict:
         montecarlo=MonteCarloVerdict(
             robots=16,
             method="ols",
-            label="OLS = OPT1 = OPT2 (agree to 1e-6 mm and 1e-6 deg here)",
+            label="OLS = OPT1 = OPT2 (agree to 1e-5 mm and 1e-5 deg here)",
             fixture_beats_standard={
                 "region": {"clustering": 5, "arbitrary": 16},
                 "workspace": {"clustering": 15, "arbitrary": 0},
@@ -236,14 +236,16 @@ def test_every_judging_sentence_starts_with_pass_or_fail() -> None:
         assert a != b, a
 
 
-def test_method_groups_agree_to_1e6_and_nothing_else() -> None:
-    """Numbers within 1e-6 of each other form one group; 2e-6 apart they do not; a NaN or None
-    never agrees; the label names the group and the tolerance."""
+def test_method_groups_agree_to_the_tolerance_and_nothing_else() -> None:
+    """Numbers within AGREE_TOL (1e-5; it was 1e-6, see its comment) of each other form one
+    group; 2 AGREE_TOL apart they do not; a NaN or None never agrees; the label names the group
+    and the tolerance."""
+    assert AGREE_TOL == 1e-5
     rng = np.random.default_rng(11)
     base = rng.normal(size=50)
-    close = base + rng.uniform(-0.4e-6, 0.4e-6, size=50)
+    close = base + rng.uniform(-0.4 * AGREE_TOL, 0.4 * AGREE_TOL, size=50)
     far = base.copy()
-    far[17] += 2e-6
+    far[17] += 2 * AGREE_TOL
     assert method_groups({"ols": base, "opt1": close, "opt2": base}) == (("ols", "opt1", "opt2"),)
     assert method_groups({"ols": base, "opt1": far, "opt2": close}) == (("ols", "opt2"), ("opt1",))
     nan = base.copy()
@@ -251,9 +253,9 @@ def test_method_groups_agree_to_1e6_and_nothing_else() -> None:
     assert method_groups({"ols": nan, "opt1": nan}) == (("ols",), ("opt1",))
     assert method_groups({"ols": [None, 1.0], "opt1": [None, 1.0]}) == (("ols",), ("opt1",))
     assert method_groups({"ols": base, "opt1": base[:-1]}) == (("ols",), ("opt1",))
-    assert group_label(("ols", "opt1", "opt2")) == "OLS = OPT1 = OPT2 (agree to 1e-6 mm here)"
+    assert group_label(("ols", "opt1", "opt2")) == "OLS = OPT1 = OPT2 (agree to 1e-5 mm here)"
     assert group_label(("opt2",)) == "OPT2"
-    assert tolerance_text(["mm", "deg"]) == "1e-6 mm and 1e-6 deg"
+    assert tolerance_text(["mm", "deg"]) == "1e-5 mm and 1e-5 deg"
 
 
 def _compliance(exact: dict[str, float], wrong: dict[str, float]) -> ComplianceVerdict:

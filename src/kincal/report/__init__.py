@@ -5,7 +5,7 @@
 * ``report.html``: self-contained (every figure embedded as a base64 PNG, shown at its
   natural size with no text below 9 pt), a table of contents, then top-down: what was
   simulated, the verdict against the requirement (every sentence computed from the largest
-  errors, PASS or FAIL), figures, tables (methods that agree to 1e-6 shown once), settings
+  errors, PASS or FAIL), figures, tables (methods that agree to 1e-5 shown once), settings
   and seed, files and the commands that use them, software version;
 * ``figures/*.png``: the same figures as files;
 * ``study.json``: every number of the report (:func:`study_document`), in mm and deg with

@@ -2,7 +2,7 @@
 
 OLS, OPT1 and OPT2 often give the same model to many digits. Where the numbers a table or
 figure shows for several methods agree to :data:`AGREE_TOL` (in their display units, mm and
-deg), the report shows one row, column or line labelled ``"OLS = OPT1 = OPT2 (agree to 1e-6
+deg), the report shows one row, column or line labelled ``"OLS = OPT1 = OPT2 (agree to 1e-5
 mm here)"``; where they differ, each method is shown. The grouping is computed from the
 numbers each time; ``study.json`` keeps every method's numbers.
 """
@@ -19,8 +19,12 @@ from kincal.report.labels import COLUMN_LABELS
 
 __all__ = ["AGREE_TOL", "Groups", "group_label", "group_of", "method_groups", "tolerance_text"]
 
-#: largest difference [mm, deg or -] between two methods' numbers shown as one
-AGREE_TOL = 1e-6
+#: largest difference [mm, deg or -] between two methods' numbers shown as one: a fiftieth of the
+#: last digit shown for a 0.5 mm error (3 significant digits), and above OPT1's convergence
+#: jitter (its workspace P95 differed from OLS's by 1.7e-6 mm at one commit of the default study
+#: and by 9e-12 mm at the next, whose kernels differ at rounding level), so that the grouping does
+#: not flip with rounding
+AGREE_TOL = 1e-5
 
 Groups = tuple[tuple[str, ...], ...]
 
@@ -76,14 +80,14 @@ def group_of(groups: Groups, method: str) -> tuple[str, ...]:
 
 
 def tolerance_text(units: Sequence[str], tol: float = AGREE_TOL) -> str:
-    """``"1e-6 mm"``, ``"1e-6 mm and 1e-6 deg"``, or ``"1e-6"`` for no unit."""
+    """``"1e-5 mm"``, ``"1e-5 mm and 1e-5 deg"``, or ``"1e-5"`` for no unit."""
     e = math.log10(tol)
     t = f"1e{round(e)}" if abs(e - round(e)) < 1e-12 else f"{tol:g}"
     return " and ".join(f"{t} {u}" for u in units) if units else t
 
 
 def group_label(group: Sequence[str], units: Sequence[str] = ("mm",)) -> str:
-    """``"OLS"``, or ``"OLS = OPT1 = OPT2 (agree to 1e-6 mm here)"`` for a group of several."""
+    """``"OLS"``, or ``"OLS = OPT1 = OPT2 (agree to 1e-5 mm here)"`` for a group of several."""
     names = " = ".join(COLUMN_LABELS.get(m, m.upper()) for m in group)
     if len(group) == 1:
         return names

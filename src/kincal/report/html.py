@@ -5,7 +5,7 @@
 a base64 PNG, shown at its natural size (:data:`kincal.report.figures.DISPLAY_DPI` CSS pixels
 per figure inch, so no figure text is below 9 pt). A table of contents at the top links to
 every section and subsection (``id`` attributes). Where the identification methods' numbers
-in a table agree to 1e-6 (:mod:`kincal.report.agreement`), the table shows them as one row
+in a table agree to 1e-5 (:mod:`kincal.report.agreement`), the table shows them as one row
 or column; ``study.json`` keeps every method.
 """
 
