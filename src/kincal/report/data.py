@@ -143,7 +143,8 @@ def figure_names(result: StudyResult) -> list[str]:
 
 # -- methods shown as one (kincal.report.agreement) -----------------------------------------------
 def fig7_groups(result: StudyResult, scenario: str, acquisition: str, kind: str) -> Groups:
-    """The method columns of one Fig. 7 array, grouped where every number agrees to 1e-6."""
+    """The method columns of one Fig. 7 array, grouped where every number agrees to
+    :data:`kincal.report.agreement.AGREE_TOL`."""
     data = fig7_data(result, scenario, acquisition, kind)
     cols = result.config.columns
     return method_groups({col: data[:, c] for c, col in enumerate(cols) if col != "nom"})

@@ -91,7 +91,7 @@ def figure_fig7(
     result: StudyResult, scenario: str, acquisition: str, kind: str, canvas: Any = None
 ) -> Any:
     """One Fig. 7 array: rows X, Y, Z, norm; columns NOM and the methods (OLS, OPT1, OPT2),
-    those whose every number agrees to 1e-6 shown as one column.
+    those whose every number agrees to ``AGREE_TOL`` (1e-5) shown as one column.
 
     ``canvas``: a figure this function returned for an array with as many columns, drawn
     again with these numbers (its axes, lines and ticks reused, which saves a third of the

@@ -167,7 +167,8 @@ def _h3(sid: str, title: str) -> str:
 
 
 def _groups(methods: Sequence[str], numbers: Callable[[str], Sequence[Any]]) -> Groups:
-    """The methods grouped where every number ``numbers(method)`` shows agrees to 1e-6."""
+    """The methods grouped where every number ``numbers(method)`` shows agrees to
+    ``AGREE_TOL`` (1e-5)."""
     return method_groups({m: list(numbers(m)) for m in methods})
 
 

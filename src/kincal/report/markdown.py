@@ -4,7 +4,7 @@
 the committed file equals what the current code generates, so the documentation never states
 a number the study no longer gives. The verdict sentences are the report's own
 (:func:`kincal.report.verdict.verdict_text`); identification methods whose numbers agree to
-1e-6 are shown as one row (:mod:`kincal.report.agreement`).
+1e-5 (``AGREE_TOL``) are shown as one row (:mod:`kincal.report.agreement`).
 """
 
 from __future__ import annotations
