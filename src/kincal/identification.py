@@ -302,6 +302,22 @@ class _Problem:
             _accumulate.weighted_rows(self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rows, A, 0, e)
             yield a, b, A
 
+    def split_row_blocks(self, x: Array) -> Iterator[tuple[int, int, Array, Array]]:
+        """``(a, b, Ap, Ar)`` per chunk of poses ``a:b`` (needs :attr:`rot_cols`): the rows of
+        :meth:`row_blocks` as two blocks (:func:`kincal._accumulate.split_weighted_rows`), the
+        position rows ``Ap`` (3 (b - a), P + 1) and the rotation rows ``Ar`` in the columns
+        ``rot_cols`` then the residual (3 (b - a), len(rot_cols) + 1). Both are written into
+        the same buffers chunk after chunk (valid until the next one)."""
+        assert self.rot_cols is not None
+        P, c = self.cols.size, 3 * min(CHUNK_POSES, len(self.data))
+        Ap, Ar = np.empty((c, P + 1)), np.empty((c, self.rot_cols.size + 1))
+        for a, b, Tb, J, e in self._chunk_models(x):
+            m = 3 * (b - a)
+            _accumulate.split_weighted_rows(
+                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rot_cols, Ap[:m], Ar[:m], e
+            )
+            yield a, b, Ap[:m], Ar[:m]
+
     def _chunk_models(self, x: Array) -> Iterator[tuple[int, int, Array, Array, Array]]:
         """``(a, b, T, J, e)`` per chunk of poses ``a:b``: the tool poses and identification
         Jacobian at ``x`` (buffers reused from chunk to chunk) and the chunk's rows of the
@@ -342,15 +358,9 @@ class _Problem:
         cr = np.append(self.rot_cols, P)
         Gr = np.zeros((cr.size, cr.size))
         part_r = np.empty_like(Gr)
-        c = 3 * min(CHUNK_POSES, len(self.data))
-        Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
-        for a, b, Tb, J, e in self._chunk_models(x):
-            m = 3 * (b - a)
-            _accumulate.split_weighted_rows(
-                self.T[a:b], Tb, J, self.w, self.sw[a:b], self.rot_cols, Ap[:m], Ar[:m], e
-            )
-            G += np.matmul(Ap[:m].T, Ap[:m], out=part)
-            Gr += np.matmul(Ar[:m].T, Ar[:m], out=part_r)
+        for _, _, Ap, Ar in self.split_row_blocks(x):
+            G += np.matmul(Ap.T, Ap, out=part)
+            Gr += np.matmul(Ar.T, Ar, out=part_r)
         G[np.ix_(cr, cr)] += Gr
         return G
 
@@ -816,21 +826,16 @@ def _deleted_residuals(prob: _Problem, x: Array) -> Array:
         return d
     # the two blocks of the split rows (:meth:`_Problem._gram`): the rotation rows' product
     # skips the length columns, zero there
-    cr = np.append(prob.rot_cols, P)
-    Wr = np.ascontiguousarray(W[cr])
+    Wr = np.ascontiguousarray(W[np.append(prob.rot_cols, P)])
     c = 3 * min(CHUNK_POSES, N)
-    Ap, Ar = np.empty((c, P + 1)), np.empty((c, cr.size))
     Up, Ur = np.empty((c, W.shape[1])), np.empty((c, W.shape[1]))
     rb = np.empty((c // 3, 6))
-    for a, b, Tb, J, e in prob._chunk_models(x):
+    for a, b, Ap, Ar in prob.split_row_blocks(x):
         n, m = b - a, 3 * (b - a)
-        _accumulate.split_weighted_rows(
-            prob.T[a:b], Tb, J, prob.w, prob.sw[a:b], prob.rot_cols, Ap[:m], Ar[:m], e
-        )
-        up = np.matmul(Ap[:m], W, out=Up[:m]).reshape(n, 3, -1)
-        ur = np.matmul(Ar[:m], Wr, out=Ur[:m]).reshape(n, 3, -1)
-        rb[:n, :3] = Ap[:m, P].reshape(n, 3)
-        rb[:n, 3:] = Ar[:m, -1].reshape(n, 3)
+        up = np.matmul(Ap, W, out=Up[:m]).reshape(n, 3, -1)
+        ur = np.matmul(Ar, Wr, out=Ur[:m]).reshape(n, 3, -1)
+        rb[:n, :3] = Ap[:, P].reshape(n, 3)
+        rb[:n, 3:] = Ar[:, -1].reshape(n, 3)
         if not _accumulate.deleted_residuals(rb[:n], up, ur, 0, d[a:b]):  # leverage 1
             d[a:b] = _deleted_block(rb[:n], np.concatenate([up, ur], axis=1))
     return d
