@@ -146,6 +146,8 @@ def test_calibrate_writes_record_and_model_that_validates(
     assert {p.name for p in out.iterdir()} == OUT_FILES
     rec = json.loads((out / "calibration.json").read_text("utf-8"))
     assert rec["kincal_version"] == kincal.__version__
+    # the numeric libraries it was computed with (constraints.txt pins them)
+    assert rec["environment"]["numpy"] == np.__version__
     assert rec["input"]["sha256"] == hashlib.sha256(data.read_bytes()).hexdigest()
     assert rec["input"]["rows"] == 10 and rec["input"]["has_orientation"] is True
     assert rec["robot"] == "ARIA" and rec["units"].startswith("SI")

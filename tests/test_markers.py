@@ -364,6 +364,7 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
                                        "--sigma-pos-mm", "0.05", "--out-dir", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     rec = json.loads((out / "calibration.json").read_text())
+    assert rec["environment"]["numpy"] == np.__version__  # what it was computed with
     best = rec["results"][rec["best_method"]]
     offsets = np.array([m["offset_m"] for m in best["markers"]["offsets"]])
     se = np.array([m["standard_error_m"] for m in best["markers"]["offsets"]])

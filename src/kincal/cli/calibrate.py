@@ -168,7 +168,7 @@ def calibrate(
     them out) and --bootstrap resamples rows; likewise a CSV with body columns (b2_x_m ..),
     the 6-D offsets of bodies 2..K ("Several bodies per row"), without --robust and --bootstrap.
     """
-    from kincal._version import __version__
+    from kincal._version import __version__, environment
     from kincal.identification import bootstrap, identify
     from kincal.model import identify_mask_from_spec
     from kincal.quality import assess_fit, coverage_notes, diagnose_data, frame_hint
@@ -269,6 +269,7 @@ def calibrate(
                          drop_unidentifiable=drop_unidentifiable, **options)  # fmt: skip
     record: dict[str, Any] = {
         "kincal_version": __version__,
+        "environment": environment(),
         "command": shlex.join(command),
         "nominal_model": nominal,
         "input": {
@@ -378,7 +379,7 @@ def _calibrate_markers(
     bootstrap yet: they are written for points)."""
     import numpy as np
 
-    from kincal._version import __version__
+    from kincal._version import __version__, environment
     from kincal.markers import (
         bootstrap_markers,
         identify_markers,
@@ -455,7 +456,8 @@ def _calibrate_markers(
                 f"{best.n_markers} are measurement fixtures identified with the robot, not part "
                 "of the controller model")  # fmt: skip
     record: dict[str, Any] = {
-        "kincal_version": __version__, "command": command, "nominal_model": nominal,
+        "kincal_version": __version__, "environment": environment(), "command": command,
+        "nominal_model": nominal,
         "input": {"file": str(data), "sha256": ds.sha256, "rows": len(ds),
                   "has_orientation": ds.has_orientation, "n_markers": ds.n_markers,
                   **({"n_bodies": ds.n_bodies} if bodies else {}),
