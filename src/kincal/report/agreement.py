@@ -21,9 +21,9 @@ __all__ = ["AGREE_TOL", "Groups", "group_label", "group_of", "method_groups", "t
 
 #: largest difference [mm, deg or -] between two methods' numbers shown as one: a fiftieth of the
 #: last digit shown for a 0.5 mm error (3 significant digits), and above OPT1's convergence
-#: jitter (its workspace P95 differed from OLS's by 1.7e-6 mm at one commit of the default study
-#: and by 9e-12 mm at the next, whose kernels differ at rounding level), so that the grouping does
-#: not flip with rounding
+#: jitter (in the default study, Table 2's workspace P95 differed from OLS's by 1.7e-6 mm at
+#: commit 8218091 and by 9e-12 mm at 9a74241, whose kernels and identification passes differ
+#: from it at rounding level), so that the grouping does not flip with rounding
 AGREE_TOL = 1e-5
 
 Groups = tuple[tuple[str, ...], ...]
