@@ -18,6 +18,8 @@ so every row sees the same load); the median and the minimum over the rounds are
   methods, with a warm numba cache: the data are a virtual ARIA (kincal's simulation:
   manufacturing errors, compliance, encoder and fixture noise) placed in the 10 slots of the
   paper's Table 2 fixture, written as a dataset CSV;
+* ``kincal compile`` into another fresh cache (the install step of ``scripts/_venv.sh``), then
+  the same calibrate on that cache: a user's first run after installing;
 * the same calibrate once with a fresh, empty ``NUMBA_CACHE_DIR`` (numba honours it for
   ``cache=True`` functions): the cold first run; its wall and CPU time minus the warm run's
   median is the compile cost (the kernels are compiled and written to that cache). A second
@@ -219,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 times[name][0].append(wall)
                 times[name][1].append(cpu)
         cold: list[tuple[str, float, float]] = []
+        precompiled: list[tuple[str, float, float]] = []
         if not args.no_cold:
             with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
                 cold_env = child_env(NUMBA_CACHE_DIR=cache)
@@ -226,6 +229,16 @@ def main(argv: list[str] | None = None) -> int:
                     wall, cpu = run_child([py, "-c", KINCAL, *calibrate], cold_env)
                     cold.append((label, wall, cpu))
                 n_cached = len(list(Path(cache).rglob("*.nbi")))
+            # the install step (scripts/_venv.sh): `kincal compile` into an empty cache, then
+            # the user's first calibrate on it
+            with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
+                pre_env = child_env(NUMBA_CACHE_DIR=cache)
+                for label, argv_ in (
+                    ("kincal compile (fresh NUMBA_CACHE_DIR)", ["compile"]),
+                    ("first calibrate after kincal compile", calibrate),
+                ):
+                    wall, cpu = run_child([py, "-c", KINCAL, *argv_], pre_env)
+                    precompiled.append((label, wall, cpu))
     load1 = os.getloadavg()
 
     print(f"\nfresh interpreters, {R} interleaved rounds; wall and CPU (user + sys) in s")
@@ -242,6 +255,12 @@ def main(argv: list[str] | None = None) -> int:
         compile_wall, compile_cpu = cold[0][1] - warm_wall, cold[0][2] - warm_cpu
         print(f"compile cost (cold - warm median)            wall {compile_wall:7.3f}  "
               f"CPU {compile_cpu:7.3f}  ({n_cached} kernels written to the cache)")  # fmt: skip
+    for label, wall, cpu in precompiled:
+        print(f"{label:44s} wall {wall:7.3f}  CPU {cpu:7.3f}")
+    if precompiled:
+        first_wall, first_cpu = precompiled[1][1] - warm_wall, precompiled[1][2] - warm_cpu
+        print(f"compile cost after kincal compile (first - warm median) wall {first_wall:7.3f}  "
+              f"CPU {first_cpu:7.3f}")  # fmt: skip
 
     one = one_pose_rows(R)
     print(f"\none pose per call, this process, CPU time per call in us ({R} rounds of 2,000)")
@@ -272,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
     if cold:
         ok = cold[0][1] - warm_wall < COMPILE_TARGET_S
         verdicts.append(verdict(f"cold compile < {COMPILE_TARGET_S} s wall", ok))
+    if precompiled:
+        ok = precompiled[1][1] - warm_wall < COMPILE_TARGET_S
+        verdicts.append(verdict(f"after kincal compile < {COMPILE_TARGET_S} s of compile", ok))
     print("targets  " + "; ".join(verdicts))
     return 0
 

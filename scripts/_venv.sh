@@ -20,6 +20,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     args=(-c "$root/constraints.txt" -e "$root[bag,urdf,dask]")
     for g in ${KINCAL_GROUPS:-}; do args+=(--group "$root/pyproject.toml:$g"); done
     "$venv/bin/python" -m pip install --quiet "${args[@]}"
+    # numba's kernels for this machine, into its cache: the first real run compiles nothing
+    echo "kincal compile: compiling the numba kernels once for this install (about 5 s)" >&2
+    OPENBLAS_NUM_THREADS=1 "$venv/bin/kincal" compile > /dev/null
     echo "$want" > "$stamp"
 fi
 export PATH="$venv/bin:$PATH"

@@ -38,6 +38,7 @@ ROBOT_NOT_REQUIRED = {
     "requirement": "eq. 3 only, no robot",
     "import urdf": "makes the model from a URDF",
     "report": "the nominal model is read from calibration.json (--robot only if it moved)",
+    "compile": "compiles the kernels on a virtual ARIA, for every robot",
 }
 #: float options without a unit (each with its reason)
 DIMENSIONLESS = {"--stiffness-factor": "a factor on every joint stiffness"}

@@ -227,7 +227,7 @@ def _run_fk(q: Array, packed: Array, out: Array) -> float:
     if N <= _SMALL_BATCH:
         return _ENTRY["fk_pose_kernel"](q, packed, out)
     if _THREADS[0] > 1 and _parallel(N):
-        return _kernels.fk_kernel_parallel(q, packed, out)
+        return _kernels.fk_kernel_parallel(_readonly(q), packed, out)
     flat = out.reshape(-1)  # chain_range: the kernel every mode shares (one cold compile)
     return _ENTRY["chain_range"](q, packed, _kernels.NO_COLUMNS, _kernels.MODE_FK, flat, flat, 0, N)
 
@@ -243,7 +243,8 @@ class _Entries(dict[str, Callable[..., float]]):
     def __missing__(self, name: str) -> Callable[..., float]:
         kernel = getattr(_kernels, name)
 
-        def first_call(*args: object) -> float:
+        def first_call(q: Array, *rest: object) -> float:
+            args = (_readonly(q), *rest)  # one signature, whatever the caller's q
             check = float(kernel(*args))
             sig = tuple(numba.typeof(x) for x in args)  # type: ignore[no-untyped-call]
             overload = kernel.overloads.get(sig)
@@ -255,6 +256,21 @@ class _Entries(dict[str, Callable[..., float]]):
 
 
 _ENTRY = _Entries()
+
+
+def _readonly(q: Array) -> Array:
+    """A read-only view of ``q`` (``q`` itself when it is read-only).
+
+    numba types a read-only array apart from a writeable one, so each kernel would be compiled
+    (and cached) twice: for the data sets' joint values, which are read-only, and for a
+    caller's own array (about 4 s per kernel on a first run). Every kernel call passes its
+    joint values read-only, so one signature serves both (``kincal compile`` compiles it).
+    """
+    if not q.flags.writeable:
+        return q
+    view = q.view()
+    view.setflags(write=False)
+    return view
 
 
 def forward_kinematics(
@@ -306,8 +322,14 @@ def link_frames(robot: Robot, q: ArrayLike, *, deflection: bool = True) -> Array
     qa = _joints(robot, q, pr.n_joints)
     if deflection and pr.deflects:
         qa = deflected_joints(robot, robot.check_joints(qa))
-    out = np.empty((qa.shape[0], robot.n_joints + 1, 4, 4))
-    _finite(_kernels.frames_kernel(qa, pr.packed, out))
+    N = qa.shape[0]
+    out = np.empty((N, robot.n_joints + 1, 4, 4))
+    flat = out.reshape(-1)
+    _finite(
+        _ENTRY["chain_range"](
+            qa, pr.packed, _kernels.NO_COLUMNS, _kernels.MODE_FRAMES, flat, flat, 0, N
+        )
+    )
     return out
 
 
@@ -331,10 +353,12 @@ def run_jacobian_kernel(
     """
     shape = (q.shape[0], 6, cols.size)
     out = out_array(out, shape)
-    if _parallel(q.shape[0]):
-        check = _kernels.jacobian_kernel_parallel(q, pr.packed, cols, out)
+    N = q.shape[0]
+    if _parallel(N):
+        check = _kernels.jacobian_kernel_parallel(_readonly(q), pr.packed, cols, out)
     else:
-        check = _kernels.jacobian_kernel(q, pr.packed, cols, out)
+        flat = out.reshape(-1)  # C-contiguous (out_array): a view
+        check = _ENTRY["chain_range"](q, pr.packed, cols, _kernels.MODE_JACOBIAN, flat, flat, 0, N)
     _finite(check)
     return out
 

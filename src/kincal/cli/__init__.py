@@ -9,7 +9,7 @@ import gc
 
 import typer
 
-from kincal.cli import acquire, calibrate, design, export, importers, report, study
+from kincal.cli import acquire, calibrate, compile, design, export, importers, report, study
 from kincal.cli._common import complete_summaries
 
 __all__ = ["app", "main"]
@@ -52,6 +52,7 @@ app.add_typer(importers.app, name="import")
 app.command(name="acquire")(acquire.acquire)
 app.command(name="requirement")(study.requirement)
 app.command(name="report")(report.report)
+app.command(name="compile")(compile.compile_kernels)
 complete_summaries(app)  # each command's summary: its docstring's whole first sentence
 
 
