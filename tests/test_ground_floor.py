@@ -143,6 +143,28 @@ def test_parallel_map_default_chunks_are_small_and_ordered() -> None:
     assert two == _parallel.parallel_map(_draw, tasks)
 
 
+def _pid_or_fail(k: int) -> int:
+    if k == 5:
+        raise ZeroDivisionError(f"task {k}")
+    return os.getpid()
+
+
+def test_parallel_map_shares_the_work_with_this_process_and_raises_a_task_error() -> None:
+    """With ``jobs=2`` this process computes the first chunk and more while the worker
+    starts; a task's exception reaches the caller (in a worker's chunk or in this process's),
+    and the map after it works."""
+    _parallel.start_workers(2, ("kincal.errors",))
+    pids = _parallel.parallel_map(_pid_or_fail, [(k,) for k in range(5)], jobs=2, chunk=1)
+    assert pids[0] == os.getpid() and len(set(pids)) <= 2
+    for chunk in (1, 6):
+        with pytest.raises(ZeroDivisionError, match="task 5"):
+            _parallel.parallel_map(_pid_or_fail, [(k,) for k in range(8)], jobs=2, chunk=chunk)
+    tasks = [(s, k) for k, s in enumerate(np.random.SeedSequence(9).spawn(6))]
+    assert _parallel.parallel_map(_draw, tasks, jobs=2, chunk=1) == _parallel.parallel_map(
+        _draw, tasks
+    )
+
+
 def test_unreachable_dask_scheduler_is_an_input_error() -> None:
     """A scheduler nobody listens on is an InputError naming the address, not a traceback."""
     pytest.importorskip("distributed")

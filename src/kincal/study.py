@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from kincal._parallel import parallel_map
+from kincal._parallel import parallel_map, start_workers
 from kincal.compliance import coms_on_segments, loaded_joints
 from kincal.dataset import Dataset
 from kincal.errors import InputError, KincalError
@@ -1166,6 +1166,8 @@ def run_study(
     StudyResult
     """
     cfg = StudyConfig() if config is None else config
+    # the workers import kincal while this process starts on the first (longest) design
+    start_workers(cfg.jobs, (__name__,))
     nominal = aria() if robot is None else robot
     ss = np.random.SeedSequence(cfg.seed)
     s_design, s_robot, s_val, s_acq, s_exp, s_mc, s_mass = ss.spawn(7)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kincal._files import staged_folder, write_bytes, write_text
-from kincal._parallel import parallel_map
+from kincal._parallel import parallel_map, start_workers
 from kincal.dataset import Dataset, write_csv
 from kincal.io.model_file import dumps_robot
 from kincal.report.data import figure_names
@@ -33,6 +33,13 @@ REPORT_COMMAND = "study"
 """The command named in the report folder's completion marker."""
 
 Array = NDArray[np.float64]
+
+#: what rendering the figures imports
+_FIGURE_MODULES = (
+    "kincal.report.figures",
+    "matplotlib.figure",
+    "matplotlib.backends.backend_agg",
+)
 
 
 def _validation_dataset(q: Array, T: Array, prefix: str) -> Dataset:
@@ -78,6 +85,8 @@ def write_report(
         could not be written (full disk, permission, read-only): the previous report is whole.
     """
     final = Path(out_dir)
+    # the workers import matplotlib (about 0.4 s) while this process writes the data files
+    start_workers(jobs, _FIGURE_MODULES)
     with staged_folder(final, REPORT_COMMAND) as out:
         _write_files(result, out, progress, dpi, jobs)
     return {
