@@ -426,3 +426,52 @@ def test_outlier_fallback_of_the_split_pass(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setattr(_accumulate, "deleted_residuals", lambda *args: False)
     prob = identification._Problem(aria(), ds, SIGMA_POS, SIGMA_ROT)
     np.testing.assert_allclose(identification._deleted_residuals(prob, x), d, rtol=1e-9)
+
+
+def test_condition_bound_decides_as_the_svd() -> None:
+    """The triangular-inverse bound of the normal equations' guard never accepts a factor the
+    SVD would refuse: random upper factors from well to badly conditioned, and the SVD's
+    ratio below the limit wherever the bound says so."""
+    rng = np.random.default_rng(3)
+    limit = identification.NORMAL_EQUATIONS_MAX_CONDITION
+    accepted = 0
+    for _ in range(400):
+        P = int(rng.integers(2, 30))
+        U = np.linalg.qr(rng.normal(size=(3 * P, P)))[0]
+        V = np.linalg.qr(rng.normal(size=(P, P)))[0]
+        A = (U * np.logspace(0, -rng.uniform(0, 4), P)) @ V.T
+        R = np.linalg.qr(A, mode="r")
+        R /= np.linalg.norm(R, axis=0)
+        s = np.linalg.svd(R, compute_uv=False)
+        if identification._condition_below(R, limit):
+            accepted += 1
+            assert s[0] / s[-1] <= limit
+    assert 50 < accepted < 400  # both outcomes seen
+
+
+def test_problems_on_one_dataset_share_a_linearisation_only_when_equal() -> None:
+    """A second problem on the same dataset at the same point reuses the first's pass (the
+    same arrays, read-only); other weights, sigmas or values are passes of their own, and the
+    fits are the same as without the sharing."""
+    rng = np.random.default_rng(4)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 12)), rng)
+    robot = aria()
+    x = robot.parameters[robot.identify_mask]
+    a = identification._Problem(robot, ds, SIGMA_POS, SIGMA_ROT)
+    b = identification._Problem(robot, ds, SIGMA_POS, SIGMA_ROT)
+    fa, Ja = a.linearise(x)
+    fb, Jb = b.linearise(x.copy())
+    assert fa is fb and Ja is Jb and not Ja.flags.writeable
+    other = [
+        identification._Problem(robot, ds, 2 * SIGMA_POS, SIGMA_ROT),
+        identification._Problem(robot, ds, SIGMA_POS, SIGMA_ROT, np.linspace(0.5, 1.0, 12)),
+        identification._Problem(robot, Dataset(q=ds.q, T=ds.T), SIGMA_POS, SIGMA_ROT),
+    ]
+    for p in other:
+        assert p.linearise(x)[1] is not Ja
+    assert a.linearise(x + 1e-9)[1] is not Ja
+    first = identify(robot, ds, "ols")
+    identification._SHARED.clear()
+    again = identify(robot, ds, "ols")
+    assert np.array_equal(first.x, again.x) and first.cost == again.cost

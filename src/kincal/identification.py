@@ -39,7 +39,9 @@ False``) for what the streamed accumulation does not cover and as the tests' ref
 
 from __future__ import annotations
 
+import math
 import time
+import weakref
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
@@ -120,6 +122,17 @@ _DENSE = False
 _KEEP_POINTS = 3
 #: pose errors kept per problem (each is N x 6 floats: 48 MB for a million poses)
 _KEEP_ERRORS = 1
+#: models kept per problem: the point linearised last is asked for again (the outlier pass,
+#: the result's model), each a new Robot whose kernel constants are computed again
+_KEEP_MODELS = 2
+#: linearisations of a rigid arm kept per dataset, shared by the problems on it: a warm start
+#: (:func:`kincal.fixture.evaluate_design`: OPT1 and OPT2 from the OLS solution) linearises
+#: the same data at the point the previous fit ended on, bit for bit the same pass. Keyed by
+#: everything the pass reads (the dataset is immutable: its arrays are read-only copies)
+_SHARED_POINTS = 3
+_SHARED: weakref.WeakKeyDictionary[Dataset, list[tuple[bytes, tuple[Array, Array]]]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 class _Problem:
@@ -177,11 +190,25 @@ class _Problem:
         )
         self._last: list[tuple[bytes, tuple[Array, Array]]] = []
         self._errors: list[tuple[bytes, Array]] = []
+        self._models: list[tuple[bytes, Robot]] = [(self.full0[self.mask].tobytes(), robot)]
+        # what the pass depends on besides the parameter values (None: not shared, an arm
+        # with masses, whose deflection reads more of the model)
+        parts = ["/".join(robot.joint_types).encode(), self.mask.tobytes(), self.w.tobytes()]
+        parts += [self.row_w.tobytes(), bytes([self.streamed])]
+        self._shared_key = None if robot.has_masses else b"|".join(parts)
 
     def model(self, x: Array) -> Robot:
+        """The robot at identified values ``x`` (the start model itself at its own values:
+        the same parameters bit for bit)."""
+        key = x.tobytes()
+        for k, robot in self._models:
+            if k == key:
+                return robot
         p = self.full0.copy()
         p[self.mask] = x
-        return self.robot.with_parameters(p)
+        robot = self.robot.with_parameters(p)
+        self._models = [self._models[0], (key, robot), *self._models[1:]][: _KEEP_MODELS + 1]
+        return robot
 
     def _chunks(self) -> range:
         return range(0, len(self.data), CHUNK_POSES)
@@ -256,8 +283,24 @@ class _Problem:
         for k, out in self._last:
             if k == key:
                 return out
+        shared = None
+        if self._shared_key is not None:
+            p = self.full0.copy()
+            p[self.mask] = x
+            # the settings of the pass too (tests change them to compare its variants)
+            setting = np.array([CHUNK_POSES, NORMAL_EQUATIONS_MAX_CONDITION]).tobytes()
+            shared = b"|".join([self._shared_key, setting, p.tobytes()])
+            for k, out in _SHARED.get(self.data, ()):
+                if k == shared:
+                    self._last = [(key, out), *self._last][:_KEEP_POINTS]
+                    return out
         out = self._small(x) if self.streamed else self.residuals_and_jacobian(x)
+        for a in out:
+            a.setflags(write=False)  # shared: by the problems on this dataset
         self._last = [(key, out), *self._last][:_KEEP_POINTS]
+        if shared is not None:
+            kept = _SHARED.get(self.data, [])
+            _SHARED[self.data] = [(shared, out), *kept][:_SHARED_POINTS]
         return out
 
     def cost_at(self, x: Array) -> float:
@@ -375,7 +418,7 @@ class _Problem:
         R = _cholesky_guarded(G[:P, :P])
         if R is not None:
             f = np.empty(P + 1)
-            f[:P] = linalg.solve_triangular(R, np.triu(G)[:P, P], trans="T", check_finite=False)
+            f[:P] = linalg.solve_triangular(R, G[:P, P], trans="T", check_finite=False)
             f[P] = np.sqrt(max(cost - float(f[:P] @ f[:P]), 0.0))
             J = np.zeros((P + 1, P))
             J[:P] = R
@@ -409,19 +452,53 @@ def _cholesky_guarded(G: Array) -> Array | None:
     d = np.sqrt(np.diag(G))
     if not np.all(d > 0) or not np.all(np.isfinite(d)):
         return None
-    Gs = np.triu(G) / np.outer(d, d)
+    # dpotrf reads the upper triangle only (and clean=1 zeroes the lower one of the factor)
+    Gs = G / np.outer(d, d)
     Rs, info = lapack.dpotrf(Gs, lower=0, clean=1)
     if info != 0:
         return None
-    s = np.linalg.svd(Rs, compute_uv=False)
-    if not s[-1] > 0 or s[0] / s[-1] > NORMAL_EQUATIONS_MAX_CONDITION:
-        return None
+    if not _condition_below(Rs, NORMAL_EQUATIONS_MAX_CONDITION):
+        s = np.linalg.svd(Rs, compute_uv=False)
+        if not s[-1] > 0 or s[0] / s[-1] > NORMAL_EQUATIONS_MAX_CONDITION:
+            return None
     R: Array = Rs * d[None, :]
     return R
 
 
+def _condition_below(Rs: Array, limit: float) -> bool:
+    """True when the upper triangular ``Rs`` provably has a condition number below ``limit``:
+    ``cond = s_max / s_min <= |Rs|_F |Rs^-1|_F``, a triangular inverse instead of an SVD
+    (about 2.6 times the condition number on the Table 2 problems, 164 there). The margin
+    of 1e-6 covers the rounding of both norms (relative ``eps * cond``), so where this says
+    True the SVD's ratio is below ``limit`` too: the same decision. False: undecided."""
+    inv, info = lapack.dtrtri(Rs, lower=0)
+    if info != 0:
+        return False
+    bound = math.sqrt(float(np.sum(Rs * Rs)) * float(np.sum(inv * inv)))
+    return bool(bound <= limit * (1.0 - 1e-6))
+
+
 # ----------------------------------------------------------------------------------------
 # identifiability
+#: rank analyses kept (:func:`_analysis`)
+_KEEP_ANALYSES = 4
+_ANALYSES: list[tuple[bytes, Identifiability]] = []
+
+
+def _analysis(J: Array, names: tuple[str, ...], order: NDArray[np.intp]) -> Identifiability:
+    """:func:`analyze_columns` of ``J`` in ``order``, kept for the same arguments: a warm
+    start analyses at its start the Jacobian the previous fit analysed where it ended (the
+    same linearisation, :data:`_SHARED`), two SVDs and a QR of the small factor each."""
+    key = b"|".join([np.array(J.shape).tobytes(), J.tobytes(), "/".join(names).encode(),
+                     np.asarray(order).tobytes()])  # fmt: skip
+    for k, ident in _ANALYSES:
+        if k == key:
+            return ident
+    ident = analyze_columns(J, names, order=order)
+    _ANALYSES[:] = [(key, ident), *_ANALYSES][:_KEEP_ANALYSES]
+    return ident
+
+
 def analyze_identifiability(
     robot: Robot,
     dataset: Dataset,
@@ -956,7 +1033,7 @@ def _start(
     prob = _Problem(start, dataset, sigma_pos, sigma_rot)
     x_start = start.parameters[start.identify_mask]
     _, J0 = prob.linearise(x_start)
-    ident = analyze_columns(J0, prob.names, order=keep_order(start, structure))
+    ident = _analysis(J0, prob.names, keep_order(start, structure))
     dropped: tuple[str, ...] = ()
     m_rows = prob.rows * len(dataset)
     if ident.deficient:
@@ -976,7 +1053,7 @@ def _start(
         prob = _Problem(start, dataset, sigma_pos, sigma_rot)
         x_start = start.parameters[start.identify_mask]
         _, J0 = prob.linearise(x_start)
-        ident = analyze_columns(J0, prob.names, order=keep_order(start, structure))
+        ident = _analysis(J0, prob.names, keep_order(start, structure))
     m_rows = prob.rows * len(dataset)
     if m_rows <= x_start.size:
         raise IdentifiabilityError(
@@ -1069,7 +1146,7 @@ def _analyse_at_solution(
             status = "not_converged"
     # the rank is checked again where the solver stopped: a rank deficiency there is never a
     # success, whatever the cost
-    ident_end = analyze_columns(J, prob.names, order=order)
+    ident_end = _analysis(J, prob.names, order)
     if status == "converged" and ident_end.deficient:
         status = "rank_deficient"
     live = int(np.count_nonzero(prob.row_w > 1e-6))
@@ -1100,11 +1177,11 @@ def _uncertainty(
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
+    iu, ju = np.triu_indices(P, 1)  # row by row, as two loops over i < j
+    big = np.abs(corr[iu, ju]) > CORRELATION_WARNING
     high = tuple(
         (names[i], names[j], float(corr[i, j]))
-        for i in range(P)
-        for j in range(i + 1, P)
-        if abs(corr[i, j]) > CORRELATION_WARNING
+        for i, j in zip(iu[big].tolist(), ju[big].tolist(), strict=True)
     )
     return cov, se, se_formal, corr, high
 
