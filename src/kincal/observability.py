@@ -472,6 +472,25 @@ def analyze_columns(
     )  # fmt: skip
 
 
+#: default masks kept (:func:`_default_mask`): a Monte Carlo loop asks for its nominal's at
+#: every fit
+_KEEP_MASKS = 4
+_MASKS: list[tuple[bytes, NDArray[np.bool_]]] = []
+
+
+def _default_mask(robot: Robot) -> NDArray[np.bool_]:
+    """``default_identify_mask`` of ``robot``'s links and joint types, kept per their values
+    (its parallel-axis tests cost about 20 us a call)."""
+    key = robot.links.tobytes() + "/".join(robot.joint_types).encode()
+    for k, m in _MASKS:
+        if k == key:
+            return m
+    m = default_identify_mask(robot.links, robot.joint_types)
+    m.setflags(write=False)
+    _MASKS[:] = [(key, m), *_MASKS][:_KEEP_MASKS]
+    return m
+
+
 def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]:
     """Order in which identified parameters are kept when some are redundant.
 
@@ -497,7 +516,7 @@ def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
-    default = default_identify_mask(ref.links, ref.joint_types)
+    default = _default_mask(ref)
     # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
     # constant torque) or another c_i, the geometric parameter is kept
     in_default = default[np.minimum(full, default.size - 1)] & (full < default.size)
