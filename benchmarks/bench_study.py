@@ -1,7 +1,7 @@
 """Wall time of ``kincal study`` with its defaults, and its reproducibility.
 
 Runs the command line ``kincal study --out-dir DIR`` (defaults: seed 2024, non-geometric
-errors on, 16 Monte Carlo robots, 2 worker processes) ``--repeats`` times in a subprocess,
+errors on, 16 Monte Carlo robots, 2 processes: the command's and one worker) ``--repeats`` times in a subprocess,
 each into a fresh directory, and reports:
 
 * the wall time (target, issue 15: < 10 s) and the CPU time of each run: user + sys of the

@@ -143,6 +143,10 @@ def test_parallel_map_default_chunks_are_small_and_ordered() -> None:
     assert two == _parallel.parallel_map(_draw, tasks)
 
 
+def _warm() -> None:
+    """A worker's first task in the test below."""
+
+
 def _pid_or_fail(k: int) -> int:
     if k == 5:
         raise ZeroDivisionError(f"task {k}")
@@ -153,7 +157,8 @@ def test_parallel_map_shares_the_work_with_this_process_and_raises_a_task_error(
     """With ``jobs=2`` this process computes the first chunk and more while the worker
     starts; a task's exception reaches the caller (in a worker's chunk or in this process's),
     and the map after it works."""
-    _parallel.start_workers(2, ("kincal.errors",))
+    _parallel.start_workers(1, _warm)  # nothing to start
+    _parallel.start_workers(2, _warm)
     pids = _parallel.parallel_map(_pid_or_fail, [(k,) for k in range(5)], jobs=2, chunk=1)
     assert pids[0] == os.getpid() and len(set(pids)) <= 2
     for chunk in (1, 6):

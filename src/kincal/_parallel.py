@@ -48,14 +48,6 @@ def _run_chunk(fn: Callable[..., Any], chunk: Sequence[tuple[Any, ...]]) -> list
     return [fn(*args) for args in chunk]
 
 
-def _import(modules: Sequence[str]) -> None:
-    """Import ``modules`` (in a worker, ahead of the tasks that need them)."""
-    import importlib
-
-    for name in modules:
-        importlib.import_module(name)
-
-
 def _executor(workers: int) -> Any:
     from joblib.externals.loky import get_reusable_executor
 
@@ -70,15 +62,21 @@ def _processes(jobs: int) -> int:
     return max(int(jobs), 1)
 
 
-def start_workers(jobs: int, modules: Sequence[str] = ()) -> None:
-    """Start the ``jobs - 1`` worker processes of a later ``parallel_map(..., jobs=jobs)`` now,
-    each importing ``modules``; returns at once (nothing to do for ``jobs == 1``)."""
+def start_workers(jobs: int, warm: Callable[[], Any] | None = None) -> None:
+    """Start the ``jobs - 1`` worker processes of a later ``parallel_map(..., jobs=jobs)`` now;
+    returns at once (nothing to do for ``jobs == 1``). Each worker calls ``warm()``, a
+    module-level function: unpickling it imports its module (and what that imports), and it
+    may import more (matplotlib for the figures)."""
     helpers = _processes(jobs) - 1
     if helpers < 1:
         return
     ex = _executor(helpers)
     for _ in range(helpers):
-        ex.submit(_import, tuple(modules))
+        ex.submit(_run_chunk, _nothing if warm is None else warm, [()])
+
+
+def _nothing() -> None:
+    """A worker's first task when there is nothing to warm."""
 
 
 def parallel_map(

@@ -252,7 +252,7 @@ class StudyConfig:
     methods : tuple of str
         Identification algorithms (subset of ``("ols", "opt1", "opt2")``).
     jobs : int
-        Worker processes of the Monte Carlo loop (1: in this process).
+        Processes of the Monte Carlo loop: this one and ``jobs - 1`` workers (1: this one).
     pose_starts : int
         Random starts of the eq. 18 optimiser.
     cluster_size : float
@@ -1064,6 +1064,11 @@ def _experiment(
 # the study
 
 
+def _warm_worker() -> None:
+    """A worker's first task (:func:`kincal._parallel.start_workers`): nothing to do, its
+    unpickling imports this module, numpy, scipy, numba and the kernels."""
+
+
 def _call(fn: Callable[..., Any], *args: Any) -> Any:
     """``fn(*args)``: lets one parallel map run the study's different tasks."""
     return fn(*args)
@@ -1149,8 +1154,8 @@ def run_study(
 ) -> StudyResult:
     """Run the simulation study of sec. 4 and the simulated experiment of sec. 5.
 
-    With ``config.jobs > 1`` the work runs in that many worker processes (one BLAS thread
-    each); the results are the same for a given ``jobs`` whatever the scheduling.
+    With ``config.jobs > 1`` the work runs in that many processes (this one and workers with
+    one BLAS thread each); the results are the same whatever ``jobs`` and the scheduling.
 
     Parameters
     ----------
@@ -1167,7 +1172,7 @@ def run_study(
     """
     cfg = StudyConfig() if config is None else config
     # the workers import kincal while this process starts on the first (longest) design
-    start_workers(cfg.jobs, (__name__,))
+    start_workers(cfg.jobs, _warm_worker)
     nominal = aria() if robot is None else robot
     ss = np.random.SeedSequence(cfg.seed)
     s_design, s_robot, s_val, s_acq, s_exp, s_mc, s_mass = ss.spawn(7)

@@ -42,6 +42,7 @@ __all__ = [
     "figure_experiment",
     "figure_fig7",
     "figure_montecarlo",
+    "load_plotting",
     "png_bytes",
     "render_figures",
 ]
@@ -346,6 +347,13 @@ def figure(result: StudyResult, name: str) -> Any:
         "deflection": figure_deflection,
         "tolerance": figure_tolerance,
     }[name](result)
+
+
+def load_plotting() -> None:
+    """Import what rendering the figures needs (matplotlib's Figure and Agg canvas, about
+    0.4 s): a worker's first task, before its figures arrive."""
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
 
 
 def render_figures(result: StudyResult, names: list[str], dpi: int) -> list[bytes]:

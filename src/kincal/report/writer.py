@@ -3,8 +3,8 @@
 The folder is written as a unit (:func:`kincal._files.staged_folder`): into a temporary
 sibling, which replaces the previous report only when every file is written, with the
 completion marker (:data:`kincal._files.MARKER`, ``command: study``) last. An interrupted or
-failed run leaves the previous report whole. Figures are rendered in ``jobs`` worker processes
-through :func:`kincal._parallel.parallel_map`.
+failed run leaves the previous report whole. Figures are rendered in ``jobs`` processes (this
+one and ``jobs - 1`` workers) through :func:`kincal._parallel.parallel_map`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from kincal.dataset import Dataset, write_csv
 from kincal.io.model_file import dumps_robot
 from kincal.report.data import figure_names
 from kincal.report.document import NOMINAL_MODEL_FILE, json_text, study_document
-from kincal.report.figures import DISPLAY_DPI, render_figures
+from kincal.report.figures import DISPLAY_DPI, load_plotting, render_figures
 from kincal.report.html import render_html
 from kincal.report.labels import dataset_file, validation_file
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
@@ -33,13 +33,6 @@ REPORT_COMMAND = "study"
 """The command named in the report folder's completion marker."""
 
 Array = NDArray[np.float64]
-
-#: what rendering the figures imports
-_FIGURE_MODULES = (
-    "kincal.report.figures",
-    "matplotlib.figure",
-    "matplotlib.backends.backend_agg",
-)
 
 
 def _validation_dataset(q: Array, T: Array, prefix: str) -> Dataset:
@@ -71,7 +64,7 @@ def write_report(
         (:data:`kincal.report.figures.DISPLAY_DPI` CSS pixels per inch) whatever ``dpi``: a
         higher ``dpi`` is sharper, a lower one blurred, the text the same size.
     jobs : int
-        Worker processes rendering the figures (1: in this process).
+        Processes rendering the figures: this one and ``jobs - 1`` workers (1: this one).
 
     Returns
     -------
@@ -86,7 +79,7 @@ def write_report(
     """
     final = Path(out_dir)
     # the workers import matplotlib (about 0.4 s) while this process writes the data files
-    start_workers(jobs, _FIGURE_MODULES)
+    start_workers(jobs, load_plotting)
     with staged_folder(final, REPORT_COMMAND) as out:
         _write_files(result, out, progress, dpi, jobs)
     return {
@@ -136,7 +129,10 @@ def _write_files(
     tick("datasets written")
     doc = study_document(result)
     tick("study.json assembled")
-    chunks = [names[k::n_chunks] for k in range(n_chunks)]
+    # the first batch goes to this process, which has written the data files and the document
+    # meanwhile the workers imported matplotlib: it gets the last, lightest one (of 2 batches
+    # at the defaults: 8 figures, about 0.7 s against 1.05 s for the other 9)
+    chunks = [names[k::n_chunks] for k in range(n_chunks)][::-1]
     rendered = parallel_map(
         render_figures,
         [(result, chunk, dpi) for chunk in chunks],
