@@ -254,3 +254,24 @@ def test_analyze_columns_keeps_what_the_plain_greedy_pass_keeps() -> None:
     tol = max(RANK_RTOL * np.linalg.svd(Js, compute_uv=False)[0], 1e-12) * 10
     kept = _greedy_reference(Js, list(range(42)), tol)
     assert ident.rank == len(kept) < 42
+
+
+def test_weakest_direction_is_the_last_right_singular_vector_read_when_asked() -> None:
+    """The weakest direction, worked out on first reading, is the combination of the last
+    right singular vector of the scaled Jacobian (largest four terms above 0.05), the same
+    text on every reading; the analysis keeps the scaled Jacobian read-only."""
+    rng = np.random.default_rng(21)
+    robot = aria()
+    q = random_joints(robot, rng, 5)  # 30 rows: analysed as they are (no QR first)
+    J = identification_jacobian(robot, q).reshape(-1, robot.identify_mask.sum())
+    ident = analyze_columns(J, robot.identified_names)
+    Js = J / np.linalg.norm(J, axis=0)
+    np.testing.assert_allclose(ident.scaled_jacobian, Js, rtol=1e-15, atol=0.0)
+    assert not ident.scaled_jacobian.flags.writeable
+    v = np.linalg.svd(ident.scaled_jacobian, full_matrices=False)[2][-1]
+    top = [i for i in np.argsort(-np.abs(v))[:4] if abs(v[i]) > 0.05]
+    text = ident.weakest_direction
+    assert text.endswith(" (scaled)") and text == ident.weakest_direction
+    for i in top:
+        assert robot.identified_names[i] in text
+    assert ident.to_dict()["weakest_direction"] == text

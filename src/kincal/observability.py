@@ -295,7 +295,10 @@ class Identifiability:
         For each dropped parameter, what the data do determine, e.g. ``only d2 + d3 is
         identifiable``.
     weakest_direction : str
-        The parameter combination of the smallest singular value.
+        The parameter combination of the smallest singular value (worked out when first
+        read, from ``scaled_jacobian``: a Monte Carlo loop of fits never reads it).
+    scaled_jacobian : ndarray
+        The column-normalised Jacobian analysed (zero columns zero).
     """
 
     names: tuple[str, ...]
@@ -304,8 +307,23 @@ class Identifiability:
     condition_number: float
     unidentifiable: tuple[str, ...]
     combinations: tuple[str, ...]
-    weakest_direction: str
+    scaled_jacobian: Array = field(repr=False)
     null_vectors: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def weakest_direction(self) -> str:
+        """The parameter combination of the smallest singular value (right singular vector of
+        the scaled Jacobian), its largest four terms above 0.05."""
+        known = self.__dict__.get("_weakest")
+        if known is None:
+            _, _, Vt = np.linalg.svd(self.scaled_jacobian, full_matrices=False)
+            v = Vt[-1]
+            top = np.argsort(-np.abs(v))[:4]
+            names = self.names
+            known = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+            known = f"{known} (scaled)"
+            object.__setattr__(self, "_weakest", known)
+        return str(known)
 
     @property
     def deficient(self) -> bool:
@@ -461,14 +479,11 @@ def analyze_columns(
             )
     rank = len(kept)
     cond = float(s[0] / s[-1]) if s.size and s[-1] > rtol * smax else float("inf")
-    _, _, Vt = np.linalg.svd(Js, full_matrices=False)
-    v = Vt[-1]
-    top = np.argsort(-np.abs(v))[:4]
-    weakest = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+    Js.setflags(write=False)
     return Identifiability(
         names=names, singular_values=np.asarray(s, dtype=np.float64), rank=rank, condition_number=cond,
         unidentifiable=tuple(names[d] for d in dropped), combinations=tuple(combos),
-        weakest_direction=f"{weakest} (scaled)", null_vectors=nulls,
+        scaled_jacobian=Js, null_vectors=nulls,
     )  # fmt: skip
 
 
