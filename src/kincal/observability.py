@@ -295,7 +295,10 @@ class Identifiability:
         For each dropped parameter, what the data do determine, e.g. ``only d2 + d3 is
         identifiable``.
     weakest_direction : str
-        The parameter combination of the smallest singular value.
+        The parameter combination of the smallest singular value (worked out when first
+        read, from ``scaled_jacobian``: a Monte Carlo loop of fits never reads it).
+    scaled_jacobian : ndarray
+        The column-normalised Jacobian analysed (zero columns zero).
     """
 
     names: tuple[str, ...]
@@ -304,8 +307,23 @@ class Identifiability:
     condition_number: float
     unidentifiable: tuple[str, ...]
     combinations: tuple[str, ...]
-    weakest_direction: str
+    scaled_jacobian: Array = field(repr=False)
     null_vectors: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def weakest_direction(self) -> str:
+        """The parameter combination of the smallest singular value (right singular vector of
+        the scaled Jacobian), its largest four terms above 0.05."""
+        known = self.__dict__.get("_weakest")
+        if known is None:
+            _, _, Vt = np.linalg.svd(self.scaled_jacobian, full_matrices=False)
+            v = Vt[-1]
+            top = np.argsort(-np.abs(v))[:4]
+            names = self.names
+            known = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+            known = f"{known} (scaled)"
+            object.__setattr__(self, "_weakest", known)
+        return str(known)
 
     @property
     def deficient(self) -> bool:
@@ -461,15 +479,31 @@ def analyze_columns(
             )
     rank = len(kept)
     cond = float(s[0] / s[-1]) if s.size and s[-1] > rtol * smax else float("inf")
-    _, _, Vt = np.linalg.svd(Js, full_matrices=False)
-    v = Vt[-1]
-    top = np.argsort(-np.abs(v))[:4]
-    weakest = _format_combination({names[i]: float(v[i]) for i in top if abs(v[i]) > 0.05})
+    Js.setflags(write=False)
     return Identifiability(
         names=names, singular_values=np.asarray(s, dtype=np.float64), rank=rank, condition_number=cond,
         unidentifiable=tuple(names[d] for d in dropped), combinations=tuple(combos),
-        weakest_direction=f"{weakest} (scaled)", null_vectors=nulls,
+        scaled_jacobian=Js, null_vectors=nulls,
     )  # fmt: skip
+
+
+#: default masks kept (:func:`_default_mask`): a Monte Carlo loop asks for its nominal's at
+#: every fit
+_KEEP_MASKS = 4
+_MASKS: list[tuple[bytes, NDArray[np.bool_]]] = []
+
+
+def _default_mask(robot: Robot) -> NDArray[np.bool_]:
+    """``default_identify_mask`` of ``robot``'s links and joint types, kept per their values
+    (its parallel-axis tests cost about 20 us a call)."""
+    key = robot.links.tobytes() + "/".join(robot.joint_types).encode()
+    for k, m in _MASKS:
+        if k == key:
+            return m
+    m = default_identify_mask(robot.links, robot.joint_types)
+    m.setflags(write=False)
+    _MASKS[:] = [(key, m), *_MASKS][:_KEEP_MASKS]
+    return m
 
 
 def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]:
@@ -497,7 +531,7 @@ def keep_order(robot: Robot, structure: Robot | None = None) -> NDArray[np.intp]
     mask = robot.identify_mask
     full = np.nonzero(mask)[0]
     n5 = 5 * robot.n_joints
-    default = default_identify_mask(ref.links, ref.joint_types)
+    default = _default_mask(ref)
     # the joint compliances c_i (a robot with masses) last: aliased with a joint offset (a
     # constant torque) or another c_i, the geometric parameter is kept
     in_default = default[np.minimum(full, default.size - 1)] & (full < default.size)

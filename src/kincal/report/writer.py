@@ -3,8 +3,8 @@
 The folder is written as a unit (:func:`kincal._files.staged_folder`): into a temporary
 sibling, which replaces the previous report only when every file is written, with the
 completion marker (:data:`kincal._files.MARKER`, ``command: study``) last. An interrupted or
-failed run leaves the previous report whole. Figures are rendered in ``jobs`` worker processes
-through :func:`kincal._parallel.parallel_map`.
+failed run leaves the previous report whole. Figures are rendered in ``jobs`` processes (this
+one and ``jobs - 1`` workers) through :func:`kincal._parallel.parallel_map`.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kincal._files import staged_folder, write_bytes, write_text
-from kincal._parallel import parallel_map
+from kincal._parallel import parallel_map, start_workers
 from kincal.dataset import Dataset, write_csv
 from kincal.io.model_file import dumps_robot
 from kincal.report.data import figure_names
 from kincal.report.document import NOMINAL_MODEL_FILE, json_text, study_document
-from kincal.report.figures import DISPLAY_DPI, render_figures
+from kincal.report.figures import DISPLAY_DPI, load_plotting, render_figures
 from kincal.report.html import render_html
 from kincal.report.labels import dataset_file, validation_file
 from kincal.study import ACQUISITIONS, VALIDATION_SETS, StudyResult
@@ -64,7 +64,7 @@ def write_report(
         (:data:`kincal.report.figures.DISPLAY_DPI` CSS pixels per inch) whatever ``dpi``: a
         higher ``dpi`` is sharper, a lower one blurred, the text the same size.
     jobs : int
-        Worker processes rendering the figures (1: in this process).
+        Processes rendering the figures: this one and ``jobs - 1`` workers (1: this one).
 
     Returns
     -------
@@ -78,6 +78,8 @@ def write_report(
         could not be written (full disk, permission, read-only): the previous report is whole.
     """
     final = Path(out_dir)
+    # the workers import matplotlib (about 0.4 s) while this process writes the data files
+    start_workers(jobs, load_plotting)
     with staged_folder(final, REPORT_COMMAND) as out:
         _write_files(result, out, progress, dpi, jobs)
     return {
@@ -127,7 +129,10 @@ def _write_files(
     tick("datasets written")
     doc = study_document(result)
     tick("study.json assembled")
-    chunks = [names[k::n_chunks] for k in range(n_chunks)]
+    # the first batch goes to this process, which has written the data files and the document
+    # meanwhile the workers imported matplotlib: it gets the last, lightest one (of 2 batches
+    # at the defaults: 8 figures, about 0.7 s against 1.05 s for the other 9)
+    chunks = [names[k::n_chunks] for k in range(n_chunks)][::-1]
     rendered = parallel_map(
         render_figures,
         [(result, chunk, dpi) for chunk in chunks],
