@@ -208,7 +208,7 @@ def _settings(result: StudyResult) -> list[dict[str, Any]]:
             f"{cfg.mc_region}, {cfg.mc_workspace}",
             "",
         ),
-        ("Monte Carlo worker processes", cfg.jobs, ""),
+        ("Monte Carlo processes (this one and jobs - 1 workers)", cfg.jobs, ""),
     ]
     if cfg.compliance_cases:
         rows += [
