@@ -11,8 +11,12 @@ Measures, for N ARIA poses drawn uniformly inside the joint limits (default N = 
 * a plain numpy ``(N, 4, 4)`` matmul chain of eq. 6-8;
 * a C reference FK kernel of the same chain (``fk_reference.c``, built here with
   ``gcc -O3 -march=native -ffast-math``; see ``c_reference.py``), scalar (libm sin/cos per
-  pose) and vectorised (all sin/cos of a block first, glibc libmvec), checked against kincal to
-  1e-12 before timing; skipped with a message where no compiler exists;
+  pose) and vectorised (all sin/cos of a block first, glibc libmvec), and a C reference of the
+  24-column identification Jacobian (``jacobian_reference.c``: 8 poses per vector, plain and
+  streaming stores, with the same kernel in 8-pose lanes writing FK, and variants without the
+  stores, with the stores only and with the frames only, which show what bounds it), all
+  checked against kincal to 1e-12 before timing; skipped with a message where no compiler
+  exists;
 * kincal with 2 threads against 1 thread (``kincal.kinematics.set_threads``, in a subprocess
   with ``NUMBA_NUM_THREADS=2``);
 * numba's first-call compile time (fresh ``NUMBA_CACHE_DIR``, in a subprocess) against the
@@ -83,6 +87,16 @@ ONE_POSE_TARGET_US = 3.0
 #: a chunk of the streamed identification (kincal._accumulate), timed in CHUNK_CALLS calls
 CHUNK_POSES = 256
 CHUNK_CALLS = 200
+
+#: the C Jacobian kernels timed (c_reference.JACOBIAN_KERNELS) and their table rows
+C_JACOBIAN_ROWS = {
+    "lanes_nt": "C reference Jacobian, 24 cols, streaming",
+    "lanes": "C reference Jacobian, 24, plain stores",
+    "nostore": "C Jacobian, 24, without the stores",
+    "frames": "C Jacobian, frames and tool point only",
+    "fill": "C Jacobian's stores only, plain",
+    "fill_nt": "C Jacobian's stores only, streaming",
+}
 
 Array = np.ndarray
 
@@ -411,8 +425,12 @@ def thread_times(n: int, repeats: int) -> dict[str, Any]:
     return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
-def verify_c(kernels: dict[str, Any], rng: np.random.Generator) -> list[str]:
-    """Check both C kernels against kincal on the test robots (500 poses each)."""
+def verify_c(
+    kernels: dict[str, Any], jacobians: dict[str, Any] | None, rng: np.random.Generator
+) -> list[str]:
+    """Check the C FK kernels and the C Jacobian (plain and streaming stores: all columns and
+    the identified ones, into an output that starts 16 bytes past a 64-byte line and into one
+    on a line) against kincal on the test robots (500 poses each, and 13: a remainder)."""
     failures = []
     for k, robot in enumerate(test_robots(rng)):
         q = random_joints(robot, rng, 500)
@@ -425,6 +443,22 @@ def verify_c(kernels: dict[str, Any], rng: np.random.Generator) -> list[str]:
             errs.append(f"|FK - C {name}| = {err:.1e}")
             if not err <= C_TOL:
                 failures.append(f"robot {k}: C {name} kernel differs from kincal by {err:.2e}")
+        err_j = 0.0
+        for which in ("identified", "all") if jacobians is not None else ():
+            cols = parameter_columns(robot, which)
+            for N in (500, 13):
+                J = identification_jacobian(robot, q[:N], which)
+                for name in ("lanes", "lanes_nt"):
+                    for lead in (0, 2):  # out on a 64-byte line, 16 bytes past one
+                        raw = np.full(N * J[0].size + 16, np.nan)
+                        a = (-(raw.ctypes.data // 8)) % 8 + lead
+                        out = raw[a : a + J.size].reshape(J.shape)
+                        jacobians[name](robot, q[:N], cols, out)  # type: ignore[index]
+                        err_j = max(err_j, float(np.abs(out - J).max()))
+        if jacobians is not None:
+            errs.append(f"|Jacobian - C Jacobian| = {err_j:.1e}")
+            if not err_j <= C_TOL:
+                failures.append(f"robot {k}: the C Jacobian differs from kincal by {err_j:.2e}")
         print(f"  robot {k} ({robot.joint_types.count('prismatic')} prismatic): {', '.join(errs)}")
     return failures
 
@@ -536,10 +570,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"check    pinocchio unavailable ({PIN_ERROR}); install: "
               ".venv/bin/python -m pip install pin")  # fmt: skip
     c_kernels, c_message = c_reference.load()
+    c_jacobians = c_reference.load_jacobian()
     if c_kernels is not None:
         print(f"check    C reference kernels equivalent to kincal (500 poses each), built with\n"
               f"         {c_message}")  # fmt: skip
-        failures += verify_c(c_kernels, rng)
+        failures += verify_c(c_kernels, c_jacobians, rng)
     else:
         print(f"check    C reference kernel skipped: {c_message}")
     for f in failures:
@@ -565,6 +600,9 @@ def main(argv: list[str] | None = None) -> int:
     if c_kernels is not None and not failures:
         for name, fn in c_kernels.items():
             same[f"c_{name}"] = lambda fn=fn: fn(robot, q, buf)
+    if c_jacobians is not None and not failures:
+        for name in C_JACOBIAN_ROWS:
+            same[f"cj_{name}"] = lambda fn=c_jacobians[name]: fn(robot, q, cols_id, jbuf)
     st = rounds(same, R)
     # a chunk of the streamed identification (256 poses, output in cache), kernel level
     qc = np.ascontiguousarray(q[:CHUNK_POSES])
@@ -593,10 +631,13 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(("kincal identification_jacobian(out=), 24", N, min(st["jac24_out"]), None))
     rows.append(("kincal fused pose+Jacobian kernel (out=), 24", N, min(st["fused_out"]), None))
     c_rates: dict[str, float] = {}
-    for name in ("scalar", "vectorised"):
+    for name in ("scalar", "vectorised", "lanes"):
         if f"c_{name}" in st:
             c_rates[name] = N / min(st[f"c_{name}"])
             rows.append((f"C reference FK, {name} (into a buffer)", N, min(st[f"c_{name}"]), None))
+    for name, label in C_JACOBIAN_ROWS.items():
+        if f"cj_{name}" in st:
+            rows.append((label, N, min(st[f"cj_{name}"]), None))
     add("kincal link_frames (n + 1 frames)", N, lambda: link_frames(robot, q))
     jac_rate = add(
         "kincal identification_jacobian, 42 cols", N,
@@ -655,6 +696,22 @@ def main(argv: list[str] | None = None) -> int:
     if "vectorised" in c_rates:
         vec = min(st["c_vectorised"]) / min(st["fk_out"])
         verdict(f"FK >= {FK_OVER_C_TARGET}x C vectorised", vec >= FK_OVER_C_TARGET)
+    if "cj_lanes_nt" in st:
+        cjt = st["cj_lanes_nt"]
+        print(f"ratio    C Jacobian (24, streaming) / C FK vectorised = "
+              f"{ratio_spread(cjt, st['c_vectorised'])}")  # fmt: skip
+        print(f"ratio    C Jacobian (24, streaming) / C FK in lanes   = "
+              f"{ratio_spread(cjt, st['c_lanes'])}")  # fmt: skip
+        print(f"ratio    C Jacobian (24, streaming) / kincal FK(out=) = "
+              f"{ratio_spread(cjt, st['fk_out'])}")  # fmt: skip
+        print(f"ratio    C Jacobian (24, plain stores) / kincal FK    = "
+              f"{ratio_spread(st['cj_lanes'], st['fk_out'])}")  # fmt: skip
+        print(f"ratio    kincal Jacobian (24, out=) / C Jacobian      = "
+              f"{ratio_spread(st['jac24_out'], cjt)}")  # fmt: skip
+        print(f"limit    C Jacobian (24) without its stores / kincal FK = "
+              f"{ratio_spread(st['cj_nostore'], st['fk_out'])}")  # fmt: skip
+        print(f"limit    C streaming stores alone / kincal FK         = "
+              f"{ratio_spread(st['cj_fill_nt'], st['fk_out'])}")  # fmt: skip
     print(f"ratio    kincal Jacobian (24) / FK, out= both    = "
           f"{ratio_spread(st['jac24_out'], st['fk_out'])}")  # fmt: skip
     print(f"ratio    kincal Jacobian (24) / FK, fresh output = "
