@@ -269,7 +269,9 @@ def evaluate(
     design_csv: Path = typer.Argument(..., help="Fixture specification CSV (kincal design ...)."),
     robots: int = typer.Option(200, "--robots", help="Number K of virtual robots."),
     seed: int = typer.Option(0, "--seed", help="Seed; results do not depend on --jobs."),
-    jobs: int = typer.Option(1, "--jobs", help="Processes: this one and N - 1 workers (-1: one per core)."),
+    jobs: int = typer.Option(
+        1, "--jobs", help="Processes: this one and N - 1 workers (-1: one per core)."
+    ),
     dask_scheduler: str | None = typer.Option(
         None, "--dask-scheduler", help="Dask scheduler address (tcp://host:8786)."
     ),

@@ -48,7 +48,11 @@ def study(
         help="Add joint compliance, encoder and measurement noise (default) or study the "
         "pure geometric case only.",
     ),
-    jobs: int = typer.Option(2, "--jobs", help="Processes of the Monte Carlo loop and the figures: this one and N - 1 workers."),
+    jobs: int = typer.Option(
+        2,
+        "--jobs",
+        help="Processes of the Monte Carlo loop and the figures: this one and N - 1 workers.",
+    ),
     validation: int = typer.Option(
         200, "--validation", help="Validation poses in the working region and in the workspace."
     ),
