@@ -18,6 +18,7 @@ import numpy as np
 
 from conftest import random_joints
 from kincal.dataset import Dataset, write_csv
+from kincal.fixture import aria_table2, write_design_csv
 from kincal.io.model_file import save_robot
 from kincal.kinematics import _readonly, forward_kinematics
 from kincal.model import default_identify_mask
@@ -88,7 +89,8 @@ def _data(tmp_path: Path) -> tuple[Path, Path, Path]:
 def test_after_kincal_compile_a_first_calibration_compiles_nothing(tmp_path: Path) -> None:
     """``kincal compile`` into an empty cache compiles every kernel (numba's cache misses, and
     the cache files written); new processes then calibrate pose and marker data (the default
-    three methods) and call the library on writeable arrays with only cache hits."""
+    three methods), evaluate the Table 2 fixture by Monte Carlo and call the library on
+    writeable arrays with only cache hits."""
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     poses, markers, model = _data(tmp_path)
@@ -103,10 +105,14 @@ def test_after_kincal_compile_a_first_calibration_compiles_nothing(tmp_path: Pat
     assert {"_kernels.chain_range", "_kernels.fk_pose_kernel"} <= written, written
     assert any(n.startswith("_accumulate.") for n in written), written
 
+    design = tmp_path / "table2.csv"
+    write_design_csv(design, aria_table2())
     commands = [
         ["calibrate", str(poses), "--robot", "aria", "--out-dir", str(tmp_path / "c1")],
         ["calibrate", str(markers), "--robot", str(model), "--out-dir", str(tmp_path / "c2")],
-    ]
+        ["design", "evaluate", str(design), "--robot", "aria", "--robots", "3",
+         "--out-dir", str(tmp_path / "ev")],
+    ]  # fmt: skip
     res = subprocess.run(
         [sys.executable, "-c", CHILD, json.dumps(commands)],
         env=_env(cache), capture_output=True, text=True, timeout=600,

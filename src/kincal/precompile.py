@@ -6,7 +6,7 @@ for this CPU and these versions of kincal, numba and Python. On a fresh install 
 calibration therefore pays the compile, several seconds (issue 15). :func:`compile_kernels`
 runs small calibrations of a virtual ARIA through the paths a real run takes (a dataset CSV
 written and read back, pose data with the three methods, marker data, one pose and a batch of
-forward kinematics), so that every kernel is compiled with the argument types kincal passes
+forward kinematics, a fixture's Monte Carlo evaluation on two virtual robots), so that every kernel is compiled with the argument types kincal passes
 it and written to the cache. ``scripts/_venv.sh`` runs it after installing; run ``kincal
 compile`` again after upgrading kincal or numba (the cache is keyed on the source files).
 
@@ -28,6 +28,7 @@ import numpy as np
 
 from kincal import _accumulate, _kernels
 from kincal.dataset import Dataset, read_csv, write_csv
+from kincal.fixture import aria_table2, evaluate_design
 from kincal.identification import identify
 from kincal.jacobian import identification_jacobian
 from kincal.kinematics import forward_kinematics, get_threads, link_frames
@@ -128,6 +129,13 @@ def _warm_markers(tmp: Path) -> None:
         identify_markers(model, data, method)
 
 
+def _warm_evaluation(tmp: Path) -> None:
+    """The Monte Carlo evaluation of a fixture (``kincal design evaluate``, ``kincal study``):
+    the Table 2 fixture on two virtual ARIAs, the three methods."""
+    del tmp
+    evaluate_design(aria_table2(), aria(), robots=2, region_poses=10, workspace_poses=10)
+
+
 def _warm_threads() -> None:
     """The parallel twins, compiled only when the threads setting asks for them."""
     nominal, _, _ = _pose_robot()
@@ -146,6 +154,7 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> list[Kerne
     steps: list[tuple[str, Callable[[Path], None]]] = [
         ("pose data (OLS, OPT1, OPT2)", _warm_poses),
         ("marker data (OLS, OPT1, OPT2)", _warm_markers),
+        ("a fixture's Monte Carlo evaluation (2 virtual robots)", _warm_evaluation),
     ]
     if get_threads() > 1:
         steps.append((f"{get_threads()} threads", lambda _: _warm_threads()))

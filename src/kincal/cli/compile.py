@@ -14,7 +14,8 @@ def compile_kernels() -> None:
 
     numba compiles each kernel on its first call and caches the machine code (next to the
     installed package, or under NUMBA_CACHE_DIR). This runs small calibrations of a virtual
-    ARIA (pose and marker data, the three methods) that reach every kernel. Run it once after
+    ARIA (pose and marker data, the three methods) and a two-robot Monte Carlo evaluation of
+    the Table 2 fixture, which reach every kernel. Run it once after
     installing or upgrading kincal or numba; scripts/_venv.sh does. With KINCAL_THREADS above 1
     it also compiles the parallel kernels.
     """
@@ -29,7 +30,7 @@ def compile_kernels() -> None:
     wall = time.perf_counter() - t0
     table = Table(title="numba kernels", show_lines=False)
     for col in ("kernel", "compiled", "from the cache", "compile [s]"):
-        table.add_column(col, justify="left" if col == "kernel" else "right")
+        table.add_column(escape(col), justify="left" if col == "kernel" else "right")
     for r in rows:
         table.add_row(r.name, str(r.compiled), str(r.loaded), f"{r.seconds:.2f}")
     console.print(table)
