@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import random_joints
 from kincal.dataset import Dataset, write_csv
@@ -31,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import json, sys
 import numpy as np
+import pytest
 from kincal.cli import main
 from kincal.precompile import kernel_caches
 for argv in json.loads(sys.argv[1]):
@@ -152,3 +154,36 @@ def test_readonly_views_leave_the_callers_array_alone() -> None:
     ro.setflags(write=False)
     assert np.array_equal(forward_kinematics(robot, qq), forward_kinematics(robot, ro))
     assert qq.flags.writeable
+
+
+def test_a_compile_numba_could_not_store_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``kincal compile`` exits 1, naming the kernel and the folder, when a kernel's cache index
+    is not where numba says its cache is (it warns and goes on when it cannot write there):
+    exit 0 must mean the next run compiles nothing."""
+    from typer.testing import CliRunner
+
+    from kincal import precompile
+    from kincal.cli import app
+
+    rows = [
+        precompile.KernelCache("_kernels.chain_range", 1, 0, 2.5, "/ro/cache", False),
+        precompile.KernelCache("_kernels.fk_pose_kernel", 1, 0, 0.5, "/ro/cache", True),
+    ]
+    monkeypatch.setattr(precompile, "compile_kernels", lambda progress=None: rows)
+    res = CliRunner().invoke(app, ["compile"])
+    assert res.exit_code == 1, res.output
+    assert "_kernels.chain_range" in res.output and "/ro/cache" in res.output
+    assert "_kernels.fk_pose_kernel (in" not in res.output
+    monkeypatch.setattr(precompile, "compile_kernels", lambda progress=None: rows[1:])
+    assert CliRunner().invoke(app, ["compile"]).exit_code == 0
+
+
+def test_kernel_caches_name_the_index_numba_writes() -> None:
+    """Every kernel this process has used is found stored in its cache folder (the suite's
+    kernels are cached: the index name kincal looks for is numba's)."""
+    from kincal.precompile import kernel_caches
+
+    forward_kinematics(aria(), np.zeros((10, 6)))
+    rows = {r.name: r for r in kernel_caches()}
+    assert "_kernels.chain_range" in rows
+    assert all(r.stored for r in rows.values()), rows

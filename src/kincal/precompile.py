@@ -17,6 +17,7 @@ loaded from the cache).
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,14 +49,18 @@ _OFFSETS = np.array([[0.0, 0.0, 0.0], [0.06, 0.015, -0.02], [-0.035, 0.05, 0.012
 class KernelCache:
     """One numba kernel of kincal and its signatures in this process.
 
-    ``compiled``: signatures compiled here (and written to the cache); ``loaded``: signatures
-    read from the cache; ``seconds``: the compiler's time for the compiled ones.
+    ``compiled``: signatures compiled here; ``loaded``: signatures read from the cache;
+    ``seconds``: the compiler's time for the compiled ones; ``cache``: numba's cache folder for
+    it; ``stored``: its cache index is in that folder (numba warns, and goes on, when it cannot
+    write there: a compile that was not stored is done again by the next process).
     """
 
     name: str
     compiled: int
     loaded: int
     seconds: float
+    cache: str
+    stored: bool
 
 
 def _dispatchers() -> dict[str, numba.core.dispatcher.Dispatcher]:
@@ -81,7 +86,14 @@ def kernel_caches() -> list[KernelCache]:
                 key: Any = sig  # numba's stub says str: the keys are argument-type tuples
                 timers = d.get_metadata(key).get("timers", {}) if key in d.overloads else {}
                 seconds += float(timers.get("compiler_lock", 0.0))
-            rows.append(KernelCache(name, compiled, loaded, seconds))
+            code = d.py_func.__code__
+            index = (
+                f"{Path(code.co_filename).stem}.{d.py_func.__qualname__}-{code.co_firstlineno}"
+                f".py{sys.version_info.major}{sys.version_info.minor}.nbi"
+            )
+            cache = str(stats.cache_path)
+            stored = (Path(cache) / index).is_file()
+            rows.append(KernelCache(name, compiled, loaded, seconds, cache, stored))
     return rows
 
 

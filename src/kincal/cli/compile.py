@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import time
 
-from kincal.cli._common import console, err_console, escape
+from kincal.cli._common import console, err_console, escape, fail
+
+#: exit code when numba could not write its cache
+EXIT_NOT_STORED = 1
 
 __all__ = ["compile_kernels"]
 
@@ -37,6 +40,14 @@ def compile_kernels() -> None:
     compiled = sum(r.compiled for r in rows)
     console.print(
         f"{compiled} signature(s) compiled, {sum(r.loaded for r in rows)} loaded from the cache, "
-        f"{wall:.1f} s",
+        f"{wall:.1f} s; cache: {escape(', '.join(sorted({r.cache for r in rows})))}",
         highlight=False,
     )
+    lost = [r for r in rows if not r.stored]
+    if lost:
+        fail(
+            f"numba did not write its cache for {', '.join(r.name for r in lost)} (in "
+            f"{', '.join(sorted({r.cache for r in lost}))}): the next run compiles again; set "
+            "NUMBA_CACHE_DIR to a writable folder",
+            EXIT_NOT_STORED,
+        )
