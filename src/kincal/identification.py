@@ -39,6 +39,7 @@ False``) for what the streamed accumulation does not cover and as the tests' ref
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 import weakref
@@ -170,7 +171,9 @@ class _Problem:
         self.rows = 6 if data.has_orientation else 3
         self.w = np.array([1 / sigma_pos] * 3 + [1 / sigma_rot] * 3)[: self.rows]
         N = len(data)
-        self.row_w = np.ones(N) if row_weights is None else np.asarray(row_weights, dtype=float)
+        # a copy, read-only: the shared linearisations are keyed by its values (below)
+        self.row_w = np.ones(N) if row_weights is None else np.array(row_weights, dtype=float)
+        self.row_w.setflags(write=False)
         self.streamed = not _DENSE
         self.n_residuals = self.rows * N
         # validated once: the chunks are C-contiguous views the kernels take as they are
@@ -192,10 +195,15 @@ class _Problem:
         self._errors: list[tuple[bytes, Array]] = []
         self._models: list[tuple[bytes, Robot]] = [(self.full0[self.mask].tobytes(), robot)]
         # what the pass depends on besides the parameter values (None: not shared, an arm
-        # with masses, whose deflection reads more of the model)
+        # with masses, whose deflection reads more of the model), as a 256-bit digest: the row
+        # weights are a double per pose (8 MB at 10^6 poses, and every key held kept a copy)
         parts = ["/".join(robot.joint_types).encode(), self.mask.tobytes(), self.w.tobytes()]
         parts += [self.row_w.tobytes(), bytes([self.streamed])]
-        self._shared_key = None if robot.has_masses else b"|".join(parts)
+        digest = hashlib.blake2b(digest_size=32)
+        for part in parts:
+            digest.update(len(part).to_bytes(8, "little"))
+            digest.update(part)
+        self._shared_key = None if robot.has_masses else digest.digest()
 
     def model(self, x: Array) -> Robot:
         """The robot at identified values ``x`` (the start model itself at its own values:
