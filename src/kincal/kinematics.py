@@ -263,7 +263,7 @@ def _readonly(q: Array) -> Array:
 
     numba types a read-only array apart from a writeable one, so each kernel would be compiled
     (and cached) twice: for the data sets' joint values, which are read-only, and for a
-    caller's own array (about 4 s per kernel on a first run). Every kernel call passes its
+    caller's own array (3 s more for ``chain_range`` on a first run). Every kernel call passes its
     joint values read-only, so one signature serves both (``kincal compile`` compiles it).
     """
     if not q.flags.writeable:

@@ -18,9 +18,9 @@ def compile_kernels() -> None:
     numba compiles each kernel on its first call and caches the machine code (next to the
     installed package, or under NUMBA_CACHE_DIR). This runs small calibrations of a virtual
     ARIA (pose and marker data, the three methods) and a two-robot Monte Carlo evaluation of
-    the Table 2 fixture, which reach every kernel. Run it once after
-    installing or upgrading kincal or numba; scripts/_venv.sh does. With KINCAL_THREADS above 1
-    it also compiles the parallel kernels.
+    the Table 2 fixture, which reach every kernel. Run it once after installing or upgrading
+    kincal or numba; scripts/_venv.sh does. With KINCAL_THREADS above 1 it also compiles the
+    parallel kernels. Exit 1 when numba could not write its cache.
     """
     from rich.table import Table
 
