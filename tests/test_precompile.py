@@ -187,3 +187,34 @@ def test_kernel_caches_name_the_index_numba_writes() -> None:
     rows = {r.name: r for r in kernel_caches()}
     assert "_kernels.chain_range" in rows
     assert all(r.stored for r in rows.values()), rows
+
+
+def test_kincal_compile_with_threads_compiles_the_parallel_kernels(tmp_path: Path) -> None:
+    """With ``KINCAL_THREADS=2``, ``kincal compile`` also compiles the parallel twins: a new
+    process then runs FK and the Jacobian of a large batch on 2 threads with cache hits only."""
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    env = dict(_env(cache), KINCAL_THREADS="2", NUMBA_NUM_THREADS="2")
+    res = subprocess.run(
+        [sys.executable, "-c", "import sys; from kincal.cli import main; sys.argv[0] = 'kincal'; "
+         "sys.exit(main())", "compile"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "chain_kernel_parallel" in res.stdout
+    child = (
+        "import json, numpy as np\n"
+        "from kincal.jacobian import identification_jacobian\n"
+        "from kincal.kinematics import forward_kinematics\n"
+        "from kincal.precompile import kernel_caches\n"
+        "from kincal.robots import aria\n"
+        "q = np.random.default_rng(3).uniform(-1.0, 1.0, (20000, 6))\n"
+        "forward_kinematics(aria(), q); identification_jacobian(aria(), q)\n"
+        "print('COUNTERS ' + json.dumps([[r.name, r.compiled, r.loaded] for r in kernel_caches()]))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = {str(r[0]): r for r in _counters(res.stdout)}
+    assert "_kernels.chain_kernel_parallel" in rows, rows
+    assert all(r[1] == 0 for r in rows.values()), rows
