@@ -20,7 +20,7 @@ from kincal.errors import IdentifiabilityError
 from kincal.identification import CalibrationResult, identify
 from kincal.jacobian import identification_jacobian, parameter_columns
 from kincal.kinematics import forward_kinematics, kernel_arguments
-from kincal.model import FRAME_PARAMETERS, Robot
+from kincal.model import FRAME_PARAMETERS, Robot, default_identify_mask
 from kincal.robots import aria
 from kincal.simulation import ManufacturingErrors, perturb_parameters
 from kincal.spatial import exp_so3, log_so3, pose_error, right_jacobian_inv_so3
@@ -475,3 +475,47 @@ def test_problems_on_one_dataset_share_a_linearisation_only_when_equal() -> None
     identification._SHARED.clear()
     again = identify(robot, ds, "ols")
     assert np.array_equal(first.x, again.x) and first.cost == again.cost
+
+
+def test_the_kept_passes_and_analyses_never_change_a_fit() -> None:
+    """Fits in a row on one dataset (other tool, other mask, other sigmas, position-only data,
+    the three methods, a warm start from another fit) equal the same fits with every kept
+    linearisation and rank analysis dropped first: the caches of the identification only
+    save work."""
+    rng = np.random.default_rng(9)
+    true = perturbed_aria(rng)
+    ds = noisy(Dataset.simulate(true, random_joints(true, rng, 30)), rng)
+    points = Dataset(q=ds.q, T=ds.T, has_orientation=False)
+    point_robot = aria().with_identify(
+        default_identify_mask(aria().links, aria().joint_types, position_only=True,
+                              frames=np.r_[aria().base, aria().tool])
+    )  # fmt: skip
+    robot = aria()
+    other_tool = robot.with_tool(np.r_[0.01, -0.02, 0.05, robot.tool[3:]])
+    mask = robot.identify_mask.copy()
+    mask[np.flatnonzero(mask)[:2]] = False
+    fewer = robot.with_identify(mask)
+    cases: list[tuple[Robot, Dataset, str, dict[str, Any]]] = [
+        (robot, ds, "ols", {}),
+        (robot, ds, "opt1", {}),
+        (robot, ds, "opt2", {}),
+        (other_tool, ds, "ols", {}),
+        (fewer, ds, "ols", {}),
+        (robot, ds, "ols", {"sigma_pos": 2 * SIGMA_POS}),
+        (robot, ds, "opt2", {"robust": True}),
+        (point_robot, points, "ols", {}),
+    ]
+    kept = [identify(r, d, m, **kw) for r, d, m, kw in cases]
+    first = kept[0]
+    warm = identify(robot, ds, "opt1", structure=robot) if first.success else None
+    for (r, d, m, kw), res in zip(cases, kept, strict=True):
+        identification._SHARED.clear()
+        identification._ANALYSES.clear()
+        fresh = identify(r, d, m, **kw)
+        assert np.array_equal(res.x, fresh.x), (m, kw)
+        assert res.cost == fresh.cost and res.status == fresh.status
+        assert res.identifiability.unidentifiable == fresh.identifiability.unidentifiable
+    if warm is not None:
+        identification._SHARED.clear()
+        identification._ANALYSES.clear()
+        assert np.array_equal(warm.x, identify(robot, ds, "opt1", structure=robot).x)
