@@ -21,8 +21,12 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     for g in ${KINCAL_GROUPS:-}; do args+=(--group "$root/pyproject.toml:$g"); done
     "$venv/bin/python" -m pip install --quiet "${args[@]}"
     # numba's kernels for this machine, into its cache: the first real run compiles nothing
+    # (a failure costs speed only: the first run compiles them; tests/test_precompile.py checks
+    # the command itself)
     echo "kincal compile: compiling the numba kernels once for this install (about 5 s)" >&2
-    OPENBLAS_NUM_THREADS=1 "$venv/bin/kincal" compile > /dev/null
+    if ! OPENBLAS_NUM_THREADS=1 "$venv/bin/kincal" compile > /dev/null; then
+        echo "warning: kincal compile failed; the first kincal run compiles the kernels" >&2
+    fi
     echo "$want" > "$stamp"
 fi
 export PATH="$venv/bin:$PATH"
