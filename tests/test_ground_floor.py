@@ -238,3 +238,21 @@ def test_environment_names_the_numeric_libraries_in_use() -> None:
     assert env["scipy"] == scipy.__version__
     assert env["numba"] == numba.__version__
     assert env["python"].count(".") == 2 and env["machine"]
+
+
+def test_recent_keeps_the_last_values_by_key() -> None:
+    """``kincal._memo.Recent``: found by ``==`` on the key, most recent first, the oldest
+    dropped beyond its size, None when not kept."""
+    from kincal._memo import Recent
+
+    kept: Recent[bytes, int] = Recent(2)
+    assert kept.get(b"a") is None
+    kept.put(b"a", 1)
+    kept.put(b"b", 2)
+    assert kept.get(b"".join([b"a"])) == 1 and kept.get(b"b") == 2  # an equal key
+    kept.put(b"c", 3)  # drops the oldest, a
+    assert kept.get(b"a") is None and kept.get(b"b") == 2 and kept.get(b"c") == 3
+    kept.put(b"b", 4)  # the newest value of a key comes first
+    assert kept.get(b"b") == 4
+    kept.clear()
+    assert kept.get(b"b") is None and kept.get(b"c") is None

@@ -54,6 +54,7 @@ from scipy.linalg import lapack
 
 from kincal import _accumulate, _kernels
 from kincal._checks import choice, integer, number
+from kincal._memo import Recent
 from kincal.dataset import Dataset
 from kincal.errors import IdentifiabilityError, InputError
 from kincal.jacobian import identification_jacobian, parameter_columns
@@ -131,7 +132,7 @@ _KEEP_MODELS = 2
 #: the same data at the point the previous fit ended on, bit for bit the same pass. Keyed by
 #: everything the pass reads (the dataset is immutable: its arrays are read-only copies)
 _SHARED_POINTS = 3
-_SHARED: weakref.WeakKeyDictionary[Dataset, list[tuple[bytes, tuple[Array, Array]]]] = (
+_SHARED: weakref.WeakKeyDictionary[Dataset, Recent[bytes, tuple[Array, Array]]] = (
     weakref.WeakKeyDictionary()
 )
 
@@ -191,9 +192,10 @@ class _Problem:
             if self.rows == 6 and not robot.has_masses
             else None
         )
-        self._last: list[tuple[bytes, tuple[Array, Array]]] = []
+        self._last: Recent[bytes, tuple[Array, Array]] = Recent(_KEEP_POINTS)
         self._errors: list[tuple[bytes, Array]] = []
-        self._models: list[tuple[bytes, Robot]] = [(self.full0[self.mask].tobytes(), robot)]
+        self._start_key = self.full0[self.mask].tobytes()  # the start model is robot itself
+        self._models: Recent[bytes, Robot] = Recent(_KEEP_MODELS)
         # what the pass depends on besides the parameter values (None: not shared, an arm
         # with masses, whose deflection reads more of the model), as a 256-bit digest: the row
         # weights are a double per pose (8 MB at 10^6 poses, and every key held kept a copy)
@@ -209,13 +211,14 @@ class _Problem:
         """The robot at identified values ``x`` (the start model itself at its own values:
         the same parameters bit for bit)."""
         key = x.tobytes()
-        for k, robot in self._models:
-            if k == key:
-                return robot
-        p = self.full0.copy()
-        p[self.mask] = x
-        robot = self.robot.with_parameters(p)
-        self._models = [self._models[0], (key, robot), *self._models[1:]][: _KEEP_MODELS + 1]
+        if key == self._start_key:
+            return self.robot
+        robot = self._models.get(key)
+        if robot is None:
+            p = self.full0.copy()
+            p[self.mask] = x
+            robot = self.robot.with_parameters(p)
+            self._models.put(key, robot)
         return robot
 
     def _chunks(self) -> range:
@@ -288,9 +291,9 @@ class _Problem:
     def linearise(self, x: Array) -> tuple[Array, Array]:
         """``(f, J)`` at ``x``: the full problem (dense) or its small equivalent (streamed)."""
         key = x.tobytes()
-        for k, out in self._last:
-            if k == key:
-                return out
+        kept = self._last.get(key)
+        if kept is not None:
+            return kept
         shared = None
         if self._shared_key is not None:
             p = self.full0.copy()
@@ -298,17 +301,17 @@ class _Problem:
             # the settings of the pass too (tests change them to compare its variants)
             setting = np.array([CHUNK_POSES, NORMAL_EQUATIONS_MAX_CONDITION]).tobytes()
             shared = b"|".join([self._shared_key, setting, p.tobytes()])
-            for k, out in _SHARED.get(self.data, ()):
-                if k == shared:
-                    self._last = [(key, out), *self._last][:_KEEP_POINTS]
-                    return out
+            on_data = _SHARED.setdefault(self.data, Recent(_SHARED_POINTS))
+            kept = on_data.get(shared)
+            if kept is not None:
+                self._last.put(key, kept)
+                return kept
         out = self._small(x) if self.streamed else self.residuals_and_jacobian(x)
         for a in out:
             a.setflags(write=False)  # shared: by the problems on this dataset
-        self._last = [(key, out), *self._last][:_KEEP_POINTS]
+        self._last.put(key, out)
         if shared is not None:
-            kept = _SHARED.get(self.data, [])
-            _SHARED[self.data] = [(shared, out), *kept][:_SHARED_POINTS]
+            _SHARED[self.data].put(shared, out)
         return out
 
     def cost_at(self, x: Array) -> float:
@@ -490,7 +493,7 @@ def _condition_below(Rs: Array, limit: float) -> bool:
 # identifiability
 #: rank analyses kept (:func:`_analysis`)
 _KEEP_ANALYSES = 4
-_ANALYSES: list[tuple[bytes, Identifiability]] = []
+_ANALYSES: Recent[bytes, Identifiability] = Recent(_KEEP_ANALYSES)
 
 
 def _analysis(J: Array, names: tuple[str, ...], order: NDArray[np.intp]) -> Identifiability:
@@ -499,11 +502,10 @@ def _analysis(J: Array, names: tuple[str, ...], order: NDArray[np.intp]) -> Iden
     same linearisation, :data:`_SHARED`), two SVDs and a QR of the small factor each."""
     key = b"|".join([np.array(J.shape).tobytes(), J.tobytes(), "/".join(names).encode(),
                      np.asarray(order).tobytes()])  # fmt: skip
-    for k, ident in _ANALYSES:
-        if k == key:
-            return ident
-    ident = analyze_columns(J, names, order=order)
-    _ANALYSES[:] = [(key, ident), *_ANALYSES][:_KEEP_ANALYSES]
+    ident = _ANALYSES.get(key)
+    if ident is None:
+        ident = analyze_columns(J, names, order=order)
+        _ANALYSES.put(key, ident)
     return ident
 
 

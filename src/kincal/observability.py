@@ -48,6 +48,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kincal._memo import Recent
 from kincal.jacobian import identification_jacobian, parameter_columns
 from kincal.model import Robot, default_identify_mask
 from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH
@@ -490,19 +491,18 @@ def analyze_columns(
 #: default masks kept (:func:`_default_mask`): a Monte Carlo loop asks for its nominal's at
 #: every fit
 _KEEP_MASKS = 4
-_MASKS: list[tuple[bytes, NDArray[np.bool_]]] = []
+_MASKS: Recent[bytes, NDArray[np.bool_]] = Recent(_KEEP_MASKS)
 
 
 def _default_mask(robot: Robot) -> NDArray[np.bool_]:
     """``default_identify_mask`` of ``robot``'s links and joint types, kept per their values
     (its parallel-axis tests cost about 20 us a call)."""
     key = robot.links.tobytes() + "/".join(robot.joint_types).encode()
-    for k, m in _MASKS:
-        if k == key:
-            return m
-    m = default_identify_mask(robot.links, robot.joint_types)
-    m.setflags(write=False)
-    _MASKS[:] = [(key, m), *_MASKS][:_KEEP_MASKS]
+    m = _MASKS.get(key)
+    if m is None:
+        m = default_identify_mask(robot.links, robot.joint_types)
+        m.setflags(write=False)
+        _MASKS.put(key, m)
     return m
 
 
