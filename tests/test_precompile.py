@@ -58,6 +58,18 @@ def _env(cache: Path) -> dict[str, str]:
     return env
 
 
+#: a new interpreter's ``kincal ARGS`` (the console script's entry point)
+KINCAL = "import sys; from kincal.cli import main; sys.argv[0] = 'kincal'; sys.exit(main())"
+
+
+def _python(code: str, *args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """``python -c code args`` in a new interpreter; asserts that it exited 0."""
+    res = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
+                         text=True, timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    return res
+
+
 def _counters(stdout: str) -> list[list[object]]:
     line = next(s for s in stdout.splitlines() if s.startswith("COUNTERS "))
     rows: list[list[object]] = json.loads(line.removeprefix("COUNTERS "))
@@ -96,12 +108,7 @@ def test_after_kincal_compile_a_first_calibration_compiles_nothing(tmp_path: Pat
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     poses, markers, model = _data(tmp_path)
-    res = subprocess.run(
-        [sys.executable, "-c", "import sys; from kincal.cli import main; sys.argv[0] = 'kincal'; "
-         "sys.exit(main())", "compile"],
-        env=_env(cache), capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
+    res = _python(KINCAL, "compile", env=_env(cache))
     assert "signature(s) compiled" in res.stdout
     written = {p.name.split("-")[0] for p in cache.rglob("*.nbi")}
     assert {"_kernels.chain_range", "_kernels.fk_pose_kernel"} <= written, written
@@ -115,12 +122,7 @@ def test_after_kincal_compile_a_first_calibration_compiles_nothing(tmp_path: Pat
         ["design", "evaluate", str(design), "--robot", "aria", "--robots", "3",
          "--out-dir", str(tmp_path / "ev")],
     ]  # fmt: skip
-    res = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps(commands)],
-        env=_env(cache), capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    rows = _counters(res.stdout)
+    rows = _counters(_python(CHILD, json.dumps(commands), env=_env(cache)).stdout)
     names = {str(r[0]) for r in rows}
     assert {"_kernels.chain_range", "_kernels.fk_pose_kernel"} <= names, rows
     assert all(r[1] == 0 for r in rows), f"compiled after kincal compile: {rows}"
@@ -129,11 +131,7 @@ def test_after_kincal_compile_a_first_calibration_compiles_nothing(tmp_path: Pat
     # the control: the same run on an empty cache does compile (the counters can fail)
     empty = tmp_path / "empty-cache"
     empty.mkdir()
-    res = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps(commands[:1])],
-        env=_env(empty), capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
+    res = _python(CHILD, json.dumps(commands[:1]), env=_env(empty))
     assert any(int(str(r[1])) > 0 for r in _counters(res.stdout))
 
 
@@ -195,13 +193,7 @@ def test_kincal_compile_with_threads_compiles_the_parallel_kernels(tmp_path: Pat
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     env = dict(_env(cache), KINCAL_THREADS="2", NUMBA_NUM_THREADS="2")
-    res = subprocess.run(
-        [sys.executable, "-c", "import sys; from kincal.cli import main; sys.argv[0] = 'kincal'; "
-         "sys.exit(main())", "compile"],
-        env=env, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    assert "chain_kernel_parallel" in res.stdout
+    assert "chain_kernel_parallel" in _python(KINCAL, "compile", env=env).stdout
     child = (
         "import json, numpy as np\n"
         "from kincal.jacobian import identification_jacobian\n"
@@ -212,9 +204,6 @@ def test_kincal_compile_with_threads_compiles_the_parallel_kernels(tmp_path: Pat
         "forward_kinematics(aria(), q); identification_jacobian(aria(), q)\n"
         "print('COUNTERS ' + json.dumps([[r.name, r.compiled, r.loaded] for r in kernel_caches()]))\n"
     )
-    res = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True,
-                         timeout=600)  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    rows = {str(r[0]): r for r in _counters(res.stdout)}
+    rows = {str(r[0]): r for r in _counters(_python(child, env=env).stdout)}
     assert "_kernels.chain_kernel_parallel" in rows, rows
     assert all(r[1] == 0 for r in rows.values()), rows

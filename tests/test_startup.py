@@ -7,8 +7,18 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _child(code: str) -> tuple[subprocess.CompletedProcess[str], Any]:
+    """``python -c code`` in a new interpreter with this tree's ``src`` and nothing else of
+    this process's environment; the process and the JSON of its last line on stderr."""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
+                         check=True)  # fmt: skip
+    return res, json.loads(res.stderr.strip().splitlines()[-1])
 
 
 def test_console_entry_tunes_and_freezes_the_garbage_collector() -> None:
@@ -30,13 +40,8 @@ def test_console_entry_tunes_and_freezes_the_garbage_collector() -> None:
         "sys.stderr.write(json.dumps([default, after_app, START_UP_THRESHOLD, after_main,\n"
         "                             gc.get_threshold()]))\n"
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
-                         check=True)  # fmt: skip
+    res, (default, after_app, start_up, after_main, after_collection) = _child(code)
     assert res.stdout.startswith("kincal ")
-    default, after_app, start_up, after_main, after_collection = json.loads(
-        res.stderr.strip().splitlines()[-1]
-    )
     assert after_app == [default, 0]
     assert after_main[0] == [start_up, *default[1:]] != default
     assert after_main[1] > 10_000
@@ -123,11 +128,8 @@ def test_import_kincal_and_help_read_no_package_metadata() -> None:
         "except md.PackageNotFoundError:\n    installed = '0.0.0+unknown'\n"
         "sys.stderr.write(json.dumps([after_import, after_help, kincal.__version__, installed]))\n"
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
-                         check=True)  # fmt: skip
+    res, (after_import, after_help, version, installed) = _child(code)
     assert "Commands:" in res.stdout
-    after_import, after_help, version, installed = json.loads(res.stderr.strip().splitlines()[-1])
     assert (after_import, after_help) == (False, False)
     assert version == installed
 
@@ -154,9 +156,6 @@ def test_forward_kinematics_needs_no_scipy_submodule() -> None:
         "err = float(np.abs(matrix_from_quat_wxyz(quat_wxyz_from_matrix(R)) - R).max())\n"
         "sys.stderr.write(json.dumps([loaded, err]))\n"
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin"},
-                         check=True)  # fmt: skip
-    loaded, err = json.loads(res.stderr.strip().splitlines()[-1])
+    loaded, err = _child(code)[1]
     assert loaded == [[], []]
     assert err < 1e-15
