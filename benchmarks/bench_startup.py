@@ -249,18 +249,20 @@ def main(argv: list[str] | None = None) -> int:
     warm_wall = statistics.median(times["kincal calibrate, 10 poses, warm"][0])
     warm_cpu = statistics.median(times["kincal calibrate, 10 poses, warm"][1])
     help_wall = statistics.median(times["kincal --help"][0])
+
+    def compile_cost(title: str, run: tuple[str, float, float], note: str = "") -> None:
+        """A calibrate's time minus the warm median: the compile it waited for."""
+        print(f"{title:44s} wall {run[1] - warm_wall:7.3f}  CPU {run[2] - warm_cpu:7.3f}{note}")
+
     for label, wall, cpu in cold:
         print(f"kincal calibrate, 10 poses, {label:30s} wall {wall:7.3f}  CPU {cpu:7.3f}")
     if cold:
-        compile_wall, compile_cpu = cold[0][1] - warm_wall, cold[0][2] - warm_cpu
-        print(f"compile cost (cold - warm median)            wall {compile_wall:7.3f}  "
-              f"CPU {compile_cpu:7.3f}  ({n_cached} kernels written to the cache)")  # fmt: skip
+        compile_cost("compile cost (cold - warm median)", cold[0],
+                     f"  ({n_cached} kernels written to the cache)")  # fmt: skip
     for label, wall, cpu in precompiled:
         print(f"{label:44s} wall {wall:7.3f}  CPU {cpu:7.3f}")
     if precompiled:
-        first_wall, first_cpu = precompiled[1][1] - warm_wall, precompiled[1][2] - warm_cpu
-        print(f"compile cost after kincal compile (first - warm median) wall {first_wall:7.3f}  "
-              f"CPU {first_cpu:7.3f}")  # fmt: skip
+        compile_cost("compile cost after kincal compile (first - warm median)", precompiled[1])
 
     one = one_pose_rows(R)
     print(f"\none pose per call, this process, CPU time per call in us ({R} rounds of 2,000)")
