@@ -199,13 +199,21 @@ class _Problem:
         # what the pass depends on besides the parameter values (None: not shared, an arm
         # with masses, whose deflection reads more of the model), as a 256-bit digest: the row
         # weights are a double per pose (8 MB at 10^6 poses, and every key held kept a copy)
-        parts = ["/".join(robot.joint_types).encode(), self.mask.tobytes(), self.w.tobytes()]
-        parts += [self.row_w.tobytes(), bytes([self.streamed])]
-        digest = hashlib.blake2b(digest_size=32)
-        for part in parts:
-            digest.update(len(part).to_bytes(8, "little"))
-            digest.update(part)
-        self._shared_key = None if robot.has_masses else digest.digest()
+        self._shared_key: bytes | None = None
+        if not robot.has_masses:
+            parts = ["/".join(robot.joint_types).encode(), self.mask.tobytes(), self.w.tobytes()]
+            parts += [self.row_w.tobytes(), bytes([self.streamed])]
+            digest = hashlib.blake2b(digest_size=32)
+            for part in parts:
+                digest.update(len(part).to_bytes(8, "little"))
+                digest.update(part)
+            self._shared_key = digest.digest()
+
+    def _full(self, x: Array) -> Array:
+        """The full parameter vector with the identified values ``x``."""
+        p = self.full0.copy()
+        p[self.mask] = x
+        return p
 
     def model(self, x: Array) -> Robot:
         """The robot at identified values ``x`` (the start model itself at its own values:
@@ -215,9 +223,7 @@ class _Problem:
             return self.robot
         robot = self._models.get(key)
         if robot is None:
-            p = self.full0.copy()
-            p[self.mask] = x
-            robot = self.robot.with_parameters(p)
+            robot = self.robot.with_parameters(self._full(x))
             self._models.put(key, robot)
         return robot
 
@@ -296,8 +302,7 @@ class _Problem:
             return kept
         shared = None
         if self._shared_key is not None:
-            p = self.full0.copy()
-            p[self.mask] = x
+            p = self._full(x)
             # the settings of the pass too (tests change them to compare its variants)
             setting = np.array([CHUNK_POSES, NORMAL_EQUATIONS_MAX_CONDITION]).tobytes()
             shared = b"|".join([self._shared_key, setting, p.tobytes()])
