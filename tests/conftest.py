@@ -17,6 +17,18 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"  # ../shared beside the 
 if not SHARED.exists():  # a clone elsewhere on this machine
     SHARED = Path("/work/shared")
 REAL_DATA = SHARED / "data" / "real"
+#: the real TALOS motion-capture sessions and TALOS's URDF (FIGAROH's data, under shared/)
+TALOS_MOCAP = REAL_DATA / "figaroh_talos_mocap"
+TALOS_URDF = REAL_DATA / "example_robot_data_urdf" / "talos_full_v2.urdf"
+
+
+def needs_talos(what: str) -> pytest.MarkDecorator:
+    """Skip ``what`` (a test or a module, in its reason) without the real TALOS data."""
+    return pytest.mark.skipif(
+        not (TALOS_MOCAP.is_dir() and TALOS_URDF.is_file()),
+        reason=f"the real TALOS data are not here ({TALOS_MOCAP}, {TALOS_URDF}): {what} not run",
+    )
+
 
 #: (file, base link, tip link, tool link) of every real URDF chain the tests import
 REAL_URDF_CHAINS = [
@@ -105,7 +117,7 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-__all__ = ["REAL_DATA", "perturbed_aria", "random_joints", "random_robot", "reference_fk",
+__all__ = ["REAL_DATA", "TALOS_MOCAP", "TALOS_URDF", "needs_talos", "perturbed_aria", "random_joints", "random_robot", "reference_fk",
            "transform_from_xyz_rpy"]  # fmt: skip
 
 

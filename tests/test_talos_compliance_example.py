@@ -10,16 +10,12 @@ from typing import Any
 
 import pytest
 
-from conftest import REAL_DATA
+from conftest import TALOS_MOCAP, TALOS_URDF, needs_talos
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "talos_compliance.py"
-MOCAP = REAL_DATA / "figaroh_talos_mocap"
-URDF = REAL_DATA / "example_robot_data_urdf" / "talos_full_v2.urdf"
+MOCAP, URDF = TALOS_MOCAP, TALOS_URDF
 
-pytestmark = pytest.mark.skipif(
-    not (MOCAP.is_dir() and URDF.is_file()),
-    reason=f"the real TALOS data are not here ({MOCAP}, {URDF}): the compliance example is not run",
-)
+pytestmark = needs_talos("the compliance example")
 
 #: the docstring table's row labels -> the example's parameter sets
 ROWS = {"frames": "a_frames", "+ offsets": "b_offsets", "default": "c_default"}

@@ -14,16 +14,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import REAL_DATA
+from conftest import TALOS_MOCAP, TALOS_URDF, needs_talos
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "calibrate_talos_mocap.py"
-MOCAP = REAL_DATA / "figaroh_talos_mocap"
-URDF = REAL_DATA / "example_robot_data_urdf" / "talos_full_v2.urdf"
+MOCAP, URDF = TALOS_MOCAP, TALOS_URDF
 
-pytestmark = pytest.mark.skipif(
-    not (MOCAP.is_dir() and URDF.is_file()),
-    reason=f"the real TALOS data are not here ({MOCAP}, {URDF}): the TALOS example is not run",
-)
+pytestmark = needs_talos("the TALOS example")
 
 #: the README of the data set: the 14 flipped rows of 1418 (upstream's rule re-run), none in 1354
 README_FLIPPED_1418 = {9, 10, 11, 14, 20, 22, 23, 28, 30, 43, 52, 57, 58, 64}

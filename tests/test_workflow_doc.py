@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import REAL_DATA, SHARED
+from conftest import SHARED, needs_talos
 from kincal.cli import app
 from kincal.dataset import Dataset, write_csv
 from kincal.identification import identify
@@ -187,8 +187,7 @@ def test_workflow_commands_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     assert np.abs(fit.errors[:, :3]).max() < 1e-9 and np.abs(fit.errors[:, 3:]).max() < 1e-9
 
 
-@pytest.mark.skipif(not (REAL_DATA / "figaroh_talos_mocap").is_dir(),
-                    reason=f"the real TALOS data are not here ({REAL_DATA}): TALOS block not run")  # fmt: skip
+@needs_talos("TALOS block")
 def test_talos_block_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The TALOS block: the example writes the dataset CSVs, the URDF imports, and the gate
     refuses the default+base+tool fit of session 1354 (exit 5, poor_fit) at the data's noise."""
