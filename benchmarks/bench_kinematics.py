@@ -463,28 +463,25 @@ def verify_c(
     return failures
 
 
+def _probe(code: str, cache: str, name: str) -> dict[str, Any]:
+    """Run a probe script with ``NUMBA_CACHE_DIR=cache``; the JSON of its last output line."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          check=False)  # fmt: skip
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name} failed:\n{proc.stderr}")
+    out: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
 def compile_times() -> dict[str, dict[str, Any]]:
     """First-call times in a fresh NUMBA_CACHE_DIR (cold compile) and again (cache load)."""
     results: dict[str, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold", "cached"):
-            proc = subprocess.run(
-                [sys.executable, "-c", _COMPILE_PROBE], env=env, capture_output=True, text=True,
-                check=False,
-            )  # fmt: skip
-            if proc.returncode != 0:
-                raise RuntimeError(f"compile probe failed:\n{proc.stderr}")
-            results[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+            results[label] = _probe(_COMPILE_PROBE, cache, "compile probe")
     with tempfile.TemporaryDirectory(prefix="kincal-numba-cache-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        proc = subprocess.run(
-            [sys.executable, "-c", _KERNEL_PROBE], env=env, capture_output=True, text=True,
-            check=False,
-        )  # fmt: skip
-        if proc.returncode != 0:
-            raise RuntimeError(f"kernel compile probe failed:\n{proc.stderr}")
-        results["kernels"] = json.loads(proc.stdout.strip().splitlines()[-1])
+        results["kernels"] = _probe(_KERNEL_PROBE, cache, "kernel compile probe")
     return results
 
 
