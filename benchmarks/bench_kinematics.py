@@ -353,7 +353,7 @@ from kincal.kinematics import kernel_arguments
 from kincal.robots import aria
 P = kernel_arguments(aria()).packed
 q = np.zeros((100, 6))
-cols = np.arange(24, dtype=np.int64)
+plan = K.column_plan(6, np.arange(24, dtype=np.int64))
 J, T = np.empty(100 * 144), np.empty(100 * 16)
 J3, T3, e = np.zeros((100, 6, 24)), np.tile(np.eye(4), (100, 1, 1)), np.empty((100, 6))
 w, sw, rot = np.ones(6), np.ones(100), np.arange(13, dtype=np.int64)
@@ -362,9 +362,9 @@ U, r6, d = np.zeros((100, 3, 3)), np.zeros((100, 6)), np.empty(100)
 out = {}
 for name, fn in [
     ("fk_pose_kernel (1-4 poses)", lambda: K.fk_pose_kernel(q[:1], P, np.empty((1, 4, 4)))),
-    ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_COLUMNS, 0, T, T, 0, 100)),
-    ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, cols, 2, J, J, 0, 100)),
-    ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, cols, 3, J, T, 0, 100)),
+    ("chain_range, FK mode (all modes)", lambda: K.chain_range(q, P, K.NO_PLAN, 0, T, T, 0, 100)),
+    ("chain_range, Jacobian mode", lambda: K.chain_range(q, P, plan, 2, J, J, 0, 100)),
+    ("chain_range, fused pose+Jacobian", lambda: K.chain_range(q, P, plan, 3, J, T, 0, 100)),
     ("_accumulate.split_weighted_rows", lambda: A.split_weighted_rows(T3, T3, J3, w, sw, rot, Ap, Ar, e)),
     ("_accumulate.deleted_residuals", lambda: A.deleted_residuals(r6, U, U, 0, d)),
     ("_accumulate.weighted_rows", lambda: A.weighted_rows(T3, T3, J3, w, sw, 6, Aw, 0, e)),
@@ -592,8 +592,9 @@ def main(argv: list[str] | None = None) -> int:
     # the fused pose+Jacobian kernel of the streamed identification (kernel level)
     packed = kernel_arguments(robot).packed
     cols_id = parameter_columns(robot)
+    plan_id = _kernels.column_plan(robot.n_joints, cols_id)
     tbuf = np.empty((N, 4, 4))
-    same["fused_out"] = lambda: _kernels.jacobian_pose_kernel(q, packed, cols_id, jbuf, tbuf)
+    same["fused_out"] = lambda: _kernels.jacobian_pose_kernel(q, packed, plan_id, jbuf, tbuf)
     if c_kernels is not None and not failures:
         for name, fn in c_kernels.items():
             same[f"c_{name}"] = lambda fn=fn: fn(robot, q, buf)
@@ -618,8 +619,8 @@ def main(argv: list[str] | None = None) -> int:
 
     chunk = rounds({
         "fk": repeat(lambda: _kernels.fk_kernel(qc, packed, cb)),
-        "jac24": repeat(lambda: _kernels.jacobian_kernel(qc, packed, cols_id, cj)),
-        "fused": repeat(lambda: _kernels.jacobian_pose_kernel(qc, packed, cols_id, cj, ct)),
+        "jac24": repeat(lambda: _kernels.jacobian_kernel(qc, packed, plan_id, cj)),
+        "fused": repeat(lambda: _kernels.jacobian_pose_kernel(qc, packed, plan_id, cj, ct)),
     }, R)  # fmt: skip
     fk_rate = N / min(st["fk"])
     rows.append(("kincal forward_kinematics", N, min(st["fk"]), FK_TARGET))

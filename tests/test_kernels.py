@@ -581,22 +581,51 @@ def test_chain_range_sub_ranges_and_the_fused_mode() -> None:
     for cols in (parameter_columns(robot), np.arange(robot.n_parameters), np.array([4, 0, 4, 31])):
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         nc = cols.size
+        plan = ks.column_plan(robot.n_joints, cols)
         J = np.empty(N * 6 * nc)
         T = np.empty(N * 16)
-        assert ks.chain_range(q, P, cols, ks.MODE_JACOBIAN, J, J, 0, N) == 0.0
-        assert ks.chain_range(q, P, ks.NO_COLUMNS, ks.MODE_FK, T, T, 0, N) == 0.0
+        assert ks.chain_range(q, P, plan, ks.MODE_JACOBIAN, J, J, 0, N) == 0.0
+        assert ks.chain_range(q, P, ks.NO_PLAN, ks.MODE_FK, T, T, 0, N) == 0.0
         np.testing.assert_allclose(
             J.reshape(N, 6, nc), ref_jacobian(robot, q, cols), rtol=0, atol=TOL
         )
         Jf, Tf = np.full_like(J, np.nan), np.full_like(T, np.nan)
-        assert ks.chain_range(q, P, cols, ks.MODE_JACOBIAN_POSE, Jf, Tf, 0, N) == 0.0
+        assert ks.chain_range(q, P, plan, ks.MODE_JACOBIAN_POSE, Jf, Tf, 0, N) == 0.0
         np.testing.assert_array_equal(Jf, J)
         np.testing.assert_array_equal(Tf, T)
         for start, end in ((0, 1), (5, 5 + _kernels.BLOCK + 3), (N - 9, N)):
             Js, Ts = np.full_like(J, np.nan), np.full_like(T, np.nan)
-            ks.chain_range(q, P, cols, ks.MODE_JACOBIAN_POSE, Js, Ts, start, end)
+            ks.chain_range(q, P, plan, ks.MODE_JACOBIAN_POSE, Js, Ts, start, end)
             rows = slice(start * 6 * nc, end * 6 * nc)
             np.testing.assert_array_equal(Js[rows], J[rows])
             np.testing.assert_array_equal(Ts[start * 16 : end * 16], T[start * 16 : end * 16])
             assert np.isnan(np.delete(Js, np.arange(N * 6 * nc)[rows])).all()
             assert np.isnan(np.delete(Ts, np.arange(start * 16, end * 16))).all()
+
+
+def test_column_plan_is_shared_read_only_and_names_a_bad_column() -> None:
+    """The column plan holds indices into the packed constants, not values: robots with the
+    same joint count share one read-only plan per column set (made once), every index is
+    inside the packed vector, and a column that is not a geometric parameter is an error that
+    names it (a compliance column never reaches the kernel)."""
+    rng = np.random.default_rng(1530)
+    a, b = random_robot(rng), random_robot(rng, prismatic=True)
+    cols = parameter_columns(a)
+    plan = _kernels.column_plan(6, cols)
+    assert plan is _kernels.column_plan(6, cols.copy())  # made once per column set
+    assert not plan.flags.writeable and plan.shape == (cols.size, _kernels.PLAN_SIZE)
+    for robot in (a, b):
+        size = kernel_arguments(robot).packed.size
+        assert (
+            0 <= plan[:, _kernels.PLAN_AXIS :].min() and plan[:, _kernels.PLAN_AXIS :].max() < size
+        )
+        J = np.empty((9, 6, cols.size))
+        q = random_joints(robot, rng, 9)
+        assert _kernels.jacobian_kernel(q, kernel_arguments(robot).packed, plan, J) == 0.0
+        names = [robot.parameter_names[c] for c in cols]
+        np.testing.assert_array_equal(J, identification_jacobian(robot, q, names))
+    n5 = 5 * 6 + 12
+    with pytest.raises(ValueError, match=f"column {n5}: not a geometric parameter"):
+        _kernels.column_plan(6, np.array([0, n5]))
+    with pytest.raises(ValueError, match="column -1"):
+        _kernels.column_plan(6, np.array([-1]))

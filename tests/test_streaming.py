@@ -312,7 +312,12 @@ def test_jacobian_pose_kernel_equals_fk_and_jacobian() -> None:
     cols = parameter_columns(robot)
     J = np.empty((77, 6, cols.size))
     T = np.empty((77, 4, 4))
-    assert _kernels.jacobian_pose_kernel(q, kernel_arguments(robot).packed, cols, J, T) == 0.0
+    assert (
+        _kernels.jacobian_pose_kernel(
+            q, kernel_arguments(robot).packed, _kernels.column_plan(robot.n_joints, cols), J, T
+        )
+        == 0.0
+    )
     np.testing.assert_array_equal(T, forward_kinematics(robot, q))
     np.testing.assert_array_equal(J, identification_jacobian(robot, q))
 

@@ -20,6 +20,7 @@ and written out by 8 x 8 register transposes (see the Jacobian comment). Link ``
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -92,12 +93,13 @@ _PARALLEL = numba.njit(cache=True, nogil=True, fastmath={"contract"}, parallel=T
 # layout of the packed constants ``P`` (one float64 vector per robot, kincal.kinematics): offsets
 # in units of n (the joint count), then the fixed-size tail
 # theta, d, a, w (1 revolute / 0 prismatic), cos(beta), sin(beta): n each; Kr = Rx(alpha) Ry(beta)
-# row-major: 9 n; T_base_0 and T_n_tool rows 0-2: 12 each; base rotation axes (rx, ry, rz) and
-# tool rotation axes (rx, ry) in the flange frame: 3 each.
+# row-major: 9 n; T_base_0 and T_n_tool rows 0-2: 12 each; the base rotation axes (rx, ry, rz)
+# written on frame 0's axes (``R0^T u``, R0 = T_base_0's rotation) and the tool rotation axes
+# (rx, ry) in the flange frame: 3 each; the constants 0 and 1 (read through the column plans).
 P_THETA, P_D, P_A, P_W, P_CB, P_SB, P_K = 0, 1, 2, 3, 4, 5, 6
 P_TAIL = 15  # first entry after the per-joint ones: 15 n
-P_TB, P_TT, P_WBX, P_WBY, P_WBZ, P_LTX, P_LTY = 0, 12, 24, 27, 30, 33, 36
-P_SIZE_TAIL = 39
+P_TB, P_TT, P_WB, P_LT, P_ZERO, P_ONE = 0, 12, 24, 33, 39, 40
+P_SIZE_TAIL = 41
 
 
 @_INLINE
@@ -295,7 +297,7 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
     return chk
 
 
-# -- the Jacobian columns: a plan per call, then lanes across poses -----------------------------
+# -- the Jacobian columns: a plan per column set, then lanes across poses ---------------------
 # Per block, each requested column is one loop across the block's poses (vectorised like the
 # chain) into the lanes G (row ``r nc + jj``: the output order), and the block is then written
 # to the pose-major output by 8 x 8 transposes in registers. The output, 6 x nc doubles per
@@ -310,64 +312,67 @@ def _frames_block(q, k0, m, P, S, C, Z, F):  # type: ignore[no-untyped-def]  # p
 # line along u through o (1, 0, 1), a pure rotation (0, 0, 1). The weights are 0 or 1, so each
 # entry is exactly the one term it keeps (up to the sign of a zero), and one loop serves every
 # kind of column.
-#: the integer plan: frame of the axes, frame of the origin; the float plan: c0, c1, c2, a, b, c
-PLAN_FRAME, PLAN_ORIGIN = 0, 1
-_TRANS, _ROT, _PURE = (0.0, 1.0, 0.0), (1.0, 0.0, 1.0), (0.0, 0.0, 1.0)
-_UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+#: a column's plan: the frame of its axis, the frame of its origin, then the indices into ``P``
+#: of c0, c1, c2 and of the weights a, b, c (every one an entry of ``P``: the constants 0 and 1
+#: are in its tail), so the plan depends on the column indices alone (``column_plan``)
+PLAN_FRAME, PLAN_ORIGIN, PLAN_AXIS, PLAN_WEIGHTS, PLAN_SIZE = 0, 1, 2, 5, 8
 
 
-@_INLINE
-def _column_plan(n, P, cols):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The plan of each column (see above) from its index in the full parameter vector.
+def _plan_row(n: int, col: int) -> tuple[int, ...]:
+    """The plan of column ``col`` of the full parameter vector of an ``n``-joint chain.
 
     theta_i, d_i: z_{i-1} (frame i), through o_{i-1}; a_i, alpha_i: x'_i = cos(beta_i) x_i +
     sin(beta_i) z_i, the x axis before Ry(beta_i) (frame i + 1), through o_i; beta_i: y_i; base
-    translations: the base axes; base rotations: the rpy axes through the base origin (frame
-    0's); tool translations: the flange axes; tool rx, ry: the rpy axes in the flange frame; tool
-    rz: the flange z axis.
+    translations: the base axes; base rotations: the rpy axes through the base origin (both
+    written on frame 0's axes, ``R0^T u``, in ``P``); tool translations: the flange axes; tool
+    rx, ry: the rpy axes in the flange frame; tool rz: the flange z axis.
     """
-    nc = cols.shape[0]
-    ip = np.zeros((nc, 2), dtype=np.int64)
-    fp = np.zeros((nc, 6))
     ob = P_TAIL * n
-    tb = ob + P_TB
-    for jj in range(nc):
-        col = cols[jj]
-        f, fo, kind = n, 0, _PURE  # tool rz: the flange z axis
-        c0, c1, c2 = 0.0, 0.0, 1.0
-        if col < 5 * n:
-            i = col // 5
-            c = col - 5 * i
-            f, fo = i + 1, i + 1
-            if c <= 1:  # theta_i about z_{i-1} through o_{i-1}, d_i along z_{i-1}
-                f, fo, kind = i, i, _ROT if c == 0 else _TRANS
-            elif c == 4:  # beta_i about y_i through o_i
-                c1, c2, kind = 1.0, 0.0, _ROT
-            else:  # a_i along x'_i, alpha_i about x'_i through o_i
-                c0, c2 = P[P_CB * n + i], P[P_SB * n + i]
-                kind = _TRANS if c == 2 else _ROT
-        elif col < 5 * n + 6:  # base translations along, rotations about, the base axes
-            k = col - 5 * n
-            u0, u1, u2 = _UNIT[k % 3]
-            if k >= 3:
-                oa = ob + P_WBX + 3 * (k - 3)
-                u0, u1, u2 = P[oa], P[oa + 1], P[oa + 2]
-            # c = R0^T u: the constant axis on frame 0's axes (R0 = T_base_0's rotation)
-            f, kind = 0, _TRANS if k < 3 else _ROT
-            c0 = P[tb] * u0 + P[tb + 4] * u1 + P[tb + 8] * u2
-            c1 = P[tb + 1] * u0 + P[tb + 5] * u1 + P[tb + 9] * u2
-            c2 = P[tb + 2] * u0 + P[tb + 6] * u1 + P[tb + 10] * u2
-        elif col < 5 * n + 9:  # tool translations along the flange axes
-            k = col - 5 * n - 6
-            (c0, c1, c2), kind = _UNIT[k], _TRANS
-        elif col < 5 * n + 11:  # tool rx, ry: the flange-frame rpy axes
-            oa = ob + P_LTX + 3 * (col - 5 * n - 9)
-            c0, c1, c2 = P[oa], P[oa + 1], P[oa + 2]
-        ip[jj, PLAN_FRAME] = f
-        ip[jj, PLAN_ORIGIN] = fo
-        fp[jj, 0], fp[jj, 1], fp[jj, 2] = c0, c1, c2
-        fp[jj, 3], fp[jj, 4], fp[jj, 5] = kind
-    return ip, fp
+    zero, one = ob + P_ZERO, ob + P_ONE
+    trans, rot, pure = (zero, one, zero), (one, zero, one), (zero, zero, one)
+    z_axis = (zero, zero, one)
+    if 0 <= col < 5 * n:
+        i, c = divmod(col, 5)
+        if c <= 1:  # theta_i about z_{i-1} through o_{i-1}, d_i along z_{i-1}
+            return (i, i, *z_axis, *(rot if c == 0 else trans))
+        if c == 4:  # beta_i about y_i through o_i
+            return (i + 1, i + 1, zero, one, zero, *rot)
+        # a_i along x'_i, alpha_i about x'_i through o_i
+        return (i + 1, i + 1, P_CB * n + i, zero, P_SB * n + i, *(trans if c == 2 else rot))
+    k = col - 5 * n
+    if 0 <= k < 3:  # base translations: R0^T e_k, row k of R0
+        o = ob + P_TB + 4 * k
+        return (0, 0, o, o + 1, o + 2, *trans)
+    if 3 <= k < 6:  # base rotations about the base rpy axes
+        o = ob + P_WB + 3 * (k - 3)
+        return (0, 0, o, o + 1, o + 2, *rot)
+    if 6 <= k < 9:  # tool translations along the flange axes
+        axis = [zero, zero, zero]
+        axis[k - 6] = one
+        return (n, 0, *axis, *trans)
+    if 9 <= k < 11:  # tool rx, ry: the flange-frame rpy axes
+        o = ob + P_LT + 3 * (k - 9)
+        return (n, 0, o, o + 1, o + 2, *pure)
+    if k == 11:  # tool rz: the flange z axis
+        return (n, 0, *z_axis, *pure)
+    raise ValueError(f"column {col}: not a geometric parameter of a {n}-joint chain")
+
+
+@functools.lru_cache(maxsize=64)
+def _plan_of(n: int, cols: bytes) -> np.ndarray:
+    plan = np.array(
+        [_plan_row(n, int(c)) for c in np.frombuffer(cols, dtype=np.int64)], dtype=np.int64
+    ).reshape(-1, PLAN_SIZE)
+    plan.setflags(write=False)
+    return plan
+
+
+def column_plan(n: int, cols: np.ndarray) -> np.ndarray:
+    """The read-only plan ``(len(cols), PLAN_SIZE)`` of the Jacobian columns ``cols`` (indices
+    into the full parameter vector) of an ``n``-joint chain, computed once per column set: it
+    holds indices into the packed constants, not their values, so every robot of that joint
+    count shares it (the kernels read the values)."""
+    return _plan_of(n, np.ascontiguousarray(cols, dtype=np.int64).tobytes())
 
 
 @_INLINE
@@ -382,16 +387,20 @@ def _tool_point_lanes(m, n, P, F, PE):  # type: ignore[no-untyped-def]  # pragma
 
 
 @_INLINE
-def _column_lanes(m, nc, jj, ip, fp, F, PE, G):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _column_lanes(m, nc, jj, plan, P, F, PE, G):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Column ``jj`` of every pose of the block: ``G[r * nc + jj, j]`` for the rows r = 0..5 (the
     output order, so that G's rows e .. e + 8 are 8 neighbouring entries of a pose's output).
 
     One loop across poses (vectorised), the same for every kind of column (plan above)."""
     g0, g1, g2 = jj, nc + jj, 2 * nc + jj
     h0, h1, h2 = 3 * nc + jj, 4 * nc + jj, 5 * nc + jj
-    f, fo = ip[jj, PLAN_FRAME], ip[jj, PLAN_ORIGIN]
-    c0, c1, c2 = fp[jj, 0], fp[jj, 1], fp[jj, 2]
-    wa, wb, wc = fp[jj, 3], fp[jj, 4], fp[jj, 5]
+    f, fo = plan[jj, PLAN_FRAME], plan[jj, PLAN_ORIGIN]
+    c0, c1, c2 = P[plan[jj, PLAN_AXIS]], P[plan[jj, PLAN_AXIS + 1]], P[plan[jj, PLAN_AXIS + 2]]
+    wa, wb, wc = (
+        P[plan[jj, PLAN_WEIGHTS]],
+        P[plan[jj, PLAN_WEIGHTS + 1]],
+        P[plan[jj, PLAN_WEIGHTS + 2]],
+    )
     for j in range(m):
         u0 = c0 * F[f, 0, j] + c1 * F[f, 1, j] + c2 * F[f, 2, j]
         u1 = c0 * F[f, 4, j] + c1 * F[f, 5, j] + c2 * F[f, 6, j]
@@ -481,14 +490,14 @@ def _store_rows(k0, m, E, G, out):  # type: ignore[no-untyped-def]  # pragma: no
 
 
 @_INLINE
-def _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _jacobian_block(k0, m, n, P, plan, F, PE, G, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """The planned columns of the identification Jacobian of poses ``k0 .. k0 + m`` from the
     block's frames ``F``, into the flat (N * 6 * nc) ``out``: each column in lanes across the
     block's poses (``G``), then the block transposed into ``out``."""
-    nc = ip.shape[0]
+    nc = plan.shape[0]
     _tool_point_lanes(m, n, P, F, PE)
     for jj in range(nc):
-        _column_lanes(m, nc, jj, ip, fp, F, PE, G)
+        _column_lanes(m, nc, jj, plan, P, F, PE, G)
     _store_rows(k0, m, 6 * nc, G, out)
 
 
@@ -552,29 +561,30 @@ def _workspace(n, nc):  # type: ignore[no-untyped-def]  # pragma: no cover
 
 # what chain_range writes; MODE_JACOBIAN_POSE: the Jacobian and the tool poses (second output)
 MODE_FK, MODE_FRAMES, MODE_JACOBIAN, MODE_JACOBIAN_POSE = 0, 1, 2, 3
-#: the ``cols`` argument of the FK and frames modes
-NO_COLUMNS = np.zeros(0, dtype=np.int64)
+#: the ``plan`` argument of the FK and frames modes
+NO_PLAN = np.zeros((0, PLAN_SIZE), dtype=np.int64)
+NO_PLAN.setflags(write=False)
 
 
 @_JIT
-def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untyped-def]  # pragma: no cover
+def chain_range(q, P, plan, mode, out, T, start, end):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Tool poses, link frames or Jacobian columns of the rows ``start .. end`` of ``q``, by
     ``mode``: block by block, the two passes (frames into ``F``), then the mode's output.
 
-    ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or (N, 6, len(cols))
+    ``out`` is the flat C-order view of the (N, 4, 4), (N, n + 1, 4, 4) or (N, 6, len(plan))
     result; MODE_JACOBIAN_POSE also writes the tool poses into the flat (N * 16) ``T`` from the
-    same block frames (the other modes never touch ``T``: pass ``out``). ``cols`` is
-    ``NO_COLUMNS`` except for the Jacobian. Returns 0.0, or NaN when a joint value is not
+    same block frames (the other modes never touch ``T``: pass ``out``). ``plan`` is the
+    :func:`column_plan` of the Jacobian's columns, ``NO_PLAN`` for FK and frames. Returns 0.0, or NaN when a joint value is not
     finite (the caller raises; ``out`` then holds garbage).
 
     The one compiled kernel: every entry point (the Python ones below, the prange twin) calls
     it, so a first run compiles it once for all modes (each compiled caller would cost its own
     machine-code generation of it). The work arrays are allocated here, so their strides are
-    constants.
+    constants. The column plan is made in Python (:func:`column_plan`, once per column set):
+    compiled into this kernel it cost 0.6 s of every cold first run.
     """
     n = q.shape[1]
-    ip, fp = _column_plan(n, P, cols)
-    S, C, Z, F, PE, G = _workspace(n, cols.shape[0])
+    S, C, Z, F, PE, G = _workspace(n, plan.shape[0])
     chk = 0.0
     for k0 in range(start, end, BLOCK):
         m = min(BLOCK, end - k0)
@@ -582,21 +592,21 @@ def chain_range(q, P, cols, mode, out, T, start, end):  # type: ignore[no-untype
         if mode == MODE_FRAMES:
             _copy_frames(k0, m, n, F, out)
         elif mode != MODE_FK:
-            _jacobian_block(k0, m, n, P, ip, fp, F, PE, G, out)
+            _jacobian_block(k0, m, n, P, plan, F, PE, G, out)
         if mode == MODE_FK or mode == MODE_JACOBIAN_POSE:  # one inlined copy for both
             _tool_block(k0, m, n, P, F[n], out if mode == MODE_FK else T)
     return chk
 
 
 @_PARALLEL
-def chain_kernel_parallel(q, P, cols, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def chain_kernel_parallel(q, P, plan, mode, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """:func:`chain_range` over every row of ``q`` on numba's threads, one task per CHUNK poses
     (compiled on first use, that is only with more than one thread)."""
     N = q.shape[0]
     n_chunks = (N + CHUNK - 1) // CHUNK
     chk = 0.0
     for t in numba.prange(n_chunks):
-        chk += chain_range(q, P, cols, mode, out, out, t * CHUNK, min(N, (t + 1) * CHUNK))
+        chk += chain_range(q, P, plan, mode, out, out, t * CHUNK, min(N, (t + 1) * CHUNK))
     return chk
 
 
@@ -614,46 +624,46 @@ def fk_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     value is not finite (the caller raises; ``out`` then holds garbage).
     """
     f = _flat(out)
-    return float(chain_range(q, P, NO_COLUMNS, MODE_FK, f, f, 0, q.shape[0]))
+    return float(chain_range(q, P, NO_PLAN, MODE_FK, f, f, 0, q.shape[0]))
 
 
 def frames_kernel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     """Link frames ``out[k, i] = Tb A_1 ... A_i`` (N, n + 1, 4, 4), i = 0..n (frame 0 is the
     base transform). Returns 0.0, or NaN when a joint value is not finite."""
     f = _flat(out)
-    return float(chain_range(q, P, NO_COLUMNS, MODE_FRAMES, f, f, 0, q.shape[0]))
+    return float(chain_range(q, P, NO_PLAN, MODE_FRAMES, f, f, 0, q.shape[0]))
 
 
-def jacobian_kernel(q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray) -> float:
-    """Identification Jacobian (N, 6, len(cols)) of the tool pose w.r.t. the named parameters.
+def jacobian_kernel(q: np.ndarray, P: np.ndarray, plan: np.ndarray, out: np.ndarray) -> float:
+    """Identification Jacobian (N, 6, len(plan)) of the tool pose w.r.t. the planned parameters.
 
     Rows are ``(dp, dphi)``: the change of the tool position and the spatial rotation vector
     of the tool orientation (both in the base frame) per unit change of each parameter.
-    Exact for any ``beta`` (see ``docs/conventions.md``). ``cols`` index the full parameter
-    vector (5 n link parameters, then base and tool). Returns 0.0, or NaN when a joint value
-    is not finite.
+    Exact for any ``beta`` (see ``docs/conventions.md``). ``plan`` is the :func:`column_plan`
+    of the columns, indices into the full parameter vector (5 n link parameters, then base and
+    tool). Returns 0.0, or NaN when a joint value is not finite.
     """
     f = _flat(out)
-    return float(chain_range(q, P, cols, MODE_JACOBIAN, f, f, 0, q.shape[0]))
+    return float(chain_range(q, P, plan, MODE_JACOBIAN, f, f, 0, q.shape[0]))
 
 
 def fk_kernel_parallel(q: np.ndarray, P: np.ndarray, out: np.ndarray) -> float:
     """:func:`fk_kernel` on numba's threads."""
-    return float(chain_kernel_parallel(q, P, NO_COLUMNS, MODE_FK, _flat(out)))
+    return float(chain_kernel_parallel(q, P, NO_PLAN, MODE_FK, _flat(out)))
 
 
 def jacobian_kernel_parallel(
-    q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray
+    q: np.ndarray, P: np.ndarray, plan: np.ndarray, out: np.ndarray
 ) -> float:
     """:func:`jacobian_kernel` on numba's threads."""
-    return float(chain_kernel_parallel(q, P, cols, MODE_JACOBIAN, _flat(out)))
+    return float(chain_kernel_parallel(q, P, plan, MODE_JACOBIAN, _flat(out)))
 
 
 def jacobian_pose_kernel(
-    q: np.ndarray, P: np.ndarray, cols: np.ndarray, out: np.ndarray, T: np.ndarray
+    q: np.ndarray, P: np.ndarray, plan: np.ndarray, out: np.ndarray, T: np.ndarray
 ) -> float:
     """:func:`jacobian_kernel` that also writes the tool poses ``T`` (N, 4, 4) from the flange
     frames it has computed (the same poses as :func:`fk_kernel`, bit for bit), for the
     streamed identification, which needs both per chunk of poses."""
     n = q.shape[0]
-    return float(chain_range(q, P, cols, MODE_JACOBIAN_POSE, _flat(out), _flat(T), 0, n))
+    return float(chain_range(q, P, plan, MODE_JACOBIAN_POSE, _flat(out), _flat(T), 0, n))

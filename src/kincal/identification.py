@@ -182,6 +182,9 @@ class _Problem:
         self.T = np.ascontiguousarray(data.T, dtype=np.float64)
         self.sw = np.sqrt(self.row_w)
         self.cols = parameter_columns(robot)
+        # the fused kernel's column plan (a rigid arm's: with masses the columns go through
+        # kincal.jacobian)
+        self.plan = None if robot.has_masses else _kernels.column_plan(robot.n_joints, self.cols)
         # the columns whose rotation rows can be non-zero, for the split normal equations of
         # a rigid arm with orientation data (:meth:`_gram`): a length parameter translates the
         # chain after it and leaves the orientation alone (the kernel writes exact zeros;
@@ -339,7 +342,8 @@ class _Problem:
         if packed is None:
             return forward_kinematics(robot, q, out=Tk[: b - a]), identification_jacobian(robot, q)
         T, J = Tk[: b - a], Jk[: b - a]
-        if _kernels.jacobian_pose_kernel(q, packed, self.cols, J, T) != 0:
+        assert self.plan is not None  # packed: a rigid arm
+        if _kernels.jacobian_pose_kernel(q, packed, self.plan, J, T) != 0:
             raise ValueError("q: every value must be finite")
         return T, J
 

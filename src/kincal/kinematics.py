@@ -151,11 +151,12 @@ def kernel_arguments(robot: Robot) -> KernelArguments:
     return pr
 
 
-def _rotation_axes(rpy: Array) -> tuple[float, ...]:
-    """Axes of ``Rz(rz) Ry(ry) Rx(rx)``'s three rotations: rx -> Rz Ry e_x, ry -> Rz e_y, rz -> e_z."""
+def _rotation_axes(rpy: Array) -> Array:
+    """Axes of ``Rz(rz) Ry(ry) Rx(rx)``'s three rotations (rows): rx -> Rz Ry e_x, ry -> Rz e_y,
+    rz -> e_z."""
     cz, sz = math.cos(float(rpy[2])), math.sin(float(rpy[2]))
     cy, sy = math.cos(float(rpy[1])), math.sin(float(rpy[1]))
-    return (cz * cy, sz * cy, -sy, -sz, cz, 0.0, 0.0, 0.0, 1.0)
+    return np.array([[cz * cy, sz * cy, -sy], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _compute_arguments(robot: Robot) -> KernelArguments:
@@ -170,7 +171,9 @@ def _compute_arguments(robot: Robot) -> KernelArguments:
     sin_beta = np.array([math.sin(float(b)) for b in L[:, 4]])
     packed = np.concatenate([
         L[:, 0], L[:, 1], L[:, 2], weight, cos_beta, sin_beta, Kr.ravel(),
-        Tb[:3].ravel(), Tt[:3].ravel(), _rotation_axes(base_rpy), _rotation_axes(tool_rpy)[:6],
+        Tb[:3].ravel(), Tt[:3].ravel(),
+        (_rotation_axes(base_rpy) @ Tb[:3, :3]).ravel(),  # rows R0^T u: on frame 0's axes
+        _rotation_axes(tool_rpy)[:2].ravel(), (0.0, 1.0),
     ])  # fmt: skip
     assert packed.size == _kernels.P_TAIL * robot.n_joints + _kernels.P_SIZE_TAIL
     return KernelArguments(
@@ -229,7 +232,7 @@ def _run_fk(q: Array, packed: Array, out: Array) -> float:
     if _THREADS[0] > 1 and _parallel(N):
         return _kernels.fk_kernel_parallel(_readonly(q), packed, out)
     flat = out.reshape(-1)  # chain_range: the kernel every mode shares (one cold compile)
-    return _ENTRY["chain_range"](q, packed, _kernels.NO_COLUMNS, _kernels.MODE_FK, flat, flat, 0, N)
+    return _ENTRY["chain_range"](q, packed, _kernels.NO_PLAN, _kernels.MODE_FK, flat, flat, 0, N)
 
 
 class _Entries(dict[str, Callable[..., float]]):
@@ -327,7 +330,7 @@ def link_frames(robot: Robot, q: ArrayLike, *, deflection: bool = True) -> Array
     flat = out.reshape(-1)
     _finite(
         _ENTRY["chain_range"](
-            qa, pr.packed, _kernels.NO_COLUMNS, _kernels.MODE_FRAMES, flat, flat, 0, N
+            qa, pr.packed, _kernels.NO_PLAN, _kernels.MODE_FRAMES, flat, flat, 0, N
         )
     )
     return out
@@ -354,11 +357,12 @@ def run_jacobian_kernel(
     shape = (q.shape[0], 6, cols.size)
     out = out_array(out, shape)
     N = q.shape[0]
+    plan = _kernels.column_plan(pr.n_joints, cols)
     if _parallel(N):
-        check = _kernels.jacobian_kernel_parallel(_readonly(q), pr.packed, cols, out)
+        check = _kernels.jacobian_kernel_parallel(_readonly(q), pr.packed, plan, out)
     else:
         flat = out.reshape(-1)  # C-contiguous (out_array): a view
-        check = _ENTRY["chain_range"](q, pr.packed, cols, _kernels.MODE_JACOBIAN, flat, flat, 0, N)
+        check = _ENTRY["chain_range"](q, pr.packed, plan, _kernels.MODE_JACOBIAN, flat, flat, 0, N)
     _finite(check)
     return out
 
