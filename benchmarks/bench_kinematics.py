@@ -87,6 +87,10 @@ ONE_POSE_TARGET_US = 3.0
 #: a chunk of the streamed identification (kincal._accumulate), timed in CHUNK_CALLS calls
 CHUNK_POSES = 256
 CHUNK_CALLS = 200
+#: the in-cache comparison with the C kernels: 2,048 poses (a 2.4 MB Jacobian, in the last-level
+#: cache; enough poses per call that the C wrappers' ~10 us of ctypes set-up stays below 5 %)
+CACHE_POSES = 2048
+CACHE_CALLS = 25
 
 #: the C Jacobian kernels timed (c_reference.JACOBIAN_KERNELS) and their table rows
 C_JACOBIAN_ROWS = {
@@ -610,9 +614,9 @@ def main(argv: list[str] | None = None) -> int:
         np.empty((CHUNK_POSES, 4, 4)),
     )
 
-    def repeat(fn: Callable[[], object]) -> Callable[[], None]:
+    def repeat(fn: Callable[[], object], calls: int = CHUNK_CALLS) -> Callable[[], None]:
         def run() -> None:
-            for _ in range(CHUNK_CALLS):
+            for _ in range(calls):
                 fn()
 
         return run
@@ -622,6 +626,19 @@ def main(argv: list[str] | None = None) -> int:
         "jac24": repeat(lambda: _kernels.jacobian_kernel(qc, packed, plan_id, cj)),
         "fused": repeat(lambda: _kernels.jacobian_pose_kernel(qc, packed, plan_id, cj, ct)),
     }, R)  # fmt: skip
+    # the same kernels with the output in cache, beside the C Jacobian (the machine's limit
+    # there: no write-back to memory)
+    cache: dict[str, list[float]] = {}
+    if c_jacobians is not None and not failures:
+        qh = np.ascontiguousarray(q[:CACHE_POSES])
+        hb, hj = np.empty((CACHE_POSES, 4, 4)), np.empty((CACHE_POSES, 6, cols24))
+        in_cache = {
+            "fk": lambda: _kernels.fk_kernel(qh, packed, hb),
+            "jac24": lambda: _kernels.jacobian_kernel(qh, packed, plan_id, hj),
+        }
+        for name in ("lanes", "lanes_nt", "nostore"):
+            in_cache[f"cj_{name}"] = lambda fn=c_jacobians[name]: fn(robot, qh, cols_id, hj)
+        cache = rounds({k: repeat(fn, CACHE_CALLS) for k, fn in in_cache.items()}, R)
     fk_rate = N / min(st["fk"])
     rows.append(("kincal forward_kinematics", N, min(st["fk"]), FK_TARGET))
     rows.append(("kincal forward_kinematics(out=buffer)", N, min(st["fk_out"]), None))
@@ -724,6 +741,22 @@ def main(argv: list[str] | None = None) -> int:
           f"{ratio_spread(chunk['jac24'], chunk['fk'])}")  # fmt: skip
     print(f"ratio    chunk fused pose+Jacobian / FK       = "
           f"{ratio_spread(chunk['fused'], chunk['fk'])}")  # fmt: skip
+    if cache:
+        mb = CACHE_POSES * 6 * cols24 * 8 / 1e6
+        print(f"cache    {CACHE_POSES:,} poses x {CACHE_CALLS} calls (a {mb:.1f} MB Jacobian, in "
+              f"the last-level cache): kincal FK {CACHE_POSES / min(cache['fk']) * CACHE_CALLS:,.0f}"
+              f"/s, Jacobian (24) {CACHE_POSES / min(cache['jac24']) * CACHE_CALLS:,.0f}/s, C "
+              f"Jacobian {CACHE_POSES / min(cache['cj_lanes']) * CACHE_CALLS:,.0f}/s")  # fmt: skip
+        print(f"ratio    in cache: kincal Jacobian (24) / FK      = "
+              f"{ratio_spread(cache['jac24'], cache['fk'])}")  # fmt: skip
+        print(f"ratio    in cache: kincal Jacobian / C Jacobian   = "
+              f"{ratio_spread(cache['jac24'], cache['cj_lanes'])}")  # fmt: skip
+        print(f"limit    in cache: C Jacobian (24, plain) / kincal FK     = "
+              f"{ratio_spread(cache['cj_lanes'], cache['fk'])}")  # fmt: skip
+        print(f"limit    in cache: C Jacobian (24, streaming) / kincal FK = "
+              f"{ratio_spread(cache['cj_lanes_nt'], cache['fk'])}")  # fmt: skip
+        print(f"limit    in cache: C Jacobian without stores / kincal FK  = "
+              f"{ratio_spread(cache['cj_nostore'], cache['fk'])}")  # fmt: skip
     jac_fk = min(st["fk_out"]) / min(st["jac24_out"])
     verdict(f"Jacobian (24) >= {JAC_OVER_FK_TARGET}x FK (out=)", jac_fk >= JAC_OVER_FK_TARGET)
     jac_fk_plain = min(st["fk"]) / min(st["jac24"])
