@@ -44,7 +44,9 @@ def test_iso9283_reports_the_bias_and_the_repeatability(tmp_path: Path) -> None:
     data = _repeated(tmp_path, bias)
     res = CliRunner().invoke(app, ["validate", str(data), "--robot", "aria", "--iso9283", "--json"])
     assert res.exit_code == 0, res.output
-    rows = json.loads(res.output)["iso9283_style"]["per_pose"]
+    # three visits per slot read exactly alike here (no noise): flagged, and read as given
+    assert "repeat an earlier row in every value" in res.stderr
+    rows = json.loads(res.stdout)["iso9283_style"]["per_pose"]
     assert len(rows) == 10
     l = np.array([0.2, 0.2, 0.0, 0.0, 0.0])
     rp = l.mean() + 3 * l.std(ddof=1)

@@ -420,6 +420,50 @@ def test_unknown_column_warning_points_at_the_caller(tmp_path: Path, good_text: 
     assert w.filename == __file__
 
 
+def test_an_orientation_beyond_a_full_turn_is_named_with_the_degrees_hint(
+    tmp_path: Path, good_text: str
+) -> None:
+    """A roll, pitch or yaw of more than a full turn (here degrees written into ``_rad``
+    columns) is a bad cell, named by line and column with the hint; in a ``_deg`` column the
+    limit is 360 and there is no hint; a full turn itself is read."""
+    text = set_cell(set_cell(good_text, 3, "roll_rad", "-150.0"), 5, "yaw_rad", "7")
+    err = read_error(write(tmp_path, text))
+    assert err.problems == [
+        "line 3, column 'roll_rad': -150 rad is more than a full turn (degrees given as "
+        "radians? name the column roll_deg)",
+        "line 5, column 'yaw_rad': 7 rad is more than a full turn (degrees given as radians? "
+        "name the column yaw_deg)",
+    ]
+    assert (
+        len(read_csv(write(tmp_path, set_cell(good_text, 3, "yaw_rad", repr(2 * math.pi))), aria()))
+        == 10
+    )
+    deg = rename_column(rename_column(rename_column(good_text, "roll_rad", "roll_deg"),
+                                      "pitch_rad", "pitch_deg"), "yaw_rad", "yaw_deg")  # fmt: skip
+    err = read_error(write(tmp_path, set_cell(deg, 4, "pitch_deg", "400")))
+    assert err.problems == ["line 4, column 'pitch_deg': 400 deg is more than a full turn"]
+
+
+def test_a_row_written_twice_warns_naming_both_lines(tmp_path: Path, good_text: str) -> None:
+    """A data row equal to an earlier one in every value (a copy) is read with a
+    DatasetWarning naming both lines: it would count one measurement twice and make the
+    standard errors too small. A repeated visit of a pose, whose readings differ in their
+    last digits, is not one."""
+    lines = good_text.splitlines()
+    copied = "\n".join([*lines, lines[3], lines[5]]) + "\n"  # data lines 4 and 6, again
+    with pytest.warns(
+        DatasetWarning, match=r"2 row\(s\) repeat .*line 12 = line 4, line 13 = line 6"
+    ):
+        back = read_csv(write(tmp_path, copied), aria())
+    assert len(back) == 12
+    cells = lines[3].split(",")
+    cells[-1] = repr(float(cells[-1]) + 1e-12)  # the same pose, its own reading
+    revisit = "\n".join([*lines, ",".join(cells)]) + "\n"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DatasetWarning)
+        assert len(read_csv(write(tmp_path, revisit), aria())) == 11
+
+
 def test_several_bad_cells_are_all_listed(tmp_path: Path, good_text: str) -> None:
     """Every bad cell is reported, each with its line and column, not only the first."""
     text = set_cell(good_text, 3, "q2_rad", "")

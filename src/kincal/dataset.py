@@ -29,8 +29,11 @@ its unit.
   they are skipped (:func:`csv_comments` returns them), and the dataset's ``sha256`` stays
   that of the whole file. A ``#`` line after the header is a data line as any other.
 
-Every bad cell is reported (file, line, column), not only the first. Joint values beyond the
-limits by at most :func:`joint_limit_tolerance` are read as given with a :class:`DatasetWarning`.
+Every bad cell is reported (file, line, column), not only the first: among them a roll, pitch
+or yaw of more than a full turn (degrees in a ``_rad`` column, say). Joint values beyond the
+limits by at most :func:`joint_limit_tolerance` are read as given with a :class:`DatasetWarning`;
+so are rows equal to an earlier row in every value (a row written twice would count one
+measurement twice and make the standard errors too small).
 Lines end in LF, CRLF or (a whole file) CR; a CR inside a line, a NUL character or a malformed
 quoted cell is refused with its line and column; cells may be of any length.
 """
@@ -769,6 +772,19 @@ def _rotations(
 ) -> Array | None:  # fmt: skip
     """Rotation matrices (N, 3, 3) from the orientation columns' values, or None without any."""
     if rpy:
+        for i, s in enumerate(_RPY):
+            name, unit = rpy[s]
+            turn = 2.0 * math.pi / unit  # a full turn in the column's unit
+            for r in np.nonzero(np.abs(vals[:, i]) > turn * (1.0 + 1e-9))[0][:_MAX_LISTED].tolist():
+                hint = ""
+                if name.endswith("_rad"):
+                    hint = (
+                        f" (degrees given as radians? name the column {name[: -len('_rad')]}_deg)"
+                    )
+                problems.append(
+                    f"line {lines[r]}, column {name!r}: {vals[r, i]:.6g} "
+                    f"{name.rsplit('_', 1)[-1]} is more than a full turn{hint}"
+                )
         return matrix_from_rpy_zyx(vals * np.array([rpy[s][1] for s in _RPY]))
     if not quat:
         return None
@@ -869,6 +885,10 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
+    for note in _repeated_rows(
+        np.hstack([vals, mvals.reshape(len(vals), -1), bvals.reshape(len(vals), -1)]), lines
+    ):
+        warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=3)
     if K:
         return _marker_dataset(robot, hd, vals, block, mvals, ids, lines, file, sha256)
     if body_cols:
@@ -949,6 +969,28 @@ def _marker_dataset(
     for note in notes:
         warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=4)
     return Dataset.from_markers(q, M, ids=ids, lines=lines, source=file, sha256=sha256)
+
+
+def _repeated_rows(cells: Array, lines: Sequence[int]) -> list[str]:
+    """A note per data row whose numeric cells (joint values and every measurement, empty
+    cells included) equal an earlier row's, bit for bit: most likely a row written twice,
+    which counts one measurement twice and makes the standard errors too small (a repeated
+    visit of a pose has readings of its own, different in their last digits)."""
+    first: dict[bytes, int] = {}
+    repeats: list[tuple[int, int]] = []
+    for r, row in enumerate(np.ascontiguousarray(cells)):
+        seen = first.setdefault(row.tobytes(), r)
+        if seen != r:
+            repeats.append((lines[r], lines[seen]))
+    if not repeats:
+        return []
+    listed = ", ".join(f"line {a} = line {b}" for a, b in repeats[:_MAX_LISTED])
+    more = f" and {len(repeats) - _MAX_LISTED} more" if len(repeats) > _MAX_LISTED else ""
+    return [
+        f"{len(repeats)} row(s) repeat an earlier row in every value ({listed}{more}): a row "
+        "written twice counts one measurement twice and makes the standard errors too small; "
+        "remove the copies (a repeated visit of a pose has readings of its own)"
+    ]
 
 
 def _pose_columns(hd: _Header, p: str) -> list[str]:
