@@ -325,6 +325,39 @@ def test_wrong_type_link_parameter(tmp_path: Path) -> None:
     assert str(err) == f"{path}, links[2].d: expected a number, got 'abc'"
 
 
+def test_an_angle_of_more_than_a_full_turn_is_refused_with_the_degrees_hint(
+    tmp_path: Path,
+) -> None:
+    """An angle parameter (theta, alpha, beta, base/tool rpy) beyond a full turn is never needed:
+    with ``angle_unit: rad`` the error names the key and asks whether degrees were meant
+    (such a model used to reach the data check, which blamed the measurement frame); with
+    ``angle_unit: deg`` the limit is 360; a full turn itself loads."""
+    data = aria_dict()
+    data["links"][0]["alpha"] = 90
+    path = write(tmp_path, data)
+    err = load_error(path)
+    assert err.key == "links[0].alpha"
+    assert str(err) == (
+        f"{path}, links[0].alpha: 90 rad is more than a full turn (degrees given as radians? "
+        "write angle_unit: deg)"
+    )
+    data = aria_dict()
+    data["tool"] = {"xyz": [0, 0, 0], "rpy": [0, 0, -7.0]}
+    assert load_error(write(tmp_path, data)).key == "tool.rpy[2]"
+    data = aria_dict()
+    data["links"][2]["theta"] = 2 * math.pi
+    assert load_robot(write(tmp_path, data)).links[2, 0] == 2 * math.pi
+    data = aria_dict()
+    data["angle_unit"] = "deg"
+    for link in data["links"]:
+        for k in ("theta", "alpha", "beta"):
+            link[k] = math.degrees(link[k])
+        link["limits"] = [math.degrees(v) for v in link["limits"]]
+    data["links"][1]["beta"] = -400
+    err = load_error(write(tmp_path, data))
+    assert err.key == "links[1].beta" and str(err).endswith("-400 deg is more than a full turn")
+
+
 def test_wrong_type_boolean_is_not_a_number(tmp_path: Path) -> None:
     """YAML ``true`` is not accepted as a number (bool is an int in Python)."""
     data = aria_dict()

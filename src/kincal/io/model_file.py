@@ -272,6 +272,15 @@ def _clip(text: str, size: int = 80) -> str:
     return text if len(text) <= size else text[: size - 3] + "..."
 
 
+def _check_turn(r: _Reader, value: float, unit: float, key: str) -> None:
+    """An angle parameter (theta, alpha, beta, an rpy angle) of more than a full turn is never
+    needed: most likely degrees under ``angle_unit: rad``."""
+    if abs(value * unit) > 2.0 * math.pi * (1.0 + 1e-9):
+        name = "rad" if unit == 1.0 else "deg"
+        hint = " (degrees given as radians? write angle_unit: deg)" if name == "rad" else ""
+        raise r.fail(key, f"{value:.6g} {name} is more than a full turn{hint}")
+
+
 def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
     """Build a :class:`Robot` from the parsed model file; errors name the key path."""
     r = _Reader(file)
@@ -306,6 +315,8 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
             if p == "beta" and p not in lm:
                 continue  # beta defaults to 0 (DH)
             v = r.number(r.require(lm, p, key), f"{key}.{p}")
+            if not _LINK_LENGTHS[p]:
+                _check_turn(r, v, ang, f"{key}.{p}")
             links[i, j] = v * (lng if _LINK_LENGTHS[p] else ang)
         jt = r.choice(lm.get("type", "revolute"), f"{key}.type", ("revolute", "prismatic"))
         types.append(jt)
@@ -332,6 +343,8 @@ def robot_from_dict(data: Any, *, file: str | None = None) -> Robot:
             raise r.fail(f"{fk}.{bad[0]}", "unknown key; expected xyz, rpy")
         xyz = r.vector(fm.get("xyz", [0, 0, 0]), f"{fk}.xyz", 3)
         rpy = r.vector(fm.get("rpy", [0, 0, 0]), f"{fk}.rpy", 3)
+        for k, v in enumerate(rpy):
+            _check_turn(r, v, ang, f"{fk}.rpy[{k}]")
         frames[fk] = np.array([v * lng for v in xyz] + [v * ang for v in rpy])
     n = len(links_raw)
     masses = _masses(r, m, mass_rows, lng)
