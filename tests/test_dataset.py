@@ -1047,6 +1047,22 @@ def test_comment_lines_before_the_header_are_skipped(tmp_path: Path) -> None:
     assert csv_comments(plain) == ()
 
 
+def test_data_recorded_for_another_robot_warn_naming_both(tmp_path: Path) -> None:
+    """A robot line naming another robot than the model's (``kincal import``/``acquire`` write
+    it) is read with a DatasetWarning naming both: the joint values belong to the arm they were
+    recorded on. The same name (another model sha256: a changed identify list, a calibrated
+    model) reads silently."""
+    robot, ds = table2_dataset(1)
+    plain = dataset_to_csv_text(ds, robot)
+    other = "# " + robot_comment("UR5", "a" * 64, "ur5.yaml") + "\n"
+    with pytest.warns(DatasetWarning, match="recorded for the robot 'UR5'.*model 'ARIA'"):
+        read_csv(write(tmp_path, other + plain, "ur5.csv"), robot)
+    same = "# " + robot_comment(robot.name, "b" * 64, "model.yaml") + "\n"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DatasetWarning)
+        assert len(read_csv(write(tmp_path, same + plain, "aria.csv"), robot)) == len(ds)
+
+
 def test_a_comment_after_the_header_is_a_data_line(tmp_path: Path) -> None:
     """Only lines before the header are comments: a '#' line after it is refused as data."""
     robot, ds = table2_dataset(1)

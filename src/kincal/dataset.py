@@ -102,7 +102,9 @@ PROVENANCE_COLUMNS = frozenset(
 
 
 class DatasetWarning(UserWarning):
-    """A dataset column was ignored, or joint values lie slightly beyond the limits."""
+    """Read as given, but worth a look: a column was ignored, joint values lie slightly beyond
+    the limits, a row repeats an earlier one in every value, or the file's robot line names
+    another robot than the model's."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -449,6 +451,18 @@ def robot_comment(name: str, sha256: str, source: str) -> str:
     return f"robot: {name}; model sha256 {sha256}; source: {source}"
 
 
+_ROBOT_LINE = re.compile(r"^robot: (.*); model sha256 [0-9a-f]{64}; source: ")
+
+
+def _recorded_robot(comments: Sequence[str]) -> str | None:
+    """The robot name of a dataset CSV's robot line (:func:`robot_comment`), or None."""
+    for c in comments:
+        m = _ROBOT_LINE.match(c)
+        if m:
+            return m.group(1)
+    return None
+
+
 def _rows(text: str, file: str) -> list[tuple[int, list[str]]]:
     """Every line with its 1-based number and its cells; bad lines refused with line and column."""
     problems: list[str] = []
@@ -500,6 +514,15 @@ def read_csv(path: str | os.PathLike[str], robot: Robot) -> Dataset:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text: {exc}", file=str(p)) from None
+    recorded = _recorded_robot(csv_comments(text))
+    if recorded is not None and recorded != robot.name:
+        warnings.warn(
+            f"{p}: the data were recorded for the robot {recorded!r} (its robot line), and are "
+            f"read with the model {robot.name!r}: check --robot (joint values belong to the arm "
+            "they were recorded on)",
+            DatasetWarning,
+            stacklevel=2,
+        )
     return _parse(text, robot, file=str(p), sha256=_sha256(raw))
 
 
