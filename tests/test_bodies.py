@@ -373,7 +373,8 @@ def test_cli_calibrate_and_validate_on_a_body_csv(tmp_path: Path) -> None:
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(out / "model.yaml"),
                                        "--json"])  # fmt: skip
         assert res.exit_code == 0, res.output
-        stats = json.loads(res.output)["statistics"]
+        assert "the data this model was calibrated on" in res.stderr  # in-sample, and said so
+        stats = json.loads(res.stdout)["statistics"]
         assert 1e-4 < stats["position_m"]["rms"] < 2.2e-4  # sqrt(3) x 0.1 mm, fitted
         assert np.deg2rad(0.02) < stats["orientation_rad"]["rms"] < np.deg2rad(0.045)
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(model_path)])
@@ -485,7 +486,8 @@ def test_cli_import_motive_two_bodies_then_calibrate_and_validate(tmp_path: Path
         res = runner.invoke(app, ["validate", str(data), "--robot",
                                   str(tmp_path / "cal" / "model.yaml"), "--json"])  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["statistics"]["position_m"]["max"] < 1e-5
+    assert "the data this model was calibrated on" in res.stderr  # in-sample, and said so
+    assert json.loads(res.stdout)["statistics"]["position_m"]["max"] < 1e-5
     res = runner.invoke(app, ["import", "motive", str(take), "--base", "robot_base", "--probe",
                               "probe", "--joints", str(joints), "--out", str(tmp_path / "x.csv"),
                               "--robot", str(model), "--bodies", "probe"])  # fmt: skip

@@ -136,7 +136,8 @@ def test_calibrate_writes_record_and_model_that_validates(
     calibration.json holds, per method, the parameters by name with standard errors, the
     residual statistics before and after, the condition number and rank, the status, and the
     input's sha256 and the kincal version; model.yaml loads with --robot DIR/model.yaml, holds
-    the truth, and `kincal validate` of it on held-out poses of the same arm gives ~0 error."""
+    the truth, and `kincal validate` of it on held-out poses of the same arm gives ~0 error
+    (on the calibration data itself it says the errors are in-sample)."""
     true, q = table2
     data = write_data(tmp_path / "data.csv", true, q)
     out = tmp_path / "cal"
@@ -189,6 +190,13 @@ def test_calibrate_writes_record_and_model_that_validates(
     # the nominal model does not validate: the data really are off nominal
     v0 = run("validate", held_out, "--robot", "aria", "--json")
     assert json.loads(v0.stdout)["statistics"]["position_m"]["max"] > 1e-3
+    assert "calibrated on" not in v.stderr + v0.stderr
+    # validating on the calibration data itself is said to be in-sample (stderr), not refused
+    v1 = run("validate", data, "--robot", out / "model.yaml", "--json")
+    assert v1.exit_code == 0, v1.output
+    assert "is the data this model was calibrated on" in v1.stderr
+    assert "not held-out errors" in v1.stderr
+    assert json.loads(v1.stdout)["statistics"]["position_m"]["max"] < 1e-9
 
 
 def test_calibrate_single_method_in_mm_deg(

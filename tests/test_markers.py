@@ -380,7 +380,8 @@ def test_cli_calibrate_on_a_marker_csv(tmp_path: Path) -> None:
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(out / "model.yaml"),
                                        "--json"])  # fmt: skip
         assert res.exit_code == 0, res.output
-        rms = json.loads(res.output)["statistics"]["position_m"]["rms"]
+        assert "the data this model was calibrated on" in res.stderr  # in-sample, and said so
+        rms = json.loads(res.stdout)["statistics"]["position_m"]["rms"]
         assert 5e-5 < rms < 1.2e-4  # the 0.05 mm noise per coordinate, fitted
         res = CliRunner().invoke(app, ["validate", str(data), "--robot", str(model_path)])
         assert res.exit_code == 2 and "marker offsets" in res.output

@@ -33,6 +33,7 @@ from kincal.cli._common import (
     robot_record,
     sigma_pos_option,
     sigma_rot_option,
+    warn,
 )
 from kincal.errors import IdentifiabilityError, InputError
 
@@ -619,7 +620,9 @@ def validate(
     """Per-pose errors of a model on a data set (held-out validation).
 
     With --requirement-mm / --requirement-deg: a pass/fail verdict on the maximum error over
-    the poses (the 95th percentile is stated beside it); exit 6 when it fails.
+    the poses (the 95th percentile is stated beside it); exit 6 when it fails. On the data the
+    model was calibrated on (its metadata records their sha256) it warns that the errors are
+    the fit's residuals, not held-out ones.
     """
     import numpy as np
     from rich.table import Table
@@ -633,6 +636,13 @@ def validate(
         if v is not None and not (math.isfinite(v) and v > 0):
             fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
+    calibration = model.metadata.get("calibration")
+    if isinstance(calibration, dict) and calibration.get("input_sha256") == ds.sha256:
+        warn(
+            f"{data} is the data this model was calibrated on (metadata.calibration.input_sha256 "
+            "of the model): these errors are the fit's residuals, not held-out errors; validate "
+            "on poses the calibration did not see"
+        )
     if ds.markers is not None:
         err = _marker_errors(model, ds)
     elif ds.bodies is not None:
