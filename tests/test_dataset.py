@@ -420,6 +420,23 @@ def test_unknown_column_warning_points_at_the_caller(tmp_path: Path, good_text: 
     assert w.filename == __file__
 
 
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_a_file_separated_by_another_character_says_so(
+    tmp_path: Path, good_text: str, sep: str
+) -> None:
+    """A file separated by ';' (European Excel, often with decimal commas) or tabs reads as a
+    one-column header: the one problem reported is the separator, not a list of missing
+    columns."""
+    text = good_text.replace(",", sep)
+    err = read_error(write(tmp_path, text))
+    assert len(err.problems) == 1
+    assert err.problems[0].startswith("line 1: the header is one column, 'id")
+    assert err.problems[0].endswith(
+        f"the file is separated by {sep!r}; kincal reads comma-separated values, with decimal "
+        "points"
+    )
+
+
 def test_an_orientation_beyond_a_full_turn_is_named_with_the_degrees_hint(
     tmp_path: Path, good_text: str
 ) -> None:

@@ -169,6 +169,14 @@ def test_spec_csv_errors_name_line_and_column(tmp_path) -> None:  # type: ignore
     p.write_text("slot,x_m,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n1,1,2,3,0,0,0\n")
     with pytest.raises(InputError, match="missing column 'x_mm'"):
         read_design_csv(p)
+    # a European spreadsheet's export: the one problem named is the separator
+    p.write_text("slot;x_mm;y_mm;z_mm;roll_deg;pitch_deg;yaw_deg\n1;1,5;2;3;0;0;0\n")
+    with pytest.raises(InputError) as exc:
+        read_design_csv(p)
+    assert exc.value.problems == [
+        "line 1: the header is one column, 'slot;x_mm;y_mm;z_mm;roll_deg;pitch_de...': the "
+        "file is separated by ';'; kincal reads comma-separated values, with decimal points"
+    ]
 
 
 def test_figure_is_written_atomically(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]

@@ -81,6 +81,7 @@ __all__ = [
     "dataset_to_csv_text",
     "joint_limit_tolerance",
     "number_cell",
+    "other_separator",
     "read_csv",
     "robot_comment",
     "write_csv",
@@ -348,6 +349,19 @@ def joint_limit_tolerance(robot: Robot) -> Array:
 
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
+
+
+def other_separator(header: Sequence[str], line: int) -> str | None:
+    """The problem of a header read as one cell because the file is separated by ``;`` (a
+    European spreadsheet's export, often with decimal commas), a tab or ``|``; else None."""
+    separator = next((c for c in ";\t|" if len(header) == 1 and c in header[0]), None)
+    if separator is None:
+        return None
+    shown = header[0] if len(header[0]) <= 40 else header[0][:37] + "..."
+    return (
+        f"line {line}: the header is one column, {shown!r}: the file is separated by "
+        f"{separator!r}; kincal reads comma-separated values, with decimal points"
+    )
 
 
 def number_cell(cell: str, line: int, column: str, problems: list[str]) -> float:
@@ -827,6 +841,9 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         raise InputError("empty file: a header line is required", file=file)
     header_line, header = numbered[0]
     names = [h.strip() for h in header]
+    separated = other_separator(names, header_line)
+    if separated is not None:
+        raise _fail(file, [separated], "bad header")
     problems: list[str] = []
     seen: dict[str, int] = {}
     for h in names:
