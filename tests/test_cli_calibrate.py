@@ -197,6 +197,8 @@ def test_calibrate_writes_record_and_model_that_validates(
     assert "is the data this model was calibrated on" in v1.stderr
     assert "not held-out errors" in v1.stderr
     assert json.loads(v1.stdout)["statistics"]["position_m"]["max"] < 1e-9
+    assert json.loads(v1.stdout)["input"]["calibration_data"] is True
+    assert json.loads(v.stdout)["input"]["calibration_data"] is False
 
 
 def test_calibrate_single_method_in_mm_deg(

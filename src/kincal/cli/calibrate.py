@@ -637,7 +637,8 @@ def validate(
             fail(f"{name}: expected a number > 0, got {v}")
     ds = _read(data, model)
     calibration = model.metadata.get("calibration")
-    if isinstance(calibration, dict) and calibration.get("input_sha256") == ds.sha256:
+    in_sample = isinstance(calibration, dict) and calibration.get("input_sha256") == ds.sha256
+    if in_sample:
         warn(
             f"{data} is the data this model was calibrated on (metadata.calibration.input_sha256 "
             "of the model): these errors are the fit's residuals, not held-out errors; validate "
@@ -651,7 +652,9 @@ def validate(
         err = pose_error(ds.T, forward_kinematics(model, ds.q))
     stats = error_summary(err, ds.has_orientation)
     rec = robot_record(robot, model)
-    out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256}, "robot": model.name,
+    # calibration_data: the model's own calibration input (in-sample residuals, not held out)
+    out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256,
+                                     "calibration_data": in_sample}, "robot": model.name,
                            "robot_sha256": rec["sha256"], "statistics": stats, "per_pose": []}  # fmt: skip
     verdict = _requirement_verdict(stats, requirement_mm, requirement_deg)
     if verdict is not None:
