@@ -88,19 +88,27 @@ def test_quaternion_order_is_diagnosed(tmp_path: Path) -> None:
     assert not out.exists()
 
 
+FRAME_HINT = "identifying base_* and tool_* brings every link parameter back within 3"
+
+
 @pytest.mark.parametrize(
-    ("case", "status"),
-    [("noise_100x", "poor_fit"), ("base_10cm", "implausible_parameters"),
-     ("minus_q4", "implausible_parameters")],
+    ("case", "status", "hint"),
+    [("noise_100x", "poor_fit", None), ("base_10cm", "implausible_parameters", FRAME_HINT),
+     ("tool_5cm", "implausible_parameters", FRAME_HINT),
+     ("minus_q4", "implausible_parameters", None)],
 )  # fmt: skip
-def test_gate_refuses_a_bad_fit(tmp_path: Path, case: str, status: str) -> None:
-    """100x noise, a base 10 cm off (base_* not identified), -q4: exit 5, no model written.
+def test_gate_refuses_a_bad_fit(tmp_path: Path, case: str, status: str, hint: str | None) -> None:
+    """100x noise, a base 10 cm off (base_* not identified), a probe 5 cm off the flange (tool_*
+    not identified), -q4: exit 5, no model written. The frame cases, whose offsets the link
+    lengths took up, get the hint to identify (or register) the frames; the others do not.
 
     With ``--accept REASON`` the model is written and the reason recorded in both files.
     """
     _, ds = table2_data(3, noise=100.0 if case == "noise_100x" else 1.0)
     if case == "base_10cm":
         ds = replace(ds, T=transform_from_xyz_rpy([0.1, 0.0, 0.0], [0.0, 0.0, 0.0]) @ ds.T)
+    if case == "tool_5cm":
+        ds = replace(ds, T=ds.T @ transform_from_xyz_rpy([0.05, 0.0, 0.02], [0.0, 0.0, 0.0]))
     if case == "minus_q4":
         q = ds.q.copy()
         q[:, 3] = -q[:, 3]
@@ -108,6 +116,9 @@ def test_gate_refuses_a_bad_fit(tmp_path: Path, case: str, status: str) -> None:
     res, out = calibrate_csv(tmp_path, ds)
     assert res.exit_code == 5, res.output
     assert status in res.output and "nothing written" in res.output
+    assert (hint is not None) == ("identifying base_* and tool_*" in res.output)
+    if hint is not None:
+        assert hint in " ".join(res.output.split())
     assert not out.exists()
     res, out = calibrate_csv(tmp_path, ds, "--accept", "bench test, not for a patient")
     assert res.exit_code == 0, res.output

@@ -17,7 +17,8 @@ data at least :data:`DIAGNOSIS_FACTOR` (10) times better (RMS) than the data as 
   base and tool frames in closed form explains the data: the measurement is in another frame
   and the model does not identify ``base_*`` / ``tool_*``. (A frame error within the tolerance
   budget cannot be told from manufacturing errors before solving; it shows as ``poor_fit``
-  after, and :func:`frame_hint` then says whether identifying the frames helps.)
+  after, or as ``implausible_parameters`` when the link parameters take it up, and
+  :func:`frame_hint` then says whether identifying the frames helps.)
 
 **After solving** (:func:`assess_fit`), each check has a limit documented below:
 
@@ -63,6 +64,7 @@ from kincal.units import MANUFACTURING_ANGLE, MANUFACTURING_LENGTH, SIGMA_POS
 __all__ = [
     "BUDGET_MULTIPLE",
     "DIAGNOSIS_FACTOR",
+    "FRAME_SYMPTOMS",
     "MAX_CONDITION",
     "MAX_NOISE_RATIO",
     "MAX_SE_FRACTION",
@@ -408,15 +410,27 @@ def assess_fit(
     return FitQuality(status=status, checks=tuple(checks))
 
 
+#: the gate failures a frame that is not the model's can cause (:func:`frame_hint`)
+FRAME_SYMPTOMS = ("poor_fit", "implausible_parameters")
+
+
+def _failed(quality: FitQuality, name: str) -> bool:
+    return any(c.name == name and not c.passed for c in quality.checks)
+
+
 def frame_hint(
     robot: Robot, dataset: Dataset, result: CalibrationResult, **identify_options: Any
 ) -> str | None:
-    """After a ``poor_fit``: does identifying the base and tool frames explain the data?
+    """After a ``poor_fit`` or ``implausible_parameters``: does identifying the base and tool
+    frames explain the data?
 
     Refits with ``base_*`` / ``tool_*`` added to the mask (when they are not in it) and returns
-    a hint when the variance factor falls at least :data:`DIAGNOSIS_FACTOR` times, else None.
-    Marker data are refitted with :func:`kincal.markers.identify_markers` (``sigma_pos`` of
-    ``identify_options``; the tool rotation stays out, it is redundant for points).
+    a hint when the variance factor falls at least :data:`DIAGNOSIS_FACTOR` times (a frame the
+    geometry cannot absorb), or when the refit's link parameters are plausible where
+    ``result``'s were not (a tool offset, say, that the last links' lengths took up), else
+    None. Marker data are refitted with :func:`kincal.markers.identify_markers`
+    (``sigma_pos`` of ``identify_options``; the tool rotation stays out, it is redundant for
+    points).
     """
     frames = _frame_names(robot)
     if all(n in robot.identified_names for n in frames):
@@ -444,6 +458,18 @@ def frame_hint(
             f"identifying base_* and tool_* lowers the chi-square per degree of freedom from "
             f"{result.variance_factor:.3g} to {refit.variance_factor:.3g}: the measurement frame "
             "is probably not the model's (--identify default+base+tool, or register the frames)"
+        )
+    before, after = assess_fit(result), assess_fit(refit)
+    if (
+        _failed(before, "implausible_parameters")
+        and not _failed(after, "implausible_parameters")
+        and not _failed(after, "poor_fit")
+    ):
+        return (
+            "identifying base_* and tool_* brings every link parameter back within "
+            f"{PLAUSIBLE_MULTIPLE:g} manufacturing tolerances of nominal: the measurement frame or "
+            "the tool (a probe offset, say) is probably not the model's, and the link parameters "
+            "took up the difference (--identify default+base+tool, or register the frames)"
         )
     return None
 

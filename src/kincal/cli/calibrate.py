@@ -63,6 +63,20 @@ def _read(data: Path, robot: Robot) -> Dataset:
     return ds
 
 
+def _frame_symptom(
+    results: list[CalibrationResult], quality: dict[str, FitQuality]
+) -> CalibrationResult | None:
+    """The first converged result that failed a gate check a wrong frame can cause
+    (``kincal.quality.FRAME_SYMPTOMS``), for :func:`kincal.quality.frame_hint`; or None."""
+    from kincal.quality import FRAME_SYMPTOMS
+
+    for r in results:
+        q = quality.get(r.method)
+        if q is not None and any(c.name in FRAME_SYMPTOMS and not c.passed for c in q.checks):
+            return r
+    return None
+
+
 def _display(robot: Robot, name: str, value: float, fmt: str = ".4f") -> str:
     if robot.is_compliance[robot.index(name)]:
         return f"{value:.4g} {'rad/(N m)' if robot.revolute[int(name[1:]) - 1] else 'm/N'}"
@@ -258,9 +272,9 @@ def calibrate(
         if res.success:
             quality[m] = assess_fit(res)
     hints: list[str] = []
-    if any(q.status == "poor_fit" for q in quality.values()):
-        first = next(r for r in results if r.method in quality)
-        hint = frame_hint(model, ds, first, **options)
+    flagged = _frame_symptom(results, quality)
+    if flagged is not None:
+        hint = frame_hint(model, ds, flagged, **options)
         if hint:
             hints.append(hint)
     best, accepted = _choose(results, quality, accept, hints)
@@ -421,9 +435,9 @@ def _calibrate_markers(
             quality[m] = assess_fit(fit.result)
     results = [f.result for f in fits.values()]
     hints: list[str] = []
-    if any(q.status == "poor_fit" for q in quality.values()):
-        first = next(r for r in results if r.method in quality)
-        hint = frame_hint(model, ds, first, sigma_pos=sigma_pos)
+    flagged = _frame_symptom(results, quality)
+    if flagged is not None:
+        hint = frame_hint(model, ds, flagged, sigma_pos=sigma_pos)
         if hint:
             hints.append(hint)
     suspected: list[str] = []
