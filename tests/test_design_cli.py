@@ -45,6 +45,14 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path) -> None:  # type: ignore
     for args in cases:
         res = runner.invoke(app, args)
         assert res.exit_code == 2, (args, res.output)
+    # the messages give the millimetres as typed (the library's corners are in metres)
+    res = runner.invoke(app, cases[5])
+    assert (
+        "--region-mm: expected XMIN YMIN ZMIN below XMAX YMAX ZMAX in each axis [mm], got "
+        "100 0 0 0 100 100" in " ".join(res.output.split())
+    )
+    res = runner.invoke(app, [*cases[4][:-3], "0", "--out", str(out)])
+    assert res.exit_code == 2 and "--cube-mm: expected a side > 0 [mm], got 0" in res.output
     bad = tmp_path / "bad.csv"
     bad.write_text("slot,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n1,a,2,3,0,0,0\n")
     res = runner.invoke(

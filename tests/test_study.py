@@ -204,7 +204,8 @@ def _app() -> typer.Typer:
 
 def test_cli_requirement_prints_eq3() -> None:
     """kincal requirement --tumor-radius-mm 5 --needle-length-mm 200 --position-error-mm 1 1 1
-    prints the paper's 0.66 deg; an impossible requirement exits 2 naming the option."""
+    prints the paper's 0.66 deg; an impossible requirement exits 2 naming the option, with the
+    values in millimetres as typed."""
     runner = CliRunner()
     res = runner.invoke(
         _app(),
@@ -226,7 +227,13 @@ def test_cli_requirement_prints_eq3() -> None:
     assert doc["allowed_orientation_error_deg"] == pytest.approx(0.662, abs=1e-3)
     res = runner.invoke(_app(), ["requirement", "--position-error-mm", "4", "4", "4"])
     assert res.exit_code == 2
-    assert "--position-error-mm" in res.output
+    # in the millimetres typed, not the library's metres
+    assert "--position-error-mm: position error 6.9282 mm >= tumour radius 5 mm" in " ".join(
+        res.output.split()
+    )
+    res = runner.invoke(_app(), ["requirement", "--tumor-radius-mm", "-1"])
+    assert res.exit_code == 2
+    assert "--tumor-radius-mm: expected a finite value > 0 [mm], got -1" in res.output
 
 
 def test_cli_study_writes_the_report_and_prints_the_summary(small, tmp_path, monkeypatch) -> None:

@@ -208,7 +208,13 @@ def cluster(
     robot = load_robot_or_fail(robot_spec)
     rec = robot_record(robot_spec, robot)
     console.print(escape(robot_line(rec)), highlight=False)
-    region = np.asarray(region_mm, dtype=np.float64).reshape(2, 3) * 1e-3
+    corners_mm = np.asarray(region_mm, dtype=np.float64).reshape(2, 3)
+    if not np.all(np.isfinite(corners_mm)) or np.any(corners_mm[0] >= corners_mm[1]):
+        fail(f"--region-mm: expected XMIN YMIN ZMIN below XMAX YMAX ZMAX in each axis [mm], "
+             f"got {' '.join(f'{v:g}' for v in region_mm)}")  # fmt: skip
+    if not (math.isfinite(cube_mm) and cube_mm > 0):
+        fail(f"--cube-mm: expected a side > 0 [mm], got {cube_mm:g}")
+    region = corners_mm * 1e-3
     if scaling not in ("none", "range"):
         fail(f"--scaling: expected none or range, got {scaling!r}")
     if index not in ("O1", "O2", "O3", "O4", "O5"):

@@ -186,6 +186,20 @@ def requirement(
     """The orientation error a biopsy tolerates (paper eq 3, sec 2.4)."""
     from kincal.validation import allowed_orientation_error
 
+    # the library's checks, with the millimetres as typed (it reports metres)
+    for name, v in (
+        ("--tumor-radius-mm", tumor_radius_mm),
+        ("--needle-length-mm", needle_length_mm),
+    ):
+        if not (math.isfinite(v) and v > 0):
+            fail(f"{name}: expected a finite value > 0 [mm], got {v:g}")
+    if not all(math.isfinite(x) for x in position_error_mm):
+        fail("--position-error-mm: every value must be finite")
+    d_mm = math.sqrt(sum(x * x for x in position_error_mm))
+    if d_mm >= tumor_radius_mm:
+        fail(f"--position-error-mm: position error {d_mm:.6g} mm >= tumour radius "
+             f"{tumor_radius_mm:g} mm: the requirement cannot be met whatever the orientation "
+             "error")  # fmt: skip
     try:
         phi = float(
             allowed_orientation_error(
