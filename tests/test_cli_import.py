@@ -224,3 +224,41 @@ def test_non_existent_file(files: dict[str, Path], tmp_path: Path, missing: str)
     assert code == 2
     assert str(absent) in err and "cannot read" in err and "No such file" in err
     _assert_nothing_written(files["out"])
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (
+            ["--tool-xyz-mm", "1", "nan", "2"],
+            "--tool-xyz-mm: every value must be finite, got 1 nan 2",
+        ),
+        (["--tool-rpy-deg", "0", "0", "inf"], "--tool-rpy-deg: every value must be finite"),
+        (["--time-offset-s", "nan"], "--time-offset-s: expected a finite value [s], got nan"),
+    ],
+)
+def test_non_finite_options_are_refused_in_their_units(
+    files: dict[str, Path], extra: list[str], message: str
+) -> None:
+    """A non-finite probe offset or clock offset is exit 2 naming the option, in its unit,
+    before anything is read or written."""
+    files["out"].parent.mkdir(exist_ok=True)
+    args = ["import", "motive", str(files["take"]), "--robot", "aria", "--base", "base",
+            "--probe", "probe", "--joints", str(files["joints"]), "--out", str(files["out"]),
+            *extra]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2
+    assert message in result.stderr
+    _assert_nothing_written(files["out"])
+
+
+def test_bag_tolerance_is_checked_in_milliseconds(tmp_path: Path) -> None:
+    """``--tolerance-ms 0`` is exit 2 in the option's unit (the library checks seconds)."""
+    bag = tmp_path / "take.bag"
+    bag.write_bytes(b"")
+    out = tmp_path / "out.csv"
+    result = CliRunner().invoke(app, ["import", "bag", str(bag), "--robot", "aria", "--pose", "/p",
+                                      "--tolerance-ms", "0", "--out", str(out)])  # fmt: skip
+    assert result.exit_code == 2
+    assert "--tolerance-ms: expected a finite value > 0 [ms], got 0" in result.stderr
+    assert not out.exists()

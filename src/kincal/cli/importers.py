@@ -6,6 +6,7 @@ a write that fails (full disk, permission, read-only) exits 2 naming it, with no
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -81,6 +82,11 @@ def motive(
     if up_axis not in ("y", "z"):
         fail(f"--up-axis: expected y or z, got {up_axis!r}")
     check_output_or_fail(out)
+    for name, values in (("--tool-xyz-mm", tool_xyz_mm), ("--tool-rpy-deg", tool_rpy_deg)):
+        if not all(math.isfinite(v) for v in values):
+            fail(f"{name}: every value must be finite, got {' '.join(f'{v:g}' for v in values)}")
+    if not math.isfinite(time_offset_s):
+        fail(f"--time-offset-s: expected a finite value [s], got {time_offset_s:g}")
     T_probe_ee = transform_from_xyz_rpy(np.array(tool_xyz_mm) * 1e-3, np.deg2rad(tool_rpy_deg))
     try:
         res = import_motive(take, base=base, probe=probe, joints_path=joints, up_axis=up_axis,  # type: ignore[arg-type]
@@ -167,6 +173,8 @@ def bag(
     console.print(robot_line(rec), highlight=False)
     if stamps not in ("header", "receive"):
         fail(f"--stamps: expected header or receive, got {stamps!r}")
+    if not (math.isfinite(tolerance_ms) and tolerance_ms > 0):  # the library's check is in s
+        fail(f"--tolerance-ms: expected a finite value > 0 [ms], got {tolerance_ms:g}")
     check_output_or_fail(out)
     try:
         from kincal.io.rosbag import import_bag
