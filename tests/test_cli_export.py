@@ -80,3 +80,53 @@ def test_into_maker_urdf_keeps_a_backup(tmp_path: Path, model_file: Path) -> Non
     )
     assert res.exit_code == 2 and "6 joints" in res.stderr
     assert aria().n_joints == 6
+
+
+def test_a_model_edited_after_calibration_is_not_exported(tmp_path: Path) -> None:
+    """``kincal calibrate`` records every parameter in model.yaml's ``metadata.calibration``;
+    a model file edited afterwards (d1 by 10 mm here) is refused by ``export`` (exit 2, the
+    parameter named, nothing written: the export would carry the calibration's provenance),
+    and ``validate`` says its errors are those of the edited model. The unedited file
+    exports, and so does the edited one once its calibration record is deleted."""
+    from kincal.dataset import Dataset, write_csv
+    from kincal.fixture import aria_table2
+    from kincal.io.provenance import edits_since_calibration
+    from kincal.simulation import virtual_robot
+
+    robot, design = aria(), aria_table2()
+    ds, _ = virtual_robot(robot, rng=7).place(design.poses, design.seed, rng=8)
+    data = tmp_path / "data.csv"
+    write_csv(data, Dataset.simulate(perturbed_aria(np.random.default_rng(3)), ds.q), robot)
+    runner = CliRunner()
+    res = runner.invoke(app, ["calibrate", str(data), "--robot", "aria", "--out-dir",
+                              str(tmp_path / "cal"), "--method", "ols"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    model = tmp_path / "cal" / "model.yaml"
+    doc = yaml.safe_load(model.read_text())
+    loaded = robot_from_dict(doc)
+    recorded = doc["metadata"]["calibration"]["parameters"]
+    assert list(recorded) == list(loaded.parameter_names)
+    assert list(recorded.values()) == loaded.parameters.tolist()
+    assert edits_since_calibration(loaded) == ()
+    assert runner.invoke(app, ["export", "--robot", str(model), "--format", "urdf",
+                               "--out", str(tmp_path / "a.urdf")]).exit_code == 0  # fmt: skip
+    d1 = doc["links"][0]["d"]
+    doc["links"][0]["d"] = d1 + 0.01
+    model.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out = tmp_path / "b.urdf"
+    res = runner.invoke(
+        app, ["export", "--robot", str(model), "--format", "urdf", "--out", str(out)]
+    )
+    assert res.exit_code == 2
+    assert f"edited after its calibration (d1: {d1!r} -> {d1 + 0.01!r})" in " ".join(
+        res.stderr.split()
+    )
+    assert not out.exists()
+    res = runner.invoke(app, ["validate", str(data), "--robot", str(model)])
+    assert res.exit_code == 0 and "these errors are those of the edited model" in res.stderr
+    del doc["metadata"]["calibration"]
+    model.write_text(yaml.safe_dump(doc, sort_keys=False))
+    res = runner.invoke(
+        app, ["export", "--robot", str(model), "--format", "urdf", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output

@@ -63,6 +63,12 @@ def _read(data: Path, robot: Robot) -> Dataset:
     return ds
 
 
+def _parameter_record(robot: Robot) -> dict[str, float]:
+    """Every parameter of the calibrated model by name (SI), in ``metadata.calibration``: what
+    ``kincal.io.provenance.edits_since_calibration`` compares a model file with later."""
+    return {n: float(v) for n, v in zip(robot.parameter_names, robot.parameters, strict=True)}
+
+
 def _frame_symptom(
     results: list[CalibrationResult], quality: dict[str, FitQuality]
 ) -> CalibrationResult | None:
@@ -319,6 +325,7 @@ def calibrate(
             "quality": best_quality.status, "accepted_reason": record["accepted"] and accept,
             "standard_errors": {n: float(v) for n, v in
                                 zip(best.names, best.standard_errors, strict=True)},
+            "parameters": _parameter_record(calibrated),
         }},
     )  # fmt: skip
     _write(out, calibrated, record, best.method)
@@ -504,6 +511,7 @@ def _calibrate_markers(
             "quality": bq.status, "accepted_reason": accepted and accept,
             "standard_errors": {n: float(v) for n, v in
                                 zip(best.names, best.standard_errors, strict=True)},
+            "parameters": _parameter_record(c),
             **_offsets_metadata(best, note),
         }},
     )  # fmt: skip
@@ -652,6 +660,12 @@ def validate(
     ds = _read(data, model)
     calibration = model.metadata.get("calibration")
     in_sample = isinstance(calibration, dict) and calibration.get("input_sha256") == ds.sha256
+    from kincal.io.provenance import edits_since_calibration
+
+    edits = edits_since_calibration(model)
+    if edits:
+        warn(f"{robot}: edited after its calibration ({'; '.join(edits[:5])}"
+             f"{' ...' if len(edits) > 5 else ''}): these errors are those of the edited model")  # fmt: skip
     if in_sample:
         warn(
             f"{data} is the data this model was calibrated on (metadata.calibration.input_sha256 "

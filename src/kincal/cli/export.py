@@ -32,11 +32,26 @@ if TYPE_CHECKING:
 __all__ = ["export"]
 
 
+def _refuse_edited(spec: str, model: Robot) -> None:
+    """Exit 2 when the model was edited after ``kincal calibrate`` wrote it: the export would
+    carry the provenance of a calibration that did not produce its parameters."""
+    from kincal.io.provenance import edits_since_calibration
+
+    edits = edits_since_calibration(model)
+    if edits:
+        shown = "; ".join(edits[:5]) + (f"; and {len(edits) - 5} more" if len(edits) > 5 else "")
+        fail(f"{spec}: edited after its calibration ({shown}): its export would carry the "
+             "provenance of a calibration that did not produce these parameters; export the "
+             "model kincal calibrate wrote, or delete its metadata.calibration to export it as a "
+             "model of your own")  # fmt: skip
+
+
 def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> None:
     from kincal.io.export import ExportCheckError, provenance_record
     from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
 
     model = load_robot_or_fail(model_spec)
+    _refuse_edited(model_spec, model)
     chain = imported_chain(model)
     names: list[str] | None = None
     if joints:
@@ -103,6 +118,7 @@ def export(
         _into(robot, into, joints, out)
         return
     model = load_robot_or_fail(robot)
+    _refuse_edited(robot, model)
     if fmt not in EXPORT_FORMATS:
         fail(f"--format: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
     try:

@@ -15,7 +15,7 @@ from typing import Any
 from kincal._version import __version__
 from kincal.model import Robot
 
-__all__ = ["provenance_record"]
+__all__ = ["EDIT_TOLERANCE", "edits_since_calibration", "provenance_record"]
 
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 
@@ -39,6 +39,34 @@ def _metadata_value(robot: Robot | None, key: str) -> Any:
         if isinstance(sub, Mapping) and sub.get(inner) is not None:
             return sub[inner]
     return None
+
+
+#: a parameter that moved by more than this [m, rad] from the value ``kincal calibrate``
+#: recorded was edited: far above a model file's round trip (bit for bit in SI, 1e-12 in mm/deg),
+#: far below any deliberate change
+EDIT_TOLERANCE = 1e-10
+
+
+def edits_since_calibration(robot: Robot) -> tuple[str, ...]:
+    """The parameters whose value differs from the one ``kincal calibrate`` recorded in the
+    model's ``metadata.calibration.parameters`` (``name: recorded -> now``, SI), or () when
+    they all agree or nothing is recorded (a model made by hand, or by an older kincal).
+
+    A model edited after calibration still carries the calibration's provenance; exporting it
+    would put that provenance on parameters the calibration did not produce.
+    """
+    cal = robot.metadata.get("calibration")
+    recorded = cal.get("parameters") if isinstance(cal, Mapping) else None
+    if not isinstance(recorded, Mapping):
+        return ()
+    now = dict(zip(robot.parameter_names, robot.parameters.tolist(), strict=True))
+    edits = []
+    for name, value in recorded.items():
+        if name not in now:
+            edits.append(f"{name}: recorded, no longer in the model")
+        elif not isinstance(value, int | float) or abs(float(value) - now[name]) > EDIT_TOLERANCE:
+            edits.append(f"{name}: {value!r} -> {now[name]!r}")
+    return tuple(edits)
 
 
 def provenance_record(
