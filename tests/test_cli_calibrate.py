@@ -199,6 +199,17 @@ def test_calibrate_writes_record_and_model_that_validates(
     assert json.loads(v1.stdout)["statistics"]["position_m"]["max"] < 1e-9
     assert json.loads(v1.stdout)["input"]["calibration_data"] is True
     assert json.loads(v.stdout)["input"]["calibration_data"] is False
+    assert json.loads(v.stdout)["input"]["calibration_rows"] == 0
+    # the calibration rows in another file (a comment line before them): said too, by rows
+    copied = tmp_path / "copied.csv"
+    copied.write_text("# the same rows\n" + data.read_text())
+    v2 = run("validate", copied, "--robot", out / "model.yaml", "--json")
+    assert v2.exit_code == 0, v2.output
+    assert (
+        f"{len(q)} of the {len(q)} rows of {copied} are rows of the data this model was "
+        "calibrated on" in " ".join(v2.stderr.split())
+    )
+    assert json.loads(v2.stdout)["input"]["calibration_rows"] == len(q)
 
 
 def test_calibrate_single_method_in_mm_deg(

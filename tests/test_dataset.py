@@ -461,6 +461,32 @@ def test_an_orientation_beyond_a_full_turn_is_named_with_the_degrees_hint(
     assert err.problems == ["line 4, column 'pitch_deg': 400 deg is more than a full turn"]
 
 
+def test_shared_rows_finds_copied_rows_not_revisits(tmp_path: Path, good_text: str) -> None:
+    """shared_rows pairs the rows of one dataset that are rows of another: the same rows
+    re-saved in mm and degrees are found, each with its partner; a revisit of the same joint
+    values with a measurement of its own (1 um apart) is not; marker rows with occlusions
+    pair when the same cells are empty."""
+    from kincal.dataset import shared_rows
+
+    a = read_csv(write(tmp_path, good_text, "a.csv"), aria())
+    b = Dataset(q=a.q[::-1], T=a.T[::-1])
+    write_csv(tmp_path / "b.csv", b, aria(), degrees=True, mm=True)
+    back = read_csv(tmp_path / "b.csv", aria())
+    n = len(a)
+    assert shared_rows(a, back) == [(r, n - 1 - r) for r in range(n)]
+    T = a.T.copy()
+    T[:, 0, 3] += 1e-6
+    assert shared_rows(a, Dataset(q=a.q, T=T)) == []
+    rng = np.random.default_rng(4)
+    M = rng.uniform(-0.5, 0.5, (n, 3, 3))
+    M[2, 1] = np.nan
+    m = Dataset.from_markers(a.q, M)
+    assert shared_rows(m, Dataset.from_markers(a.q[[2, 5]], M[[2, 5]])) == [(0, 2), (1, 5)]
+    M2 = M.copy()
+    M2[5, 2] = np.nan
+    assert shared_rows(m, Dataset.from_markers(a.q, M2)) == [(r, r) for r in range(n) if r != 5]
+
+
 def test_a_row_written_twice_warns_naming_both_lines(tmp_path: Path, good_text: str) -> None:
     """A data row equal to an earlier one in every value (a copy) is read with a
     DatasetWarning naming both lines: it would count one measurement twice and make the

@@ -273,7 +273,8 @@ def test_no_heldout_no_verdict(calibrated: dict[str, Path]) -> None:
 
 def test_other_data_refused(calibrated: dict[str, Path]) -> None:
     """A calibration CSV that is not the one calibrated (sha256), or the calibration data given as
-    held-out, is refused with exit 2 and nothing is written."""
+    held-out (the file itself, or its rows in another file), is refused with exit 2 and nothing
+    is written."""
     other = calibrated["root"] / "edited.csv"
     text = calibrated["data"].read_text("utf-8")
     other.write_text(with_gross_error(text, 3, 1e-4), "utf-8")
@@ -282,6 +283,17 @@ def test_other_data_refused(calibrated: dict[str, Path]) -> None:
     assert res.exit_code == 2 and "sha256" in res.output and not out.exists()
     res = run("report", calibrated["out"], "--validate", calibrated["data"], "--out", out)
     assert res.exit_code == 2 and "not held-out" in res.output and not out.exists()
+    # the same rows in another file (a comment line added, two held-out rows after them): the
+    # file's sha256 differs, its rows are calibration rows all the same
+    lines = text.splitlines()
+    held = calibrated["heldout"].read_text("utf-8").splitlines()
+    mixed = calibrated["root"] / "mixed.csv"
+    mixed.write_text("\n".join(["# copied", *lines, *held[1:3]]) + "\n", "utf-8")
+    res = run("report", calibrated["out"], "--validate", mixed, "--out", out)
+    n = len(lines) - 1
+    assert res.exit_code == 2 and not out.exists(), res.output
+    assert (f"{n} of its {n + 2} rows are rows of the calibration data (line 3 = calibration "
+            "line 2, line 4 = calibration line 3") in " ".join(res.output.split())  # fmt: skip
 
 
 def test_moved_model_file(calibrated: dict[str, Path], tmp_path: Path) -> None:

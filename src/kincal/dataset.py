@@ -75,6 +75,7 @@ __all__ = [
     "MAX_BODIES",
     "MAX_MARKERS",
     "PROVENANCE_COLUMNS",
+    "SAME_ROW_TOLERANCE",
     "Dataset",
     "DatasetWarning",
     "csv_comments",
@@ -84,6 +85,7 @@ __all__ = [
     "other_separator",
     "read_csv",
     "robot_comment",
+    "shared_rows",
     "write_csv",
 ]
 
@@ -1009,6 +1011,35 @@ def _marker_dataset(
     for note in notes:
         warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=4)
     return Dataset.from_markers(q, M, ids=ids, lines=lines, source=file, sha256=sha256)
+
+
+#: two rows whose joint values and measurements all agree to this [m, rad] are one measurement
+#: (re-saved, converted to mm/deg, or copied into another file), not two
+SAME_ROW_TOLERANCE = 1e-9
+
+
+def _row_keys(ds: Dataset) -> list[bytes]:
+    """Each row's joint values and measured values (poses, markers or bodies), quantised to
+    :data:`SAME_ROW_TOLERANCE` (NaN for an occluded marker or a missing body kept as such)."""
+    parts = [ds.q, ds.T[:, :3, :].reshape(len(ds), -1)]
+    if ds.markers is not None:
+        parts.append(ds.markers.reshape(len(ds), -1))
+    if ds.bodies is not None:
+        parts.append(ds.bodies[:, :, :3, :].reshape(len(ds), -1))
+    cells = np.hstack(parts) / SAME_ROW_TOLERANCE
+    quantised = np.where(np.isfinite(cells), np.round(cells), np.nan) + 0.0  # -0.0 -> 0.0
+    return [row.tobytes() for row in np.ascontiguousarray(quantised)]
+
+
+def shared_rows(reference: Dataset, other: Dataset) -> list[tuple[int, int]]:
+    """The rows of ``other`` that are rows of ``reference``: ``(row in other, row in
+    reference)`` pairs (0-based) of rows whose joint values and measurements agree to
+    :data:`SAME_ROW_TOLERANCE`. A held-out set must share none with the calibration data: a
+    revisit of a pose has a measurement of its own (its noise), a copied row does not."""
+    first: dict[bytes, int] = {}
+    for r, key in enumerate(_row_keys(reference)):
+        first.setdefault(key, r)
+    return [(r, first[key]) for r, key in enumerate(_row_keys(other)) if key in first]
 
 
 def _repeated_rows(cells: Array, lines: Sequence[int]) -> list[str]:

@@ -63,6 +63,28 @@ def _read(data: Path, robot: Robot) -> Dataset:
     return ds
 
 
+def _calibration_rows(model: Robot, ds: Dataset) -> list[tuple[int, int]] | None:
+    """The rows of ``ds`` that are rows of the model's calibration data (the file its metadata
+    names, when it is still there with the recorded sha256), or None when that cannot be read."""
+    from kincal.dataset import DatasetWarning, read_csv, shared_rows
+
+    cal = model.metadata.get("calibration")
+    if not isinstance(cal, dict):
+        return None
+    path = cal.get("input_file")
+    if not isinstance(path, str) or not Path(path).is_file():
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DatasetWarning)
+            used = read_csv(path, model)
+    except InputError:
+        return None
+    if used.sha256 != cal.get("input_sha256"):
+        return None  # another file by now
+    return shared_rows(used, ds)
+
+
 def _parameter_record(robot: Robot) -> dict[str, float]:
     """Every parameter of the calibrated model by name (SI), in ``metadata.calibration``: what
     ``kincal.io.provenance.edits_since_calibration`` compares a model file with later."""
@@ -672,6 +694,11 @@ def validate(
             "of the model): these errors are the fit's residuals, not held-out errors; validate "
             "on poses the calibration did not see"
         )
+    shared = None if in_sample else _calibration_rows(model, ds)
+    if shared:
+        warn(f"{len(shared)} of the {len(ds)} rows of {data} are rows of the data this model was "
+             f"calibrated on (line {ds.lines[shared[0][0]] if ds.lines else shared[0][0] + 1}, "
+             "...): their errors are the fit's residuals, not held-out errors")  # fmt: skip
     if ds.markers is not None:
         err = _marker_errors(model, ds)
     elif ds.bodies is not None:
@@ -680,9 +707,13 @@ def validate(
         err = pose_error(ds.T, forward_kinematics(model, ds.q))
     stats = error_summary(err, ds.has_orientation)
     rec = robot_record(robot, model)
-    # calibration_data: the model's own calibration input (in-sample residuals, not held out)
+    # calibration_data: the model's own calibration input (in-sample residuals, not held out);
+    # calibration_rows: how many rows are rows of it (None: its file could not be read)
     out: dict[str, Any] = {"input": {"file": str(data), "sha256": ds.sha256,
-                                     "calibration_data": in_sample}, "robot": model.name,
+                                     "calibration_data": in_sample,
+                                     "calibration_rows": len(ds) if in_sample else
+                                     (None if shared is None else len(shared))},
+                           "robot": model.name,
                            "robot_sha256": rec["sha256"], "statistics": stats, "per_pose": []}  # fmt: skip
     verdict = _requirement_verdict(stats, requirement_mm, requirement_deg)
     if verdict is not None:

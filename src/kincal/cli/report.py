@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shlex
+import warnings
 from pathlib import Path
 
 import typer
@@ -15,6 +16,7 @@ from kincal.cli._common import (
     escape,
     fail,
     out_file_option,
+    warn,
 )
 from kincal.errors import InputError
 
@@ -62,6 +64,7 @@ def report(
     is written first). A calibration on marker data (m1_x_m ..) is reported per marker point,
     with the marker offsets and their residuals; rotation errors do not apply and are left out.
     """
+    from kincal.dataset import DatasetWarning
     from kincal.report.calibration_document import calibration_report
     from kincal.report.calibration_figures import calibration_figures, render_pngs
     from kincal.report.calibration_html import render_calibration_html
@@ -76,11 +79,18 @@ def report(
     command += ["--data", str(data)] if data is not None else []
     command += ["--robot", robot] if robot is not None else []
     try:
-        rep = calibration_report(
-            cal_dir, validate=list(validate or []), requirement_mm=requirement_mm,
-            requirement_deg=requirement_deg, data=data, robot=robot,
-            command=shlex.join(command),
-        )  # fmt: skip
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DatasetWarning)
+            rep = calibration_report(
+                cal_dir, validate=list(validate or []), requirement_mm=requirement_mm,
+                requirement_deg=requirement_deg, data=data, robot=robot,
+                command=shlex.join(command),
+            )  # fmt: skip
+        for w in caught:  # the data files' warnings, as kincal calibrate prints them
+            if issubclass(w.category, DatasetWarning):
+                warn(str(w.message))
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         images = render_pngs(calibration_figures(rep))
         write_text(target, render_calibration_html(rep, images))
     except InputError as exc:

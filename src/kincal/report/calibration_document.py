@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kincal._version import __version__
-from kincal.dataset import Dataset, read_csv
+from kincal.dataset import Dataset, read_csv, shared_rows
 from kincal.errors import InputError
 from kincal.io.model_file import dumps_robot, load_robot
 from kincal.kinematics import forward_kinematics
@@ -577,6 +577,11 @@ def _methods(record: Mapping[str, Any], robot: Robot, best: str) -> tuple[Method
     return tuple(rows)
 
 
+def _line(ds: Dataset, row: int) -> int | str:
+    """The file line of a dataset row (its 1-based row number when the lines are unknown)."""
+    return ds.lines[row] if ds.lines else f"row {row + 1}"
+
+
 def calibration_report(
     cal_dir: str | os.PathLike[str],
     *,
@@ -647,6 +652,16 @@ def calibration_report(
         hd = read_csv(p, calibrated)
         if hd.sha256 == ds.sha256:
             raise InputError("is the calibration data itself, not held-out data", file=str(p))
+        shared = shared_rows(ds, hd)
+        if shared:
+            pairs = ", ".join(f"line {_line(hd, r)} = calibration line {_line(ds, c)}"
+                              for r, c in shared[:10])  # fmt: skip
+            more = f" and {len(shared) - 10} more" if len(shared) > 10 else ""
+            raise InputError(
+                f"{len(shared)} of its {len(hd)} rows are rows of the calibration data "
+                f"({pairs}{more}): held-out data are poses the calibration did not see",
+                file=str(p),
+            )
         if hd.bodies is not None:
             raise InputError(_NO_BODIES, file=str(p))
         if hd.markers is not None:
