@@ -490,8 +490,8 @@ def test_shared_rows_finds_copied_rows_not_revisits(tmp_path: Path, good_text: s
 def test_a_row_written_twice_warns_naming_both_lines(tmp_path: Path, good_text: str) -> None:
     """A data row equal to an earlier one in every value (a copy) is read with a
     DatasetWarning naming both lines: it would count one measurement twice and make the
-    standard errors too small. A repeated visit of a pose, whose readings differ in their
-    last digits, is not one."""
+    standard errors too small (rows equal to 1e-9, the test of shared_rows). A repeated
+    visit of a pose, whose reading differs by its noise (1 urad here), is not one."""
     lines = good_text.splitlines()
     copied = "\n".join([*lines, lines[3], lines[5]]) + "\n"  # data lines 4 and 6, again
     with pytest.warns(
@@ -500,7 +500,7 @@ def test_a_row_written_twice_warns_naming_both_lines(tmp_path: Path, good_text: 
         back = read_csv(write(tmp_path, copied), aria())
     assert len(back) == 12
     cells = lines[3].split(",")
-    cells[-1] = repr(float(cells[-1]) + 1e-12)  # the same pose, its own reading
+    cells[-1] = repr(float(cells[-1]) + 1e-6)  # the same pose, its own reading (1 urad)
     revisit = "\n".join([*lines, ",".join(cells)]) + "\n"
     with warnings.catch_warnings():
         warnings.simplefilter("error", DatasetWarning)

@@ -32,8 +32,8 @@ its unit.
 Every bad cell is reported (file, line, column), not only the first: among them a roll, pitch
 or yaw of more than a full turn (degrees in a ``_rad`` column, say). Joint values beyond the
 limits by at most :func:`joint_limit_tolerance` are read as given with a :class:`DatasetWarning`;
-so are rows equal to an earlier row in every value (a row written twice would count one
-measurement twice and make the standard errors too small).
+so are rows equal to an earlier row in every value, to 1e-9 (a row written twice would count
+one measurement twice and make the standard errors too small).
 Lines end in LF, CRLF or (a whole file) CR; a CR inside a line, a NUL character or a malformed
 quoted cell is refused with its line and column; cells may be of any length.
 """
@@ -539,7 +539,10 @@ def read_csv(path: str | os.PathLike[str], robot: Robot) -> Dataset:
             DatasetWarning,
             stacklevel=2,
         )
-    return _parse(text, robot, file=str(p), sha256=_sha256(raw))
+    ds = _parse(text, robot, file=str(p), sha256=_sha256(raw))
+    for note in _repeated_rows(ds):
+        warnings.warn(f"{p}: {note}", DatasetWarning, stacklevel=2)
+    return ds
 
 
 def _fail(file: str, problems: list[str], summary: str | None = None) -> InputError:
@@ -927,10 +930,6 @@ def _parse(text: str, robot: Robot, *, file: str, sha256: str | None) -> Dataset
         ids.append(row[col_index["id"]].strip() if "id" in col_index else str(r))
     if problems:
         raise _fail(file, problems)
-    for note in _repeated_rows(
-        np.hstack([vals, mvals.reshape(len(vals), -1), bvals.reshape(len(vals), -1)]), lines
-    ):
-        warnings.warn(f"{file}: {note}", DatasetWarning, stacklevel=3)
     if K:
         return _marker_dataset(robot, hd, vals, block, mvals, ids, lines, file, sha256)
     if body_cols:
@@ -1042,15 +1041,16 @@ def shared_rows(reference: Dataset, other: Dataset) -> list[tuple[int, int]]:
     return [(r, first[key]) for r, key in enumerate(_row_keys(other)) if key in first]
 
 
-def _repeated_rows(cells: Array, lines: Sequence[int]) -> list[str]:
-    """A note per data row whose numeric cells (joint values and every measurement, empty
-    cells included) equal an earlier row's, bit for bit: most likely a row written twice,
-    which counts one measurement twice and makes the standard errors too small (a repeated
-    visit of a pose has readings of its own, different in their last digits)."""
+def _repeated_rows(ds: Dataset) -> list[str]:
+    """A note when rows equal an earlier row in every value (joint values and measurements, to
+    :data:`SAME_ROW_TOLERANCE`, the test of :func:`shared_rows`): most likely a row written
+    twice, which counts one measurement twice and makes the standard errors too small (a
+    repeated visit of a pose has readings of its own)."""
+    lines = ds.lines or tuple(range(1, len(ds) + 1))
     first: dict[bytes, int] = {}
     repeats: list[tuple[int, int]] = []
-    for r, row in enumerate(np.ascontiguousarray(cells)):
-        seen = first.setdefault(row.tobytes(), r)
+    for r, key in enumerate(_row_keys(ds)):
+        seen = first.setdefault(key, r)
         if seen != r:
             repeats.append((lines[r], lines[seen]))
     if not repeats:
