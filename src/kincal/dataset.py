@@ -1035,10 +1035,15 @@ def shared_rows(reference: Dataset, other: Dataset) -> list[tuple[int, int]]:
     reference)`` pairs (0-based) of rows whose joint values and measurements agree to
     :data:`SAME_ROW_TOLERANCE`. A held-out set must share none with the calibration data: a
     revisit of a pose has a measurement of its own (its noise), a copied row does not."""
+    return _matches(_row_keys(reference), _row_keys(other))
+
+
+def _matches(reference: Sequence[bytes], other: Sequence[bytes]) -> list[tuple[int, int]]:
+    """``(i, j)`` for each key ``other[i]`` found in ``reference``, ``j`` its first place there."""
     first: dict[bytes, int] = {}
-    for r, key in enumerate(_row_keys(reference)):
+    for r, key in enumerate(reference):
         first.setdefault(key, r)
-    return [(r, first[key]) for r, key in enumerate(_row_keys(other)) if key in first]
+    return [(r, first[key]) for r, key in enumerate(other) if key in first]
 
 
 def _repeated_rows(ds: Dataset) -> list[str]:
@@ -1047,12 +1052,8 @@ def _repeated_rows(ds: Dataset) -> list[str]:
     twice, which counts one measurement twice and makes the standard errors too small (a
     repeated visit of a pose has readings of its own)."""
     lines = ds.lines or tuple(range(1, len(ds) + 1))
-    first: dict[bytes, int] = {}
-    repeats: list[tuple[int, int]] = []
-    for r, key in enumerate(_row_keys(ds)):
-        seen = first.setdefault(key, r)
-        if seen != r:
-            repeats.append((lines[r], lines[seen]))
+    keys = _row_keys(ds)
+    repeats = [(lines[r], lines[first]) for r, first in _matches(keys, keys) if first != r]
     if not repeats:
         return []
     listed = ", ".join(f"line {a} = line {b}" for a, b in repeats[:_MAX_LISTED])

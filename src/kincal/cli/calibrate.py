@@ -671,6 +671,7 @@ def validate(
     import numpy as np
     from rich.table import Table
 
+    from kincal.io.provenance import edit_summary, edits_since_calibration
     from kincal.kinematics import forward_kinematics
     from kincal.spatial import pose_error
     from kincal.validation import error_summary
@@ -682,12 +683,10 @@ def validate(
     ds = _read(data, model)
     calibration = model.metadata.get("calibration")
     in_sample = isinstance(calibration, dict) and calibration.get("input_sha256") == ds.sha256
-    from kincal.io.provenance import edits_since_calibration
-
     edits = edits_since_calibration(model)
     if edits:
-        warn(f"{robot}: edited after its calibration ({'; '.join(edits[:5])}"
-             f"{' ...' if len(edits) > 5 else ''}): these errors are those of the edited model")  # fmt: skip
+        warn(f"{robot}: edited after its calibration ({edit_summary(edits)}): these errors are "
+             "those of the edited model")  # fmt: skip
     if in_sample:
         warn(
             f"{data} is the data this model was calibrated on (metadata.calibration.input_sha256 "
@@ -697,8 +696,8 @@ def validate(
     shared = None if in_sample else _calibration_rows(model, ds)
     if shared:
         warn(f"{len(shared)} of the {len(ds)} rows of {data} are rows of the data this model was "
-             f"calibrated on (line {ds.lines[shared[0][0]] if ds.lines else shared[0][0] + 1}, "
-             "...): their errors are the fit's residuals, not held-out errors")  # fmt: skip
+             f"calibrated on ({ds.row_label(shared[0][0])}, ...): their errors are the fit's "
+             "residuals, not held-out errors")  # fmt: skip
     if ds.markers is not None:
         err = _marker_errors(model, ds)
     elif ds.bodies is not None:

@@ -35,12 +35,11 @@ __all__ = ["export"]
 def _refuse_edited(spec: str, model: Robot) -> None:
     """Exit 2 when the model was edited after ``kincal calibrate`` wrote it: the export would
     carry the provenance of a calibration that did not produce its parameters."""
-    from kincal.io.provenance import edits_since_calibration
+    from kincal.io.provenance import edit_summary, edits_since_calibration
 
     edits = edits_since_calibration(model)
     if edits:
-        shown = "; ".join(edits[:5]) + (f"; and {len(edits) - 5} more" if len(edits) > 5 else "")
-        fail(f"{spec}: edited after its calibration ({shown}): its export would carry the "
+        fail(f"{spec}: edited after its calibration ({edit_summary(edits)}): its export would carry the "
              "provenance of a calibration that did not produce these parameters; export the "
              "model kincal calibrate wrote, or delete its metadata.calibration to export it as a "
              "model of your own")  # fmt: skip

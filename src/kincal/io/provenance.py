@@ -8,14 +8,14 @@ Read from the arguments, else from the robot's metadata (``source_model``,
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 from typing import Any
 
 from kincal._version import __version__
 from kincal.model import Robot
 
-__all__ = ["EDIT_TOLERANCE", "edits_since_calibration", "provenance_record"]
+__all__ = ["EDIT_TOLERANCE", "edit_summary", "edits_since_calibration", "provenance_record"]
 
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 
@@ -67,6 +67,12 @@ def edits_since_calibration(robot: Robot) -> tuple[str, ...]:
         elif not isinstance(value, int | float) or abs(float(value) - now[name]) > EDIT_TOLERANCE:
             edits.append(f"{name}: {value!r} -> {now[name]!r}")
     return tuple(edits)
+
+
+def edit_summary(edits: Sequence[str], most: int = 5) -> str:
+    """The first ``most`` of :func:`edits_since_calibration`'s entries for a message."""
+    shown = "; ".join(edits[:most])
+    return shown + (f"; and {len(edits) - most} more" if len(edits) > most else "")
 
 
 def provenance_record(

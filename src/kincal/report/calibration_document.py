@@ -577,9 +577,9 @@ def _methods(record: Mapping[str, Any], robot: Robot, best: str) -> tuple[Method
     return tuple(rows)
 
 
-def _line(ds: Dataset, row: int) -> int | str:
-    """The file line of a dataset row (its 1-based row number when the lines are unknown)."""
-    return ds.lines[row] if ds.lines else f"row {row + 1}"
+def _line(ds: Dataset, row: int) -> str:
+    """``line N`` of a dataset row, ``row N`` (1-based) when its lines are unknown."""
+    return f"line {ds.lines[row]}" if ds.lines else f"row {row + 1}"
 
 
 def calibration_report(
@@ -654,7 +654,7 @@ def calibration_report(
             raise InputError("is the calibration data itself, not held-out data", file=str(p))
         shared = shared_rows(ds, hd)
         if shared:
-            pairs = ", ".join(f"line {_line(hd, r)} = calibration line {_line(ds, c)}"
+            pairs = ", ".join(f"{_line(hd, r)} = calibration {_line(ds, c)}"
                               for r, c in shared[:10])  # fmt: skip
             more = f" and {len(shared) - 10} more" if len(shared) > 10 else ""
             raise InputError(
