@@ -102,7 +102,8 @@ def test_gate_refuses_a_bad_fit(tmp_path: Path, case: str, status: str, hint: st
     not identified), -q4: exit 5, no model written. The frame cases, whose offsets the link
     lengths took up, get the hint to identify (or register) the frames; the others do not.
 
-    With ``--accept REASON`` the model is written and the reason recorded in both files.
+    With ``--accept REASON`` the model is written and the reason recorded in both files, and
+    ``kincal export`` of it warns that the gate failed.
     """
     _, ds = table2_data(3, noise=100.0 if case == "noise_100x" else 1.0)
     if case == "base_10cm":
@@ -125,6 +126,12 @@ def test_gate_refuses_a_bad_fit(tmp_path: Path, case: str, status: str, hint: st
     record = json.loads((out / "calibration.json").read_text())
     assert record["accepted"]["reason"] == "bench test, not for a patient"
     assert "bench test" in (out / "model.yaml").read_text()
+    # its export goes on (exit 0), and says the gate failed before it reaches a controller
+    res = runner.invoke(app, ["export", "--robot", str(out / "model.yaml"), "--format", "urdf",
+                              "--out", str(tmp_path / "accepted.urdf")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert (f"its calibration failed the fit-quality gate ({status}) and was written with "
+            "--accept ('bench test, not for a patient')") in " ".join(res.stderr.split())  # fmt: skip
 
 
 def test_zero_degrees_of_freedom_is_exit_4(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from kincal.cli._common import (
     load_robot_or_fail,
     out_file_option,
     robot_option,
+    warn,
 )
 from kincal.errors import InputError
 
@@ -45,12 +46,24 @@ def _refuse_edited(spec: str, model: Robot) -> None:
              "model of your own")  # fmt: skip
 
 
+def _warn_accepted(spec: str, model: Robot) -> None:
+    """A calibration that failed the fit-quality gate and was written with ``--accept``: the
+    export goes on (the reason is recorded), and says so before the model reaches a
+    controller."""
+    cal = model.metadata.get("calibration")
+    if isinstance(cal, dict) and cal.get("accepted_reason"):
+        warn(f"{spec}: its calibration failed the fit-quality gate ({cal.get('quality')}) and was "
+             f"written with --accept ({cal['accepted_reason']!r}); review it before it drives "
+             "an arm")  # fmt: skip
+
+
 def _into(model_spec: str, into: Path, joints: str | None, out: Path | None) -> None:
     from kincal.io.export import ExportCheckError, provenance_record
     from kincal.io.urdf.patch import imported_chain, plan_urdf_update, update_urdf_file
 
     model = load_robot_or_fail(model_spec)
     _refuse_edited(model_spec, model)
+    _warn_accepted(model_spec, model)
     chain = imported_chain(model)
     names: list[str] | None = None
     if joints:
@@ -118,6 +131,7 @@ def export(
         return
     model = load_robot_or_fail(robot)
     _refuse_edited(robot, model)
+    _warn_accepted(robot, model)
     if fmt not in EXPORT_FORMATS:
         fail(f"--format: expected one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")
     try:
